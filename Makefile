@@ -15,8 +15,9 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
+# Until the formation demo lands, the main job draws the flight-core figures.
 demo: $(STAMP)
-	$(BIN)/quadswarm demo --out-dir out
+	$(BIN)/quadswarm figures --out-dir out/figures
 
 figures: $(STAMP)
 	$(BIN)/quadswarm figures --out-dir out/figures
