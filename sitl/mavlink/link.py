@@ -1,0 +1,141 @@
+"""The UDP transport: one socket, every byte through pymavlink.
+
+One datagram socket bound to (host, port). Everything the agent sends goes to every
+``--out`` target and to every peer that has sent us a datagram (a ground station that
+connects by sending first, as MAVProxy's ``udpout:`` and MAVSDK's ``udpout://`` do).
+Messages produced during one wake-up are packed into as few datagrams as possible
+(MAVLink is a byte stream; pymavlink, MAVSDK and QGroundControl all parse several
+messages per datagram), so a wake-up costs one ``sendto`` per destination, not one per message.
+
+Incoming datagrams are parsed one by one with a fresh parser state, so a truncated
+frame from one peer never glues onto another's; datagrams carrying anything that does
+not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in ``bad_packets``.
+"""
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+
+MAX_DATAGRAM = 1400        # stay under a 1500-byte Ethernet MTU
+MAX_PEERS = 32
+PEER_EXPIRY_S = 60.0       # wall seconds of silence after which a peer is no longer streamed to
+
+
+def parse_endpoint(text: str) -> tuple[str, int]:
+    """'udp:HOST:PORT', 'udpout:HOST:PORT' or 'HOST:PORT' -> (host, port). Raises ValueError."""
+    t = text.strip()
+    for prefix in ("udpout:", "udp:"):
+        if t.startswith(prefix):
+            t = t[len(prefix):]
+            break
+    host, sep, port = t.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"expected udp:HOST:PORT, got {text!r}")
+    try:
+        p = int(port)
+    except ValueError:
+        raise ValueError(f"bad port in {text!r}") from None
+    if not 1 <= p <= 65535:
+        raise ValueError(f"port out of range in {text!r}")
+    return host, p
+
+
+class UdpLink:
+    """A MAVLink 2 endpoint on one UDP socket. ``mav`` is the pymavlink encoder to send with."""
+
+    def __init__(self, sysid: int, bind: tuple[str, int], outs=(), compid: int = 1):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+        self.sock.setblocking(False)
+        self.sock.bind(bind)
+        self.address = self.sock.getsockname()
+        self.outs = []
+        for host, port in outs:
+            self.outs.append((socket.gethostbyname(host), port))
+        self.peers: dict[tuple[str, int], float] = {}
+        self._dests = list(dict.fromkeys(self.outs))
+        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
+        self._rx = mavlink.MAVLink(None)
+        self._rx.robust_parsing = True
+        self._buf = bytearray()
+        self.bad_packets = 0          # datagrams with anything that did not parse
+        self.rx_messages = 0
+        self.tx_errors = 0
+
+    # -- the file-like interface pymavlink's encoder writes to
+    def write(self, data: bytes) -> None:
+        if len(self._buf) + len(data) > MAX_DATAGRAM:
+            self.flush()
+        self._buf += data
+
+    def flush(self) -> None:
+        if not self._buf:
+            return
+        data = bytes(self._buf)
+        self._buf.clear()
+        for dest in self._dests:
+            try:
+                self.sock.sendto(data, dest)
+            except OSError:
+                self.tx_errors += 1
+
+    # -- receiving
+    def _reset_parser(self) -> None:
+        rx = self._rx
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = mavlink.HEADER_LEN_V1 + 2
+        rx.have_prefix_error = False
+
+    def poll(self) -> list:
+        """Every message that arrived since the last call, in order; bad datagrams counted and dropped."""
+        out = []
+        sock = self.sock
+        while True:
+            try:
+                data, addr = sock.recvfrom(65536)
+            except BlockingIOError:
+                break
+            except OSError:           # e.g. ECONNREFUSED echoed from an ICMP error: not a datagram
+                continue
+            if addr not in self.peers:
+                self._add_peer(addr)
+            self.peers[addr] = time.monotonic()
+            bad = False
+            try:
+                msgs = self._rx.parse_buffer(data) or []
+            except Exception:         # pymavlink raises on some malformed payloads even when robust
+                msgs, bad = [], True
+            if self._rx.buf_index < len(self._rx.buf):   # a truncated frame left over
+                bad = True
+            self._reset_parser()
+            for m in msgs:
+                if m.get_type() == "BAD_DATA":
+                    bad = True
+                else:
+                    out.append(m)
+            if bad:
+                self.bad_packets += 1
+        self.rx_messages += len(out)
+        return out
+
+    def _add_peer(self, addr) -> None:
+        now = time.monotonic()
+        for a, seen in list(self.peers.items()):
+            if now - seen > PEER_EXPIRY_S:
+                del self.peers[a]
+        if len(self.peers) >= MAX_PEERS:
+            oldest = min(self.peers, key=self.peers.get)
+            del self.peers[oldest]
+        self.peers[addr] = now
+        self._dests = list(dict.fromkeys(self.outs + list(self.peers)))
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            self.sock.close()

@@ -1,0 +1,285 @@
+"""Helpers for tests (and benches) that run real agent processes over loopback.
+
+    from tests.agentproc import start_agents
+
+    with start_agents(count=2, speedup=20) as fleet:      # picks free ports
+        gcs = fleet.gcs(1)                                # pymavlink GCS on agent 1, heartbeating
+        gcs.wait_heartbeat()
+        gcs.arm(); gcs.set_mode("GUIDED"); ...
+
+Ports: ``free_port_block(n)`` finds n consecutive free UDP ports (random start, bind-checked), so
+parallel test runs do not collide. Agents get ``--out none`` unless ``out`` is given, so nothing
+leaks to 14550. Every process started here is stopped (SIGTERM, then SIGKILL) on exit.
+Assertions should use SIM time: ``Gcs.sim_time`` is the latest time_boot_ms seen, in seconds.
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+M = mavutil.mavlink
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+MODES = {"AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
+
+
+def free_port_block(n: int, lo: int = 20000, hi: int = 60000, tries: int = 200) -> int:
+    """First port of n consecutive UDP ports on 127.0.0.1 that are free right now."""
+    for _ in range(tries):
+        base = random.randrange(lo, hi - n)
+        socks = []
+        try:
+            for k in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + k))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError("no free UDP port block")
+
+
+def agent_cmd(*args: str) -> list[str]:
+    return [sys.executable, "-m", "quadswarm", *args]
+
+
+def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 10.0) -> int | None:
+    if proc.poll() is None:
+        try:
+            proc.send_signal(sig)
+            proc.wait(timeout)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
+    return proc.returncode
+
+
+class Gcs:
+    """A pymavlink ground station on one agent: sends first (udpout), heartbeats from a thread."""
+
+    def __init__(self, port: int, sysid: int = 1, source_system: int = 255, heartbeat_hz: float = 10.0,
+                 host: str = "127.0.0.1"):
+        self.target = sysid
+        self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=source_system,
+                                               source_component=190, dialect="ardupilotmega")
+        self.conn.target_system, self.conn.target_component = sysid, 1
+        self.mav = self.conn.mav
+        self.sim_time = 0.0
+        self.last = {}                      # message type -> last message
+        self.statustexts: list[str] = []
+        self._lock = threading.Lock()
+        self._stop = threading.Event()
+        self._send_hb()
+        self._hb = None
+        if heartbeat_hz > 0:
+            self._hb = threading.Thread(target=self._hb_loop, args=(1.0 / heartbeat_hz,), daemon=True)
+            self._hb.start()
+
+    def _send_hb(self):
+        with self._lock:
+            self.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE)
+
+    def _hb_loop(self, period):
+        while not self._stop.wait(period):
+            try:
+                self._send_hb()
+            except OSError:
+                return
+
+    def send(self, name: str, *args):
+        with self._lock:
+            getattr(self.mav, name + "_send")(*args)
+
+    def close(self):
+        self._stop.set()
+        if self._hb:
+            self._hb.join(2)
+        self.conn.close()
+
+    # -- receiving
+    def _note(self, m):
+        t = m.get_type()
+        self.last[t] = m
+        if hasattr(m, "time_boot_ms") and m.get_srcSystem() == self.target:
+            self.sim_time = max(self.sim_time, m.time_boot_ms / 1000.0)
+        if t == "STATUSTEXT":
+            self.statustexts.append(m.text)
+
+    def recv(self, timeout: float = 0.5):
+        m = self.conn.recv_match(blocking=True, timeout=timeout)
+        if m is not None:
+            self._note(m)
+        return m
+
+    def wait(self, mtype, cond=lambda m: True, timeout: float = 10.0):
+        """The next message of type(s) mtype satisfying cond, within timeout wall seconds, else None."""
+        types = {mtype} if isinstance(mtype, str) else set(mtype)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            m = self.recv(min(0.5, max(0.01, deadline - time.monotonic())))
+            if m is not None and m.get_type() in types and m.get_srcSystem() == self.target and cond(m):
+                return m
+        return None
+
+    def wait_heartbeat(self, timeout: float = 15.0):
+        m = self.wait("HEARTBEAT", lambda m: m.get_srcComponent() == 1, timeout)
+        assert m is not None, f"no heartbeat from sysid {self.target}"
+        return m
+
+    def drain(self, wall: float = 0.05):
+        deadline = time.monotonic() + wall
+        while time.monotonic() < deadline:
+            if self.recv(0.01) is None:
+                break
+
+    def wait_sim(self, seconds: float, timeout: float = 60.0):
+        """Let `seconds` of sim time pass (judged by the agent's time_boot_ms), receiving meanwhile."""
+        start = self.sim_time
+        deadline = time.monotonic() + timeout
+        while self.sim_time < start + seconds:
+            assert time.monotonic() < deadline, "sim time did not advance"
+            self.recv(0.2)
+
+    def wait_until(self, pred, timeout: float = 30.0, what: str = "condition"):
+        """Receive until pred(self) holds (pred reads self.last etc.)."""
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if pred(self):
+                return True
+            self.recv(0.2)
+        raise AssertionError(f"timed out waiting for {what}")
+
+    # -- commands
+    def command(self, cmd: int, *params: float, timeout: float = 5.0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send("command_long", self.target, 1, cmd, 0, *p)
+        return self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout)
+
+    def command_int(self, cmd: int, frame: int, p1=0.0, p2=0.0, p3=0.0, p4=0.0, x=0, y=0, z=0.0, timeout=5.0):
+        self.send("command_int", self.target, 1, frame, cmd, 0, 0, p1, p2, p3, p4, x, y, z)
+        return self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout)
+
+    def set_mode(self, name: str, timeout: float = 5.0):
+        return self.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, MODES[name], timeout=timeout)
+
+    def arm(self, force: bool = False):
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 2989 if force else 0)
+
+    def disarm(self, force: bool = False):
+        return self.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 21196 if force else 0)
+
+    def takeoff(self, alt: float):
+        return self.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
+
+    def param_set(self, name: str, value: float, timeout: float = 5.0):
+        self.send("param_set", self.target, 1, name.encode(), float(value), M.MAV_PARAM_TYPE_REAL32)
+        return self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout)
+
+    def param_get(self, name: str, timeout: float = 5.0):
+        self.send("param_request_read", self.target, 1, name.encode(), -1)
+        return self.wait("PARAM_VALUE", lambda m: m.param_id == name, timeout)
+
+    def goto_local(self, n, e, d, yaw=None, mask=None):
+        if mask is None:
+            mask = 0b0000_1111_1111_1000 if yaw is None else 0b0000_1011_1111_1000
+        self.send("set_position_target_local_ned", 0, self.target, 1, M.MAV_FRAME_LOCAL_NED, mask,
+                  n, e, d, 0, 0, 0, 0, 0, 0, yaw or 0.0, 0)
+
+    # -- state read-outs (from the latest telemetry)
+    def position(self):
+        m = self.last.get("LOCAL_POSITION_NED")
+        return None if m is None else (m.x, m.y, m.z)
+
+    def armed(self) -> bool:
+        m = self.last.get("HEARTBEAT")
+        return bool(m and m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def mode(self):
+        m = self.last.get("HEARTBEAT")
+        return None if m is None else m.custom_mode
+
+    def wait_position(self, n, e, d, tol: float, timeout: float = 60.0, settle_s: float = 0.0):
+        """Until LOCAL_POSITION_NED is within tol (m, per axis) of (n, e, d)."""
+        def near(g):
+            p = g.position()
+            return p is not None and all(abs(a - b) <= tol for a, b in zip(p, (n, e, d)))
+        self.wait_until(near, timeout, f"position {n, e, d} +- {tol}")
+        if settle_s:
+            self.wait_sim(settle_s)
+
+
+class Fleet:
+    def __init__(self, base_port: int, count: int, procs, out_port=None):
+        self.base_port = base_port
+        self.count = count
+        self.procs = procs            # sysid -> Popen (or one spawn Popen under key 0)
+        self.out_port = out_port
+        self._gcs: list[Gcs] = []
+
+    def port(self, sysid: int) -> int:
+        return self.base_port + sysid - 1
+
+    def gcs(self, sysid: int = 1, **kw) -> Gcs:
+        g = Gcs(self.port(sysid), sysid, **kw)
+        self._gcs.append(g)
+        return g
+
+    def alive(self) -> bool:
+        return all(p.poll() is None for p in self.procs.values())
+
+    def stderr_text(self) -> str:
+        return ""
+
+
+@contextlib.contextmanager
+def start_agents(count: int = 1, base_port: int | None = None, speedup="20", extra_args=(), out=None,
+                 per_agent_args=None):
+    """Start `count` agent processes (sysid 1..count) on free ports; yields a Fleet; stops them all.
+
+    out: list of --out targets (default: none). per_agent_args: {sysid: [args]} added per agent.
+    """
+    base = base_port or free_port_block(count)
+    procs = {}
+    outs = []
+    for o in (out or ["none"]):
+        outs += ["--out", o]
+    try:
+        for k in range(1, count + 1):
+            args = ["agent", "--sysid", str(k), "--base-port", str(base), "--speedup", str(speedup), *outs,
+                    *extra_args, *(per_agent_args or {}).get(k, [])]
+            procs[k] = subprocess.Popen(agent_cmd(*args), cwd=REPO, stdin=subprocess.DEVNULL)
+        fleet = Fleet(base, count, procs)
+        yield fleet
+    finally:
+        for g in locals().get("fleet", Fleet(0, 0, {}))._gcs:
+            with contextlib.suppress(Exception):
+                g.close()
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGTERM)
+        for p in procs.values():
+            stop_process(p)
+
+
+def udp_listener(port: int | None = None) -> tuple[socket.socket, int]:
+    """A bound UDP socket for --out (port picked if None)."""
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", port or 0))
+    return s, s.getsockname()[1]
+
+
+def finite(*xs) -> bool:
+    return all(math.isfinite(x) for x in xs)

@@ -1,0 +1,340 @@
+"""One agent process, pymavlink as the ground station, real UDP sockets on loopback.
+
+Agents run at --speedup 20 (or more); every assertion about time is on the agent's sim clock
+(time_boot_ms), waits are bounded by deadlines.
+"""
+from __future__ import annotations
+
+import math
+import os
+import socket
+import subprocess
+import sys
+
+import pytest
+
+from tests.agentproc import M, REPO, agent_cmd, start_agents
+
+SPEED = "25"
+
+
+@pytest.fixture
+def agent():
+    with start_agents(1, speedup=SPEED) as fleet:
+        g = fleet.gcs(1)
+        g.wait_heartbeat()
+        yield fleet, g
+
+
+def test_identity_params_mission_and_a_flight(agent):
+    fleet, g = agent
+    hb = g.wait_heartbeat()
+    assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+    assert hb.custom_mode == 4 and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    assert hb.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+    # AUTOPILOT_VERSION on REQUEST_MESSAGE: ACK first, then the message
+    ack = g.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    av = g.wait("AUTOPILOT_VERSION", timeout=5)
+    assert av is not None
+    for cap in (M.MAV_PROTOCOL_CAPABILITY_MAVLINK2, M.MAV_PROTOCOL_CAPABILITY_MISSION_INT,
+                M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT, M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED,
+                M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT,
+                M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST):
+        assert av.capabilities & cap
+    assert av.uid != 0
+
+    # the full parameter list: consistent count, every index once
+    g.send("param_request_list", 1, 1)
+    seen = {}
+    count = None
+    g.wait_until(lambda g: count is not None and len(seen) == count, 0.01, "nothing") if False else None
+    while True:
+        m = g.wait("PARAM_VALUE", timeout=5)
+        assert m is not None, f"param list stalled at {len(seen)}/{count}"
+        count = m.param_count if count is None else count
+        assert m.param_count == count
+        seen[m.param_index] = (m.param_id, m.param_value)
+        if len(seen) == count:
+            break
+    assert sorted(seen) == list(range(count))
+    names = {n: v for n, v in seen.values()}
+    assert names["SYSID_THISMAV"] == 1
+    for n in ("WPNAV_SPEED", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "RTL_ALT", "LAND_SPEED", "AVD_DIST"):
+        assert n in names
+
+    # PARAM_SET echoed, takes effect (re-read), a refused one echoes the old value
+    m = g.param_set("WPNAV_SPEED", 300)
+    assert m is not None and m.param_value == 300
+    assert g.param_get("WPNAV_SPEED").param_value == 300
+    m = g.param_set("WPNAV_SPEED", float("nan"))
+    assert m.param_value == 300
+    m = g.param_set("SYSID_THISMAV", 7)
+    assert m.param_value == 1
+
+    # an empty mission
+    g.send("mission_request_list", 1, 1, M.MAV_MISSION_TYPE_MISSION)
+    mc = g.wait("MISSION_COUNT", timeout=5)
+    assert mc is not None and mc.count == 0
+
+    # arm, take off to 5 m, hold
+    assert g.arm().result == M.MAV_RESULT_ACCEPTED
+    assert g.takeoff(5.0).result == M.MAV_RESULT_ACCEPTED
+    t0 = g.sim_time
+    g.wait_until(lambda g: g.armed(), 10, "armed heartbeat")
+    g.wait_position(0, 0, -5, 0.2, timeout=60)
+    climb_s = g.sim_time - t0
+    assert 1.5 < climb_s < 10, climb_s          # 5 m at <= 2.5 m/s with acceleration limits
+    g.wait_sim(3)
+    x, y, z = g.position()
+    assert abs(z + 5) < 0.1 and math.hypot(x, y) < 0.1
+    es = g.wait("EXTENDED_SYS_STATE", timeout=5)
+    assert es.landed_state == M.MAV_LANDED_STATE_IN_AIR
+
+    # a GUIDED setpoint: 6 m north-east and 1 m up; WPNAV_SPEED 3 m/s shapes it
+    g.goto_local(4, 3, -6)
+    t0 = g.sim_time
+    g.wait_position(4, 3, -6, 0.2, timeout=60)
+    assert g.sim_time - t0 > 5 / 3.0           # no faster than the speed limit
+    g.wait_sim(3)
+    x, y, z = g.position()
+    assert abs(x - 4) < 0.1 and abs(y - 3) < 0.1 and abs(z + 6) < 0.1
+    att = g.wait("ATTITUDE", timeout=5)
+    assert abs(att.roll) < 0.05 and abs(att.pitch) < 0.05
+    gp = g.wait("GLOBAL_POSITION_INT", timeout=5)
+    assert abs(gp.relative_alt - 6000) < 150
+
+    # LAND: descends, disarms on touchdown, stays on the ground
+    assert g.set_mode("LAND").result == M.MAV_RESULT_ACCEPTED
+    g.wait_until(lambda g: not g.armed() and g.mode() == 9, 90, "disarmed after LAND")
+    x, y, z = g.position()
+    assert abs(z) < 0.05 and abs(x - 4) < 0.3 and abs(y - 3) < 0.3
+    es = g.wait("EXTENDED_SYS_STATE", timeout=5)
+    assert es.landed_state == M.MAV_LANDED_STATE_ON_GROUND
+    assert any("Disarming" in t for t in g.statustexts)
+    assert fleet.alive()
+
+
+def test_refusals_leave_the_vehicle_where_it_is(agent):
+    _, g = agent
+    # arm while not healthy: GPS lost
+    assert g.param_set("SIM_GPS_DISABLE", 1).param_value == 1
+    g.wait_until(lambda g: "SYS_STATUS" in g.last and
+                 not g.last["SYS_STATUS"].onboard_control_sensors_health & M.MAV_SYS_STATUS_SENSOR_GPS, 10, "GPS bad")
+    assert not g.last["SYS_STATUS"].onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+    ack = g.arm()
+    assert ack.result == M.MAV_RESULT_DENIED
+    g.wait_until(lambda g: any("GPS" in t for t in g.statustexts), 5, "PreArm STATUSTEXT")
+    g.wait_sim(1.5)
+    assert not g.armed()
+    assert g.param_set("SIM_GPS_DISABLE", 0).param_value == 0
+
+    # unknown mode
+    ack = g.command(M.MAV_CMD_DO_SET_MODE, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 99)
+    assert ack.result == M.MAV_RESULT_DENIED
+    g.wait_sim(1.5)
+    assert g.mode() == 4
+    # an unsupported command still gets its ACK
+    ack = g.command(M.MAV_CMD_DO_FLIGHTTERMINATION, 1)
+    assert ack.result == M.MAV_RESULT_UNSUPPORTED
+    # out-of-int32 and NaN command params: refused, the agent lives on
+    ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 1e20, 1e6)
+    assert ack.result == M.MAV_RESULT_DENIED
+    ack = g.command(M.MAV_CMD_COMPONENT_ARM_DISARM, float("nan"))
+    assert ack.result == M.MAV_RESULT_DENIED
+    ack = g.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, float("inf"))
+    assert ack.result == M.MAV_RESULT_DENIED
+
+    # fly to 3 m, then a NaN setpoint: refused, the vehicle holds
+    assert g.arm().result == M.MAV_RESULT_ACCEPTED
+    assert g.takeoff(3).result == M.MAV_RESULT_ACCEPTED
+    g.wait_position(0, 0, -3, 0.1, timeout=60, settle_s=2)
+    g.statustexts.clear()
+    nan = float("nan")
+    g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1111_1111_1000,
+           nan, 5.0, -3.0, 0, 0, 0, 0, 0, 0, 0, 0)
+    g.send("set_position_target_global_int", 0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b0000_1111_1111_1000,
+           0, 0, float("inf"), 0, 0, 0, 0, 0, 0, 0, 0)
+    g.wait_until(lambda g: sum("not finite" in t for t in g.statustexts) >= 2, 5, "setpoint refusals")
+    g.wait_sim(3)
+    x, y, z = g.position()
+    assert abs(x) < 0.1 and abs(y) < 0.1 and abs(z + 3) < 0.1
+
+    # disarm in the air: refused without the force code
+    ack = g.disarm()
+    assert ack.result == M.MAV_RESULT_DENIED
+    g.wait_sim(1.5)
+    assert g.armed()
+    # a takeoff while flying fails
+    assert g.takeoff(5).result in (M.MAV_RESULT_FAILED, M.MAV_RESULT_DENIED)
+    # force disarm: motors off, it falls
+    ack = g.disarm(force=True)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    g.wait_until(lambda g: not g.armed(), 5, "force-disarmed")
+    g.wait_until(lambda g: g.position()[2] > -0.05, 30, "fell to the ground")
+
+
+def test_garbage_counted_and_agent_still_answers(agent):
+    fleet, g = agent
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    # random bytes, a truncated frame, a frame with a bad CRC
+    hb = g.mav.heartbeat_encode(6, 8, 0, 0, 4).pack(g.mav)
+    bad_crc = hb[:-1] + bytes([hb[-1] ^ 0xFF])
+    for data in (os.urandom(200), b"\xfd\x09\x00", bad_crc, b"", b"\x00" * 1000):
+        s.sendto(data, ("127.0.0.1", fleet.port(1)))
+    s.close()
+    g.wait_sim(1.0)
+    m = g.param_get("STAT_BADPKT")
+    assert m is not None and m.param_value >= 3
+    st = g.wait("SYS_STATUS", timeout=5)
+    assert st.errors_comm >= 3
+    # still answers PING and TIMESYNC (sim-time based)
+    g.send("ping", 123456, 7, 0, 0)
+    p = g.wait("PING", lambda m: m.seq == 7, timeout=5)
+    assert p is not None and p.time_usec == 123456 and p.target_system == 255
+    g.send("timesync", 0, 999)
+    ts = g.wait("TIMESYNC", lambda m: m.ts1 == 999, timeout=5)
+    assert ts is not None and abs(ts.tc1 / 1e9 - g.sim_time) < 2.0
+
+
+def test_message_intervals_and_data_streams(agent):
+    _, g = agent
+    # ATTITUDE at 50 Hz sim (one per 20 ms wake)
+    ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 20000)
+    assert ack.result == M.MAV_RESULT_ACCEPTED
+    g.wait_sim(0.5)
+    stamps = []
+    while len(stamps) < 60:
+        m = g.wait("ATTITUDE", timeout=5)
+        stamps.append(m.time_boot_ms)
+    span = (stamps[-1] - stamps[0]) / 1000.0
+    assert abs(len(stamps) / span - 50) < 5, len(stamps) / span
+    # switch off LOCAL_POSITION_NED, then REQUEST_DATA_STREAM POSITION at 2 Hz brings it back
+    assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1).result == 0
+    g.wait_sim(0.5)
+    g.last.pop("LOCAL_POSITION_NED", None)
+    g.wait_sim(3)
+    assert "LOCAL_POSITION_NED" not in g.last
+    g.send("request_data_stream", 1, 1, M.MAV_DATA_STREAM_POSITION, 2, 1)
+    first = g.wait("LOCAL_POSITION_NED", timeout=5)
+    second = g.wait("LOCAL_POSITION_NED", timeout=5)
+    assert abs((second.time_boot_ms - first.time_boot_ms) - 500) <= 25
+    # unknown message for an interval: denied
+    assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, 9999, 1e5).result == M.MAV_RESULT_DENIED
+    # home and origin on request
+    assert g.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == 0
+    home = g.wait("HOME_POSITION", timeout=5)
+    assert home is not None and home.x == 0 and home.altitude == 488000
+    assert g.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN).result == 0
+    org = g.wait("GPS_GLOBAL_ORIGIN", timeout=5)
+    assert org.latitude == 473977420 and org.longitude == 85455940
+    st = g.wait("SYS_STATUS", timeout=5)
+    need = M.MAV_SYS_STATUS_SENSOR_GPS | M.MAV_SYS_STATUS_PREARM_CHECK
+    for field in ("onboard_control_sensors_present", "onboard_control_sensors_enabled",
+                  "onboard_control_sensors_health"):
+        assert getattr(st, field) & need == need
+    gps = g.wait("GPS_RAW_INT", timeout=5)
+    assert gps.fix_type == 3
+    stime = g.wait("SYSTEM_TIME", timeout=5)
+    assert stime.time_boot_ms > 0 and stime.time_unix_usec > 1.6e15
+
+
+def test_global_setpoint_offset_frames_and_rtl():
+    with start_agents(1, speedup="30", extra_args=["--start", "2,-1,0"]) as fleet:
+        g = fleet.gcs(1)
+        g.wait_heartbeat()
+        for name, v in (("RTL_ALT", 800), ("RTL_LOIT_TIME", 1000)):
+            assert g.param_set(name, v).param_value == v
+        assert g.arm().result == 0 and g.takeoff(4).result == 0
+        g.wait_position(2, -1, -4, 0.15, timeout=60)
+        # LOCAL_OFFSET_NED: 3 m north of where it is
+        g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 0b0000_1111_1111_1000,
+               3.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        g.wait_position(5, -1, -4, 0.15, timeout=60)
+        # BODY_OFFSET_NED with a yaw of +90 deg: forward becomes east
+        g.goto_local(5, -1, -4, yaw=math.pi / 2)
+        g.wait_until(lambda g: "ATTITUDE" in g.last and abs(g.last["ATTITUDE"].yaw - math.pi / 2) < 0.03, 30, "yaw")
+        g.wait_sim(1)
+        g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_BODY_OFFSET_NED, 0b0000_1111_1111_1000,
+               2.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        g.wait_position(5, 1, -4, 0.15, timeout=60)
+        # GLOBAL_RELATIVE_ALT_INT: the point 10 m north of the origin at 6 m above home
+        from sitl.autopilot import ned_to_global
+        lat, lon, _ = ned_to_global((47.397742, 8.545594, 488.0), 10.0, 0.0, 0.0)
+        g.send("set_position_target_global_int", 0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+               0b0000_1111_1111_1000, int(round(lat * 1e7)), int(round(lon * 1e7)), 6.0, 0, 0, 0, 0, 0, 0, 0, 0)
+        g.wait_position(10, 0, -6, 0.15, timeout=60)
+        # velocity setpoint: 1 m/s east for a while, then stop sending: it holds where the target stopped
+        g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1111_1100_0111,
+               0, 0, 0, 0.0, 1.0, 0.0, 0, 0, 0, 0, 0)
+        g.wait_sim(3)
+        vel = g.wait("LOCAL_POSITION_NED", timeout=5)
+        assert abs(vel.vy - 1.0) < 0.1 and abs(vel.vx) < 0.1
+        # RTL: climbs to 8 m, returns above its start (2, -1), lands and disarms
+        assert g.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == 0
+        g.wait_until(lambda g: g.position()[2] < -7.8, 60, "RTL climb")
+        g.wait_until(lambda g: not g.armed(), 120, "RTL landed + disarmed")
+        x, y, z = g.position()
+        assert abs(x - 2) < 0.3 and abs(y + 1) < 0.3 and abs(z) < 0.05
+        assert g.mode() == 6
+
+
+def test_gcs_failsafe_brakes_then_lands():
+    # heartbeats come on wall time: at --speedup 10 and 50 Hz they are 0.2 s of sim time apart
+    with start_agents(1, speedup="10") as fleet:
+        g = fleet.gcs(1, heartbeat_hz=50)
+        g.wait_heartbeat()
+        for name, v in (("FS_GCS_ENABLE", 7), ("FS_GCS_TIMEOUT", 3), ("FS_GCS_HOLD", 4)):
+            assert g.param_set(name, v).param_value == v
+        assert g.arm().result == 0 and g.takeoff(3).result == 0
+        g.wait_position(0, 0, -3, 0.2, timeout=60)
+        g._stop.set()                                  # the GCS goes silent (telemetry still received)
+        g.wait_until(lambda g: g.mode() == 17, 30, "BRAKE on GCS loss")
+        t_brake = g.sim_time
+        g.wait_until(lambda g: g.mode() == 9, 30, "LAND after hold")
+        assert 3.5 <= g.sim_time - t_brake <= 5.0
+        g.wait_until(lambda g: not g.armed(), 60, "landed + disarmed")
+        assert any("GCS Failsafe" in t for t in g.statustexts)
+
+
+def test_params_file_loaded_and_saved(tmp_path):
+    pf = tmp_path / "agent.parm"
+    pf.write_text("WPNAV_SPEED 350\nRTL_ALT,2500\n# comment\n")
+    with start_agents(1, speedup="20", extra_args=["--params", str(pf)]) as fleet:
+        g = fleet.gcs(1)
+        g.wait_heartbeat()
+        assert g.param_get("WPNAV_SPEED").param_value == 350
+        assert g.param_get("RTL_ALT").param_value == 2500
+        assert g.param_set("LAND_SPEED", 70).param_value == 70
+    text = pf.read_text()
+    assert "LAND_SPEED 70" in text and "WPNAV_SPEED 350" in text
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--sysid", "0"], "--sysid"),
+    (["--speedup", "-3"], "--speedup"),
+    (["--speedup", "nan"], "--speedup"),
+    (["--start", "1,2"], "--start"),
+    (["--origin", "95,0,0"], "--origin"),
+    (["--out", "udp:localhost"], "udp:HOST:PORT"),
+    (["--port", "70000"], "port"),
+    (["--bogus"], "unrecognized"),
+])
+def test_bad_flags_one_line_exit_2(args, needle):
+    r = subprocess.run(agent_cmd("agent", *args), cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert len(lines) <= 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_port_in_use_names_the_agent():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    try:
+        r = subprocess.run(agent_cmd("agent", "--sysid", "5", "--port", str(port), "--out", "none"), cwd=REPO,
+                           capture_output=True, text=True, timeout=30)
+    finally:
+        s.close()
+    assert r.returncode == 1 and "sysid 5" in r.stderr and "Traceback" not in r.stderr
