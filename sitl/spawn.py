@@ -1,0 +1,284 @@
+"""`quadswarm spawn`: N agent processes from one command.
+
+The parent imports everything an agent needs once (numpy, the JIT kernel with its compiled
+code warmed up, pymavlink's dialect, the autopilot), freezes the garbage collector's view of
+those objects (``gc.freeze()``) and then ``os.fork()``s each agent. The children share the
+parent's pages copy-on-write, so N agents cost one import and start in milliseconds each.
+The parent opens no sockets before forking (children inherit nothing but stdio); each child
+binds its own UDP socket.
+
+The parent prints a table (sysid, port, start), then waits. Ctrl-C / SIGTERM: every agent
+gets SIGTERM, has 5 s to stop, then SIGKILL; exit 0. An agent that dies on its own: the
+parent names it (sysid, pid, exit code or signal), stops the others and exits 1. Children
+ignore SIGINT (a terminal's Ctrl-C goes to the whole process group; the parent decides) and
+ask the kernel for SIGTERM if the parent dies (PR_SET_PDEATHSIG), so none outlives it.
+"""
+from __future__ import annotations
+
+import gc
+import math
+import os
+import signal
+import sys
+import time
+
+from quadswarm import Parser, usage_error
+
+from .agent import DEFAULT_BASE_PORT, DEFAULT_ORIGIN, DEFAULT_OUT, AgentConfig, _triple, parse_speedup
+
+PROG = "quadswarm spawn"
+STOP_GRACE_S = 5.0
+
+
+def build_parser() -> Parser:
+    p = Parser(prog=PROG, description="Run N simulated vehicles (one process each) with a status table.")
+    p.add_argument("--count", type=int, required=True, help="number of agents, 1..250 (sysids 1..N)")
+    p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT,
+                   help=f"agent K listens on base+K-1 (default {DEFAULT_BASE_PORT})")
+    p.add_argument("--layout", default="line",
+                   help="start positions: line (east), circle, grid, or a FILE of 'N,E[,D]' lines (default line)")
+    p.add_argument("--spacing", type=float, default=2.0, help="distance between neighbours, m (default 2)")
+    p.add_argument("--speedup", default="1", metavar="S|max", help="sim seconds per wall second (default 1)")
+    p.add_argument("--out", action="append", metavar="udp:HOST:PORT",
+                   help=f"every agent also streams here (repeatable; default {DEFAULT_OUT}; 'none')")
+    p.add_argument("--origin", default=",".join(str(x) for x in DEFAULT_ORIGIN), metavar="LAT,LON,ALT",
+                   help="the swarm's shared LOCAL_NED origin")
+    p.add_argument("--bind", default="127.0.0.1", help="address the agents listen on (default 127.0.0.1)")
+    p.add_argument("--listen-all", action="store_true", help="agents listen on every interface")
+    p.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
+    p.add_argument("--wake-ms", type=float, default=20.0, help="sim ms per agent wake-up (default 20)")
+    p.add_argument("--duration", type=float, default=0.0, help="agents stop after this many sim s (0: run on)")
+    p.add_argument("--quiet", action="store_true", help="no table")
+    return p
+
+
+def layout_positions(layout: str, count: int, spacing: float) -> list[tuple[float, float, float]]:
+    """Start positions (N, E, D) for sysids 1..count. Raises ValueError."""
+    if layout == "line":
+        return [(0.0, k * spacing, 0.0) for k in range(count)]
+    if layout == "circle":
+        if count == 1:
+            return [(0.0, 0.0, 0.0)]
+        r = spacing / (2.0 * math.sin(math.pi / count))
+        return [(r * math.cos(2 * math.pi * k / count), r * math.sin(2 * math.pi * k / count), 0.0)
+                for k in range(count)]
+    if layout == "grid":
+        cols = math.ceil(math.sqrt(count))
+        return [((k // cols) * spacing, (k % cols) * spacing, 0.0) for k in range(count)]
+    try:
+        with open(layout, encoding="utf-8") as f:
+            lines = f.read().splitlines()
+    except OSError as e:
+        raise ValueError(f"--layout must be line, circle, grid or a readable file: {layout}: "
+                         f"{e.strerror}") from None
+    pos = []
+    for i, line in enumerate(lines, 1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        parts = line.replace(",", " ").split()
+        if len(parts) == 2:
+            parts.append("0")
+        if len(parts) != 3:
+            raise ValueError(f"{layout}:{i}: expected N,E[,D]")
+        pos.append(_triple(",".join(parts), f"{layout}:{i}"))
+    if len(pos) < count:
+        raise ValueError(f"{layout}: {len(pos)} positions for --count {count}")
+    return pos[:count]
+
+
+def warm_up() -> None:
+    """Import and JIT everything an agent touches, so forked children inherit it compiled."""
+    from . import agent  # noqa: F401
+    from .autopilot import Autopilot
+    from .mavlink import command, heartbeat, link, mission, param, setpoints, telemetry  # noqa: F401
+    from .vehicle import Vehicle
+    v = Vehicle(pos_ned=(0.0, 0.0, 0.0))
+    ap = Autopilot(v)
+    ap.arm()
+    ap.takeoff(1.0)
+    for _ in range(60):
+        ap.update(0.02)
+        v.advance(0.02)
+        ap.post()
+        v.vel_ned, v.power_w, v.volts, v.euler, v.rates_body  # noqa: B018 - compile the read-outs too
+
+
+def _set_pdeathsig() -> None:
+    try:
+        import ctypes
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)     # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def _child(cfg: AgentConfig, parent_pid: int) -> None:
+    """Runs in the forked child; never returns."""
+    code = 1
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _set_pdeathsig()
+        if os.getppid() != parent_pid:            # the parent died between fork and prctl
+            os._exit(1)
+        from .agent import Agent
+        agent = Agent(cfg)
+
+        def stop(signum, frame):
+            agent.running = False
+        signal.signal(signal.SIGTERM, stop)
+        try:
+            agent.run()
+        finally:
+            agent.close()
+        code = 0
+    except OSError as e:
+        print(f"{PROG}: error: agent sysid {cfg.sysid}: cannot listen on {cfg.bind}:{cfg.port}: "
+              f"{e.strerror or e}", file=sys.stderr)
+        code = 3
+    except ValueError as e:
+        print(f"{PROG}: error: agent sysid {cfg.sysid}: {e}", file=sys.stderr)
+        code = 2
+    except BaseException as e:  # noqa: BLE001 - report, never unwind into the parent's code
+        print(f"{PROG}: error: agent sysid {cfg.sysid}: {type(e).__name__}: {e}", file=sys.stderr)
+        code = 1
+    finally:
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(code)
+
+
+def _describe(status: int) -> str:
+    if os.WIFSIGNALED(status):
+        sig = os.WTERMSIG(status)
+        try:
+            name = signal.Signals(sig).name
+        except ValueError:
+            name = str(sig)
+        return f"killed by {name}"
+    return f"exit code {os.waitstatus_to_exitcode(status)}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    a = parser.parse_args(argv)
+    if not 1 <= a.count <= 250:
+        return usage_error(PROG, f"--count must be 1..250, got {a.count}")
+    if not 1 <= a.base_port <= 65535 - a.count + 1:
+        return usage_error(PROG, f"--base-port {a.base_port}: ports base..base+{a.count - 1} must be 1..65535")
+    if not (math.isfinite(a.spacing) and 0.1 <= a.spacing <= 1000):
+        return usage_error(PROG, f"--spacing must be 0.1..1000 m, got {a.spacing}")
+    try:
+        speedup = parse_speedup(a.speedup)
+        origin = _triple(a.origin, "--origin")
+        if not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
+            raise ValueError(f"--origin out of range: {a.origin}")
+        starts = layout_positions(a.layout, a.count, a.spacing)
+        from .mavlink.link import parse_endpoint
+        outs = [o for o in (a.out or [DEFAULT_OUT]) if o.strip().lower() != "none"]
+        for o in outs:
+            parse_endpoint(o)
+        if not (math.isfinite(a.wake_ms) and 2 <= a.wake_ms <= 1000):
+            raise ValueError("--wake-ms must be 2..1000")
+        if not (math.isfinite(a.duration) and a.duration >= 0):
+            raise ValueError("--duration must be >= 0")
+    except ValueError as e:
+        return usage_error(PROG, str(e))
+    if a.params_dir and not os.path.isdir(a.params_dir):
+        return usage_error(PROG, f"--params-dir {a.params_dir}: not a directory")
+    bind = "0.0.0.0" if a.listen_all else a.bind
+
+    configs = [AgentConfig(sysid=k, base_port=a.base_port, bind=bind, outs=outs, start=starts[k - 1],
+                           origin=origin, speedup=speedup,
+                           params_file=os.path.join(a.params_dir, f"agent{k}.parm") if a.params_dir else None,
+                           wake_ms=a.wake_ms, duration=a.duration)
+               for k in range(1, a.count + 1)]
+
+    warm_up()
+    stop_requested = []
+
+    def on_signal(signum, frame):
+        stop_requested.append(signum)
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    gc.collect()
+    gc.freeze()
+    children: dict[int, AgentConfig] = {}
+    me = os.getpid()
+    for cfg in configs:
+        if stop_requested:
+            break
+        pid = os.fork()
+        if pid == 0:
+            _child(cfg, me)
+        children[pid] = cfg
+    gc.unfreeze()
+
+    if not a.quiet:
+        print(f"{'sysid':>5}  {'port':>5}  {'pid':>7}  start N,E,D (m)")
+        for pid, cfg in children.items():
+            n, e, d = cfg.start
+            print(f"{cfg.sysid:>5}  {cfg.port:>5}  {pid:>7}  {n:.2f},{e:.2f},{d:.2f}")
+        sp = "max" if math.isinf(speedup) else f"{speedup:g}"
+        print(f"{PROG}: {len(children)} agents, speedup {sp}, streaming to {', '.join(outs) or 'no --out'}; "
+              "Ctrl-C to stop", flush=True)
+
+    exit_code = 0
+    live = dict(children)
+    try:
+        while live and not stop_requested:
+            try:
+                pid, status = os.waitpid(-1, os.WNOHANG)
+            except ChildProcessError:
+                break
+            if pid == 0:
+                time.sleep(0.1)
+                continue
+            cfg = live.pop(pid, None)
+            if cfg is None:
+                continue
+            if a.duration > 0 and os.WIFEXITED(status) and os.waitstatus_to_exitcode(status) == 0:
+                continue                    # finished its --duration
+            print(f"{PROG}: error: agent sysid {cfg.sysid} (pid {pid}, port {cfg.port}) died: {_describe(status)}",
+                  file=sys.stderr, flush=True)
+            exit_code = 1
+            break
+    finally:
+        _stop_all(live)
+    return exit_code
+
+
+def _stop_all(live: dict) -> None:
+    for pid in live:
+        try:
+            os.kill(pid, signal.SIGTERM)
+        except ProcessLookupError:
+            pass
+    deadline = time.monotonic() + STOP_GRACE_S
+    while live and time.monotonic() < deadline:
+        try:
+            pid, _ = os.waitpid(-1, os.WNOHANG)
+        except ChildProcessError:
+            live.clear()
+            break
+        if pid == 0:
+            time.sleep(0.05)
+        else:
+            live.pop(pid, None)
+    for pid in list(live):
+        try:
+            os.kill(pid, signal.SIGKILL)
+            os.waitpid(pid, 0)
+        except (ProcessLookupError, ChildProcessError):
+            pass
+        live.pop(pid, None)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
