@@ -1,0 +1,100 @@
+"""MAVProxy (the PyPI package, a real third-party GCS) drives an agent headless over stdin.
+
+It must detect the vehicle, download every parameter over the plain PARAM protocol
+(param_ftp off), switch to GUIDED, arm and take off; a pymavlink observer on the same agent
+sees the altitude rise. MAVProxy forks helpers that can outlive it: all its descendants are
+killed by PID afterwards.
+"""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import threading
+import time
+
+import psutil
+import pytest
+
+from tests.agentproc import M, start_agents
+
+MAVPROXY = shutil.which("mavproxy.py", path=os.path.dirname(sys.executable))
+pytestmark = pytest.mark.skipif(MAVPROXY is None, reason="MAVProxy not installed")
+
+
+class Reader:
+    def __init__(self, stream):
+        self.lines: list[str] = []
+        self._t = threading.Thread(target=self._run, args=(stream,), daemon=True)
+        self._t.start()
+
+    def _run(self, stream):
+        for line in stream:
+            self.lines.append(line.rstrip("\n"))
+
+    def wait_for(self, text: str, timeout: float) -> str:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            for ln in list(self.lines):
+                if text in ln:
+                    return ln
+            time.sleep(0.05)
+        raise AssertionError(f"MAVProxy never printed {text!r}; last lines: {self.lines[-15:]}")
+
+
+def test_mavproxy_detects_downloads_params_guided_arm_takeoff(tmp_path):
+    from sitl.autopilot import PARAM_DEFS
+    with start_agents(1, speedup="10") as fleet:
+        env = dict(os.environ, HOME=str(tmp_path), MAVLINK20="1")
+        mp = subprocess.Popen(
+            [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{fleet.port(1)}", "--no-state",
+             f"--state-basedir={tmp_path}", "--source-system=255", "--cmd=set param_ftp false"],
+            cwd=str(tmp_path), env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, bufsize=1)
+        out = Reader(mp.stdout)
+        obs = fleet.gcs(1, source_system=254, heartbeat_hz=2)
+        try:
+            out.wait_for("Detected vehicle 1:1", 30)
+            line = out.wait_for("Received", 60)
+            assert f"Received {len(PARAM_DEFS)} parameters" in line and "ftp" not in line, line
+
+            def cmd(text):
+                mp.stdin.write(text + "\n")
+                mp.stdin.flush()
+            obs.wait_heartbeat()
+            cmd("mode GUIDED")
+            obs.wait_until(lambda g: g.mode() == 4, 20, "GUIDED")
+            cmd("arm throttle")
+            obs.wait_until(lambda g: g.armed(), 20, "armed")
+            t0 = obs.sim_time
+            cmd("takeoff 5")
+            alts = []
+
+            def rising(g):
+                m = g.last.get("GLOBAL_POSITION_INT")
+                if m is not None:
+                    alts.append(m.relative_alt / 1000.0)
+                return bool(alts) and alts[-1] > 4.8
+            obs.wait_until(rising, 60, "altitude above 4.8 m")
+            assert alts[0] < 1.0 and max(alts) < 5.3
+            assert obs.sim_time - t0 < 15
+        finally:
+            obs.close()
+            procs = []
+            try:
+                procs = [psutil.Process(mp.pid)] + psutil.Process(mp.pid).children(recursive=True)
+            except psutil.NoSuchProcess:
+                pass
+            try:
+                mp.stdin.write("exit\n")
+                mp.stdin.flush()
+            except (BrokenPipeError, OSError):
+                pass
+            for p in procs:
+                try:
+                    p.kill()
+                except psutil.NoSuchProcess:
+                    pass
+            psutil.wait_procs(procs, timeout=5)
+            mp.wait(5)
