@@ -1,0 +1,134 @@
+"""Tables 6.1 / 6.2 (R_i and d_ij at each leader waypoint) and settle times, from a Record.
+
+A waypoint's values are the mean over the last `window` seconds of its dwell (sim time),
+from measured positions: R_i = |p_i - p_leader|, d_ij = |p_i - p_j|; followers numbered
+1..n in ascending sysid order.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from formation import settle_time
+
+# The thesis's tables (section 6.4), rows = leader positions (1,0,2) .. (5,0,2).
+THESIS_R = {
+    "potential": [(1.5005, 1.5000, 1.5000), (1.4992, 1.4999, 1.4999), (1.5003, 1.5003, 1.5003),
+                  (1.5015, 1.5014, 1.5015), (1.5024, 1.5022, 1.5022)],
+    "geometric": [(1.5000, 1.5000, 1.5000)] * 5,
+}
+THESIS_D = {
+    "potential": [(2.5984, 2.5984, 2.5983), (2.5970, 2.5970, 2.5983), (2.5978, 2.5978, 2.5979),
+                  (2.5967, 2.5967, 2.5968), (2.5959, 2.5957, 2.5959)],
+    "geometric": [(2.5981, 2.5981, 2.5981)] * 5,
+}
+THESIS_LEADER = [(1, 0, 2), (2, 0, 2), (3, 0, 2), (4, 0, 2), (5, 0, 2)]
+
+
+def waypoint_rows(record, waypoints, depart, window=1.0):
+    """[{wp, leader_pos, followers, R: [..], d: {(a,b): ..}}] for every waypoint whose dwell was recorded."""
+    t = record.times()
+    rows = []
+    for k, (wp, td) in enumerate(zip(waypoints, depart)):
+        sel = [n for n in np.flatnonzero((t > td - window - 1e-9) & (t <= td + 1e-9)) if record.ticks[n].wp == k]
+        if not sel:
+            continue
+        fol = record.ticks[sel[-1]].followers
+        sel = [n for n in sel if record.ticks[n].followers == fol]
+        R = np.mean([record.ticks[n].R for n in sel], axis=0)
+        D = np.mean([record.ticks[n].d for n in sel], axis=0)
+        lead = np.mean([record.ticks[n].pos[0] for n in sel], axis=0)
+        d = {(i, j): float(D[i, j]) for i in range(len(fol)) for j in range(i + 1, len(fol))}
+        rows.append({"wp": k, "leader_plan": np.asarray(wp, float), "leader_pos": lead, "followers": fol,
+                     "R": [float(x) for x in R], "d": d, "t": float(td)})
+    return rows
+
+
+def settle_times(record, t_from, t_to, band=0.05, what="err"):
+    """{follower sysid: settle time (s after t_from) into `band` m within [t_from, t_to]} (nan: never)."""
+    t = record.times()
+    sel = (t >= t_from - 1e-9) & (t <= t_to + 1e-9)
+    out = {}
+    for s in record.all_followers():
+        e = record.series(what, s)[sel]
+        ts = t[sel]
+        ok = ~np.isnan(e)
+        out[s] = settle_time(ts[ok], e[ok], band) - t_from if ok.any() else float("nan")
+    return out
+
+
+def fmt_pos_alt(p_ned):
+    """A NED position printed the thesis's way: (x, y, altitude)."""
+    n, e, d = (float(v) for v in p_ned)
+    return f"({n:g},{e:g},{-d:g})"
+
+
+def format_tables(rows, title=""):
+    """Text of tables 6.1 (R_i) and 6.2 (d_ij) for one run."""
+    if not rows:
+        return "(no waypoint reached: no table)\n"
+    nf = max(len(r["followers"]) for r in rows)
+    pairs = sorted({p for r in rows for p in r["d"]})
+    out = []
+    out.append(f"Table 6.1{title}: R_i, follower-to-leader distance (m) at each leader waypoint")
+    out.append("leader waypoint   " + " ".join(f"{'R_' + str(i + 1):>8}" for i in range(nf)))
+    for r in rows:
+        out.append(f"{fmt_pos_alt(r['leader_plan']):<17} " + " ".join(f"{x:8.4f}" for x in r["R"]))
+    out.append("")
+    out.append(f"Table 6.2{title}: d_ij, follower-to-follower distance (m) at each leader waypoint")
+    if len(pairs) > 15:
+        out.append("leader waypoint      d_min    d_max")
+        for r in rows:
+            v = list(r["d"].values())
+            out.append(f"{fmt_pos_alt(r['leader_plan']):<17} {min(v):8.4f} {max(v):8.4f}")
+    else:
+        out.append("leader waypoint   " + " ".join(f"{'d_%d,%d' % (a + 1, b + 1):>8}" for a, b in pairs))
+        for r in rows:
+            out.append(f"{fmt_pos_alt(r['leader_plan']):<17} "
+                       + " ".join(f"{r['d'].get(p, math.nan):8.4f}" for p in pairs))
+    return "\n".join(out) + "\n"
+
+
+def format_settle(settle: dict, band: float, label="settle time"):
+    parts = []
+    for i, (s, v) in enumerate(sorted(settle.items())):
+        parts.append(f"F{i + 1} (sysid {s}): " + ("never" if not math.isfinite(v) else f"{v:.2f} s"))
+    return f"{label} within {band * 100:g} cm: " + ", ".join(parts)
+
+
+def format_comparison(rows_by_method: dict, conv: dict, band_text: str) -> str:
+    """Both methods' tables side by side with the thesis's values (3 followers, 5 waypoints)."""
+    methods = [m for m in ("potential", "geometric") if m in rows_by_method]
+    out = []
+    for name, key, thesis, labels in (
+            ("Table 6.1: R_i (m)", "R", THESIS_R, ["R_1", "R_2", "R_3"]),
+            ("Table 6.2: d_ij (m)", "d", THESIS_D, ["d_1,2", "d_1,3", "d_2,3"])):
+        out.append(name + " at each leader position — ours (measured) vs thesis")
+        hdr = f"{'leader':<10}"
+        for m in methods:
+            hdr += f"| {m + ' ours':<26}| {m + ' thesis':<26}"
+        out.append(hdr)
+        sub = f"{'':<10}"
+        for _ in methods:
+            sub += "| " + " ".join(f"{x:>8}" for x in labels) + " " + "| " + " ".join(f"{x:>8}" for x in labels) + " "
+        out.append(sub)
+        nrows = max(len(rows_by_method[m]) for m in methods)
+        for k in range(nrows):
+            lp = THESIS_LEADER[k] if k < len(THESIS_LEADER) else None
+            line = f"{str(lp).replace(' ', '') if lp else '':<10}"
+            for m in methods:
+                rows = rows_by_method[m]
+                if k < len(rows):
+                    vals = rows[k]["R"] if key == "R" else [rows[k]["d"].get(p, math.nan) for p in ((0, 1), (0, 2), (1, 2))]
+                else:
+                    vals = [math.nan] * 3
+                th = thesis[m][k] if k < len(thesis[m]) else [math.nan] * 3
+                line += "| " + " ".join(f"{v:8.4f}" for v in vals[:3]) + " | " + " ".join(f"{v:8.4f}" for v in th) + " "
+            out.append(line)
+        out.append("")
+    out.append(f"convergence time ({band_text}), from the formation start:")
+    for m in methods:
+        c = conv.get(m, math.nan)
+        out.append(f"  {m:<10} {'never' if not math.isfinite(c) else f'{c:.2f} s'}")
+    return "\n".join(out) + "\n"
