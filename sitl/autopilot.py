@@ -412,6 +412,10 @@ class Autopilot:
         self._phase_t = self.t
         self._touch_t = None
         self.speed_h_override = 0.0
+        if mode in (LOITER, BRAKE, LAND) and self.flying:
+            # brake from where the vehicle is and how it moves (not from where the reference was)
+            self.ref_pos = list(self.v.pos_ned)
+            self.ref_vel = list(self.v.vel_ned)
         if mode in (LOITER, BRAKE, GUIDED):
             self._hold_at(self.stopping_point() if self.flying else self.ref_pos, self.ref_yaw)
             if not self.flying:
@@ -693,7 +697,7 @@ class Autopilot:
         elif self._sub == "climbing" and self._reached(1.0):
             self._hold_at([home[0], home[1], self.tgt.pos[2]])
             self._sub = "return"
-        elif self._sub == "return" and self._reached(self.p["WPNAV_RADIUS"] / 100.0):
+        elif self._sub == "return" and self._reached(min(1.0, self.p["WPNAV_RADIUS"] / 100.0)):
             self._sub = "loiter"
             self._phase_t = self.t
         elif self._sub == "loiter" and self.t - self._phase_t >= self.p["RTL_LOIT_TIME"] / 1000.0:
@@ -718,7 +722,8 @@ class Autopilot:
         elif not self.flying:
             self._hold_ground()
         tgt = self.tgt
-        # the target itself moves along its feed-forward velocity
+        self._shape(dt, landing)
+        # the target itself moves along its feed-forward velocity (target and reference both at t + dt next)
         tv = tgt.vel
         if tv[0] or tv[1] or tv[2]:
             tgt.pos[0] += tv[0] * dt
@@ -726,7 +731,6 @@ class Autopilot:
             tgt.pos[2] = self._clamp_ground(tgt.pos[2] + tv[2] * dt) if not landing else tgt.pos[2] + tv[2] * dt
         if tgt.yaw_rate:
             tgt.yaw = wrap_pi(tgt.yaw + tgt.yaw_rate * dt)
-        self._shape(dt, landing)
         ff = self.p["PSC_VEL_FF"]
         v.set_reference((self.ref_pos[0], self.ref_pos[1], self.ref_pos[2]),
                         (self.ref_vel[0] * ff, self.ref_vel[1] * ff, self.ref_vel[2] * ff), self.ref_yaw)
