@@ -118,7 +118,10 @@ def main(argv=None) -> int:
     p.add_argument("--base-port", type=int, default=None, help="first agent port (default: a free block)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="print the service's log")
-    a = p.parse_args(argv)
+    try:
+        a = p.parse_args(argv)
+    except SystemExit as exc:          # --help (0) or a flag error already printed (2)
+        return int(exc.code or 0)
     if not (math.isfinite(a.speedup) and 0.1 <= a.speedup <= 100):
         return usage_error(p.prog, "--speedup must be in 0.1..100")
     if not (a.dwell_first >= 2 and a.dwell >= 2 and math.isfinite(a.dwell_first + a.dwell)):

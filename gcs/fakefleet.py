@@ -65,6 +65,7 @@ class FakeFleet:
         self.next_due = [dict() for _ in range(count)]
         self.t_sim = 0.0
         self.setpoints = 0
+        self.stop = False
 
     def _send(self, k, msg):
         buf = msg.pack(self.mavs[k])
@@ -160,7 +161,8 @@ class FakeFleet:
     def run(self, duration=None):
         dt = 0.01
         wall0 = time.monotonic()
-        while duration is None or self.t_sim < duration:
+        self.stop = False
+        while (duration is None or self.t_sim < duration) and not self.stop:
             target_wall = wall0 + (self.t_sim + dt) / self.speedup
             while True:
                 to = target_wall - time.monotonic()

@@ -106,7 +106,10 @@ def main(argv=None) -> int:
     p.add_argument("csv", help="run CSV")
     p.add_argument("--out-dir", default=None, help="directory for the PNGs (default: next to the CSV)")
     p.add_argument("--title", default="")
-    a = p.parse_args(argv)
+    try:
+        a = p.parse_args(argv)
+    except SystemExit as exc:          # --help (0) or a flag error already printed (2)
+        return int(exc.code or 0)
     try:
         files = plot_run(a.csv, a.out_dir, a.title)
     except (OSError, ValueError, KeyError, StopIteration) as exc:

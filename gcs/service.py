@@ -920,7 +920,10 @@ def check_shape(cfg: Config, n_followers: int | None = None):
 def main(argv=None) -> int:
     from quadswarm import usage_error
     p = build_parser()
-    a = p.parse_args(argv)
+    try:
+        a = p.parse_args(argv)
+    except SystemExit as exc:          # --help (0) or a flag error already printed (2)
+        return int(exc.code or 0)
     try:
         cfg = config_from_args(a)
     except (ValueError, OSError) as exc:
