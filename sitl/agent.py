@@ -6,7 +6,7 @@ The process wires three pieces that meet at a small state snapshot (`VehicleStat
                                      \\-> VehicleState ->  MAVLink services (sitl.mavlink.*)
 
 and runs them in one loop paced on SIM time: each wake-up integrates ``--wake-ms`` of sim
-time (10 physics steps of 2 ms by default), then sleeps until wall time catches up with
+time (20 physics steps of 2 ms by default; while disarmed on the ground up to 100 ms), then sleeps until wall time catches up with
 sim time / speedup (``--speedup max`` never sleeps). Every timestamp (time_boot_ms,
 SYSTEM_TIME) and every flight timeout (GCS failsafe, disarm delay, waypoint hold) is sim time.
 A later neighbour link (zenoh) is one more service reading the same snapshot.
@@ -29,6 +29,7 @@ from .autopilot import Autopilot, Battery, Params, VehicleState
 DEFAULT_BASE_PORT = 14560
 DEFAULT_OUT = "udp:127.0.0.1:14550"
 DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)   # the swarm's home (same default as the gcs side)
+IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.next_dt)
 FIRMWARE_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255   # reported as ArduCopter 4.5.0 "official"
 
 
@@ -75,8 +76,8 @@ def build_parser(prog: str = "quadswarm agent") -> Parser:
                    help="the swarm's LOCAL_NED origin (deg, deg, m AMSL)")
     p.add_argument("--speedup", default="1", metavar="S|max", help="sim seconds per wall second (default 1)")
     p.add_argument("--params", metavar="FILE", help="parameter file to load at start and save on every PARAM_SET")
-    p.add_argument("--wake-ms", type=float, default=20.0,
-                   help="sim milliseconds integrated per wake-up (multiple of 2; default 20)")
+    p.add_argument("--wake-ms", type=float, default=40.0,
+                   help="sim milliseconds integrated per wake-up, a multiple of 2 (default 40: streams up to 25 Hz; 20 for 50 Hz)")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (0: run on)")
     return p
 
@@ -86,7 +87,7 @@ class AgentConfig:
 
     def __init__(self, sysid=1, port=None, base_port=DEFAULT_BASE_PORT, bind="127.0.0.1", outs=None,
                  start=(0.0, 0.0, 0.0), yaw_deg=0.0, origin=DEFAULT_ORIGIN, speedup=1.0, params_file=None,
-                 wake_ms=20.0, duration=0.0):
+                 wake_ms=40.0, duration=0.0):
         self.sysid = sysid
         self.port = port if port is not None else base_port + sysid - 1
         self.bind = bind
@@ -310,16 +311,36 @@ class Agent:
             st.throttle_pct = 100.0 * (volts[0] + volts[1] + volts[2] + volts[3]) / (4 * 11.1)
 
     # -- one wake-up
-    def wake(self) -> None:
-        link = self.link
-        for msg in link.poll():
+    def receive(self) -> None:
+        """Handle every datagram waiting on the socket."""
+        for msg in self.link.poll():
             h = self.dispatch.get(msg.get_type())
             if h is not None:
                 try:
                     h(msg)
                 except Exception as e:   # a malformed but CRC-valid message must never kill the vehicle
                     self.statustext(3, f"{msg.get_type()} handling failed: {type(e).__name__}")
-        ap, v, dt = self.ap, self.vehicle, self.dt
+
+    def idle(self) -> bool:
+        """Disarmed and standing on the ground: nothing moves, so the agent may wake less often."""
+        v = self.vehicle
+        return not v.armed and v.landed
+
+    def next_dt(self) -> float:
+        """Sim seconds the next wake-up integrates: --wake-ms, or while idle up to IDLE_WAKE_S but never
+        longer than the fastest enabled telemetry stream's interval (rates hold on the ground too)."""
+        if not self.idle():
+            return self.dt
+        fastest = min((iv for iv in self.telemetry.interval.values() if iv > 0), default=IDLE_WAKE_S)
+        n = int(min(IDLE_WAKE_S, fastest) / self.dt + 1e-9)
+        return self.dt * max(1, n)
+
+    def wake(self, dt: float | None = None, look: bool = True) -> None:
+        link = self.link
+        if look and link.wait_readable(0):
+            self.receive()
+        ap, v = self.ap, self.vehicle
+        dt = self.dt if dt is None else dt
         ap.update(dt)
         v.advance(dt)
         self.battery.update(v.power_w if v.armed else 0.0, dt)
@@ -351,15 +372,22 @@ class Agent:
         perf = time.perf_counter
         while self.running and v.t < end_t - 1e-9:
             w0 = perf()
-            self.wake()
+            # paced: datagrams were handled while waiting for this tick, no need to look again
+            self.wake(self.next_dt(), look=not paced)
             busy_acc += perf() - w0
             if paced:
                 now = time.monotonic()
                 delay = wall0 + (v.t - sim0) / speedup - now
-                if delay > 0:
-                    time.sleep(delay)
-                elif delay < -1.0:          # fell more than 1 s behind: drop the debt, do not burst
+                if delay < -1.0:            # fell more than 1 s behind: drop the debt, do not burst
                     wall0 -= delay
+                # sleep until the next tick in poll(): a datagram that arrives meanwhile is handled at
+                # once (replies and ACKs go out without waiting for the tick; physics waits for it)
+                while delay > 0:
+                    if not self.link.wait_readable(int(delay * 1000.0) + 1):
+                        break
+                    self.receive()
+                    self.link.flush()
+                    delay = wall0 + (v.t - sim0) / speedup - time.monotonic()
                 if now - win0 >= 2.0:
                     self.load_permille = int(1000 * busy_acc / (now - win0))
                     busy_acc, win0 = 0.0, now

@@ -180,8 +180,18 @@ WGS84_A = 6378137.0
 WGS84_E2 = 6.69437999014e-3
 
 
+_RADII_CACHE: dict = {}
+
+
 def _radii(lat0: float, alt0: float) -> tuple[float, float]:
     """Metres per radian of latitude and of longitude at the origin (WGS-84 curvature radii)."""
+    r = _RADII_CACHE.get((lat0, alt0))
+    if r is None:
+        r = _RADII_CACHE[(lat0, alt0)] = _radii_calc(lat0, alt0)
+    return r
+
+
+def _radii_calc(lat0: float, alt0: float) -> tuple[float, float]:
     s = math.sin(math.radians(lat0))
     w = 1.0 - WGS84_E2 * s * s
     r_n = WGS84_A * (1.0 - WGS84_E2) / (w * math.sqrt(w)) + alt0

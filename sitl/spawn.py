@@ -46,7 +46,7 @@ def build_parser() -> Parser:
     p.add_argument("--bind", default="127.0.0.1", help="address the agents listen on (default 127.0.0.1)")
     p.add_argument("--listen-all", action="store_true", help="agents listen on every interface")
     p.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
-    p.add_argument("--wake-ms", type=float, default=20.0, help="sim ms per agent wake-up (default 20)")
+    p.add_argument("--wake-ms", type=float, default=40.0, help="sim ms per agent wake-up (default 40)")
     p.add_argument("--duration", type=float, default=0.0, help="agents stop after this many sim s (0: run on)")
     p.add_argument("--quiet", action="store_true", help="no table")
     return p

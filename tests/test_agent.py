@@ -200,16 +200,17 @@ def test_garbage_counted_and_agent_still_answers(agent):
 
 def test_message_intervals_and_data_streams(agent):
     _, g = agent
-    # ATTITUDE at 50 Hz sim (one per 20 ms wake)
-    ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, 20000)
-    assert ack.result == M.MAV_RESULT_ACCEPTED
-    g.wait_sim(0.5)
-    stamps = []
-    while len(stamps) < 60:
-        m = g.wait("ATTITUDE", timeout=5)
-        stamps.append(m.time_boot_ms)
-    span = (stamps[-1] - stamps[0]) / 1000.0
-    assert abs(len(stamps) / span - 50) < 5, len(stamps) / span
+    # ATTITUDE at 25 Hz sim (one per 40 ms wake, the default --wake-ms); faster requests are capped there
+    for us, hz in ((40000, 25.0), (5000, 25.0), (200000, 5.0)):
+        ack = g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_ATTITUDE, us)
+        assert ack.result == M.MAV_RESULT_ACCEPTED
+        g.wait_sim(0.5)
+        stamps = []
+        while len(stamps) < 2 * hz:
+            m = g.wait("ATTITUDE", timeout=5)
+            stamps.append(m.time_boot_ms)
+        rate = (len(stamps) - 1) / ((stamps[-1] - stamps[0]) / 1000.0)
+        assert abs(rate - hz) < 0.05 * hz, (us, rate)
     # switch off LOCAL_POSITION_NED, then REQUEST_DATA_STREAM POSITION at 2 Hz brings it back
     assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, -1).result == 0
     g.wait_sim(0.5)

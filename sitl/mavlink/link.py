@@ -14,6 +14,7 @@ not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in `
 from __future__ import annotations
 
 import os
+import select
 import socket
 import time
 
@@ -62,6 +63,8 @@ class UdpLink:
         self._rx = mavlink.MAVLink(None)
         self._rx.robust_parsing = True
         self._buf = bytearray()
+        self._poller = select.poll()
+        self._poller.register(self.sock, select.POLLIN)
         self.bad_packets = 0          # datagrams with anything that did not parse
         self.rx_messages = 0
         self.tx_errors = 0
@@ -84,6 +87,10 @@ class UdpLink:
                 self.tx_errors += 1
 
     # -- receiving
+    def wait_readable(self, timeout_ms: int) -> bool:
+        """Block up to timeout_ms for a datagram (0: just look). Doubles as the agent's sleep."""
+        return bool(self._poller.poll(timeout_ms))
+
     def _reset_parser(self) -> None:
         rx = self._rx
         rx.buf = bytearray()
