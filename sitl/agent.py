@@ -177,6 +177,10 @@ class Agent:
         self.setpoints = SetpointService(self)
         self.running = True
         self.wakes = 0
+        self._announced = (vehicle.armed, self.ap.mode, tuple(self.ap.home))
+        # extra per-wake services (a zenoh neighbour link, a recorder): callables taking the agent,
+        # run after the state snapshot is refreshed
+        self.hooks: list = []
         self._last_bad = 0
         ps, cs, ms, ts = self.param_service, self.commands, self.missions, self.telemetry
         self.dispatch = {
@@ -320,6 +324,7 @@ class Agent:
                     h(msg)
                 except Exception as e:   # a malformed but CRC-valid message must never kill the vehicle
                     self.statustext(3, f"{msg.get_type()} handling failed: {type(e).__name__}")
+        self._announce_changes()
 
     def idle(self) -> bool:
         """Disarmed and standing on the ground: nothing moves, so the agent may wake less often."""
@@ -335,6 +340,16 @@ class Agent:
         n = int(min(IDLE_WAKE_S, fastest) / self.dt + 1e-9)
         return self.dt * max(1, n)
 
+    def _announce_changes(self) -> None:
+        """A mode / arming change goes out as a HEARTBEAT at once (GCSs wait for it), a new home as HOME_POSITION."""
+        now = (self.vehicle.armed, self.ap.mode, tuple(self.ap.home))
+        if now != self._announced:
+            if now[:2] != self._announced[:2]:
+                self.send_heartbeat()
+            if now[2] != self._announced[2]:
+                self.telemetry.home_position()
+            self._announced = now
+
     def wake(self, dt: float | None = None, look: bool = True) -> None:
         link = self.link
         if look and link.wait_readable(0):
@@ -347,7 +362,10 @@ class Agent:
         ap.battery_volts = self.battery.volts
         ap.post()
         self._refresh_state()
+        for hook in self.hooks:
+            hook(self)
         self._drain_messages()
+        self._announce_changes()
         if link.bad_packets != self._last_bad:
             self._last_bad = link.bad_packets
             self.params.force("STAT_BADPKT", link.bad_packets)

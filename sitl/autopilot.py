@@ -85,6 +85,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("RTL_ALT", 1500, 0, 300000, "f", "RTL return altitude above home, cm (0: current altitude)"),
     ParamDef("RTL_SPEED", 0, 0, 2000, "f", "RTL horizontal speed, cm/s (0: WPNAV_SPEED)"),
     ParamDef("RTL_LOIT_TIME", 5000, 0, 60000, "f", "RTL hover above home before landing, ms"),
+    ParamDef("GUID_TIMEOUT", 3, 0.1, 60, "f", "GUIDED: a velocity / feed-forward setpoint lapses after this many s "
+             "without a new one (the vehicle brakes and holds)"),
     ParamDef("DISARM_DELAY", 10, 0, 127, "i", "auto-disarm after this many s armed on the ground (0: never)"),
     ParamDef("ARMING_CHECK", 1, 0, 1, "i", "1: run the pre-arm checks, 0: skip them"),
     ParamDef("FS_GCS_ENABLE", 0, 0, 7, "i", "GCS failsafe: 0 off, 1 RTL, 5 LAND, 7 BRAKE then LAND after FS_GCS_HOLD"),
@@ -289,6 +291,11 @@ class Autopilot:
         self.messages: list[tuple[int, str]] = []   # (severity, text) -> STATUSTEXT
         self.events: list[tuple[str, int]] = []     # ("reached", seq) / ("current", seq)
         self.speed_h_override = 0.0       # m/s from DO_CHANGE_SPEED (0: parameter)
+        # An outside horizontal velocity (NED m/s) that pushes the target (and feeds the reference) while
+        # flying, within the speed limits: the hook for neighbour repulsion (zenoh neighbour data, the next
+        # step). Zero by default.
+        self.external_vel = [0.0, 0.0, 0.0]
+        self._sp_t = 0.0                  # sim time of the last GUIDED setpoint with a velocity
         # phases
         self._sub = ""                    # RTL / AUTO sub-phase
         self._phase_t = 0.0
@@ -491,6 +498,7 @@ class Autopilot:
             # velocity control: the target starts where the reference is and moves at vel
             self.tgt.pos = list(self.ref_pos)
         self.tgt.vel = list(vel) if vel is not None else [0.0, 0.0, 0.0]
+        self._sp_t = self.t
         if yaw is not None:
             self.tgt.yaw = wrap_pi(yaw)
         self.tgt.yaw_rate = yaw_rate if yaw_rate is not None else 0.0
@@ -732,8 +740,18 @@ class Autopilot:
         elif not self.flying:
             self._hold_ground()
         tgt = self.tgt
+        if mode == GUIDED and (tgt.vel[0] or tgt.vel[1] or tgt.vel[2] or tgt.yaw_rate) and \
+                self.t - self._sp_t > self.p["GUID_TIMEOUT"]:
+            tgt.vel = [0.0, 0.0, 0.0]     # the setpoint stream stopped: brake and hold
+            tgt.yaw_rate = 0.0
+            tgt.pos = self.stopping_point()
+            tgt.pos[2] = self._clamp_ground(tgt.pos[2])
         self._shape(dt, landing)
         # the target itself moves along its feed-forward velocity (target and reference both at t + dt next)
+        ext = self.external_vel
+        if (ext[0] or ext[1]) and self.flying and not landing:
+            tgt.pos[0] += ext[0] * dt      # an outside push displaces the target: it stays where pushed
+            tgt.pos[1] += ext[1] * dt
         tv = tgt.vel
         if tv[0] or tv[1] or tv[2]:
             tgt.pos[0] += tv[0] * dt
@@ -763,6 +781,11 @@ class Autopilot:
         ex, ey = tp[0] - rp[0], tp[1] - rp[1]
         d = math.hypot(ex, ey)
         wx, wy = tv[0], tv[1]
+        ext = self.external_vel
+        if ext[0] or ext[1] or ext[2]:
+            if self.flying and not landing:
+                wx += ext[0]
+                wy += ext[1]
         if d > 1e-6:
             s = min(vh, math.sqrt(2.0 * a * d), d / dt)
             wx += ex / d * s

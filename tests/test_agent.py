@@ -266,12 +266,15 @@ def test_global_setpoint_offset_frames_and_rtl():
         g.send("set_position_target_global_int", 0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                0b0000_1111_1111_1000, int(round(lat * 1e7)), int(round(lon * 1e7)), 6.0, 0, 0, 0, 0, 0, 0, 0, 0)
         g.wait_position(10, 0, -6, 0.15, timeout=60)
-        # velocity setpoint: 1 m/s east for a while, then stop sending: it holds where the target stopped
+        # velocity setpoint: 1 m/s east; when the stream stops, GUID_TIMEOUT (3 s) later it brakes and holds
         g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b0000_1111_1100_0111,
                0, 0, 0, 0.0, 1.0, 0.0, 0, 0, 0, 0, 0)
-        g.wait_sim(3)
+        g.wait_sim(2.2)
         vel = g.wait("LOCAL_POSITION_NED", timeout=5)
         assert abs(vel.vy - 1.0) < 0.1 and abs(vel.vx) < 0.1
+        g.wait_sim(6)
+        vel = g.wait("LOCAL_POSITION_NED", timeout=5)
+        assert abs(vel.vy) < 0.05 and 2.5 < vel.y < 4.5
         # RTL: climbs to 8 m, returns above its start (2, -1), lands and disarms
         assert g.command(M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == 0
         g.wait_until(lambda g: g.position()[2] < -7.8, 60, "RTL climb")

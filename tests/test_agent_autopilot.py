@@ -221,6 +221,7 @@ def test_brake_then_land_after_hold():
 def test_setpoints_velocity_yaw_and_refusals():
     s = Sim()
     s.fly_to(3)
+    assert s.p.set("GUID_TIMEOUT", 10)[0]
     assert s.ap.set_guided_target(vel=(0.0, 1.0, 0.0))[0]
     s.run(5)
     assert abs(s.v.vel_ned[1] - 1.0) < 0.05
@@ -320,3 +321,25 @@ def test_snapshot_battery():
     b = A.Battery(2000)
     b.update(300.0, 60.0)
     assert 0 < b.remaining < 100 and b.volts < A.Battery.V_FULL and b.amps > 20
+
+
+def test_velocity_setpoint_lapses_after_guid_timeout():
+    s = Sim()
+    s.fly_to(3)
+    assert s.ap.set_guided_target(vel=(1.0, 0.0, 0.0))[0]
+    s.run(2.9)
+    assert abs(s.v.vel_ned[0] - 1.0) < 0.1
+    s.run(4.0)
+    assert abs(s.v.vel_ned[0]) < 0.05
+    x = s.v.pos_ned[0]
+    s.run(3)
+    assert abs(s.v.pos_ned[0] - x) < 0.05
+
+
+def test_external_velocity_hook_moves_the_reference():
+    s = Sim()
+    s.fly_to(3)
+    s.ap.external_vel = [0.0, 0.5, 0.0]
+    s.run(4)
+    assert s.v.pos_ned[1] > 1.0
+    s.ap.external_vel = [0.0, 0.0, 0.0]

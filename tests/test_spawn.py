@@ -40,7 +40,8 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
     base = free_port_block(8)
     proc = subprocess.Popen(agent_cmd("spawn", "--count", "8", "--base-port", str(base), "--layout", "circle",
                                       "--spacing", "3", "--speedup", "20", "--out", f"udp:127.0.0.1:{out_port}"),
-                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
     kids = []
     try:
         seen = _listen(sock, lambda s: len(s) == 8, 20)
@@ -67,7 +68,7 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
         finally:
             for g in gcs:
                 g.close()
-        proc.send_signal(signal.SIGINT)
+        os.killpg(proc.pid, signal.SIGINT)          # a terminal's Ctrl-C: the whole process group
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 0, err
         assert "Traceback" not in err
