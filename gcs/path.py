@@ -4,8 +4,8 @@ Each leg between two waypoints is a straight line flown rest-to-rest with a jerk
 ("double S", seven-segment) speed profile bounded by max_speed, max_accel and max_jerk
 (max_jerk=None gives the trapezoidal profile). The vehicle stops at every waypoint and
 stays there for its dwell. The heading is either fixed or follows each leg's direction
-("follow"); a heading change is flown at the start of the dwell with its own limited
-profile (the dwell is lengthened if it is shorter than the turn).
+("follow"); a heading change is flown on arrival at a waypoint with its own limited
+profile, and the dwell starts when the turn ends.
 
 Path.sample(t) gives position (NED m), velocity (NED m/s), yaw (rad) and yaw rate (rad/s)
 at time t (s since the path started); before 0 it holds the first point, after the end
@@ -156,7 +156,7 @@ class Path:
                 turn = SCurve(abs(yaw_next - yaw_prev), max_yaw_rate, max_yaw_accel, None)
             self.arrive.append(t)
             self._dwells.append((t, yaw_prev, yaw_next, turn))
-            t += max(dw[i], turn.duration if turn else 0.0)
+            t += dw[i] + (turn.duration if turn else 0.0)
             self.depart.append(t)
             if i < k - 1:
                 a, b = wp[i], wp[i + 1]

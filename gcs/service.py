@@ -73,11 +73,13 @@ class Config:
     max_accel: float = 0.5
     max_jerk: float | None = 1.0
     path_yaw: object = 0.0           # rad or "follow"
+    max_yaw_rate: float = math.radians(30)
     mission: str | None = None
     anchor: str = "plan"
     trim_gain: float = 0.5           # 1/s, GCS-side integral on the steady position error (0: off)
     trim_limit: float = 0.05         # m
-    trim_window: float = 0.02        # m: integrate only relative errors this small (not transients)
+    trim_window: float = 0.1         # m: integrate only relative errors this small ...
+    trim_rel_speed: float = 0.02     # m/s: ... changing this slowly (a bias, not a transient)
     anchor_slack: float = 0.5
     takeoff_alt: dict | float = 2.0  # m, or {sysid: m}
     record: str | None = None
@@ -354,7 +356,8 @@ class FormationService:
                 wps = np.vstack([lv.pos_ned, wps])
                 dw = [0.0] + dw
                 self.log(f"path: leader at {np.round(lv.pos_ned, 2).tolist()}, flying to the first waypoint")
-            self.path = Path(wps, dw, c.max_speed, c.max_accel, c.max_jerk, c.path_yaw, yaw0=lv.yaw)
+            self.path = Path(wps, dw, c.max_speed, c.max_accel, c.max_jerk, c.path_yaw, yaw0=lv.yaw,
+                             max_yaw_rate=c.max_yaw_rate, max_yaw_accel=2 * c.max_yaw_rate)
         fol = [s for s, m in self.members.items() if s != lid and m.phase == READY]
         self.started = True
         self._configure(fol, "start")
@@ -390,7 +393,7 @@ class FormationService:
                 g = ned_to_geodetic(p, org)
                 hold = self.cfg.dwell[0] if dw is None else dw
                 items.append(mk(lv.sysid, lv.compid, i, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
-                                0, 1, hold, 0, 0, math.nan, int(round(g.lat * 1e7)), int(round(g.lon * 1e7)), g.alt, 0))
+                                0, 1, hold, 0, 0, 0, int(round(g.lat * 1e7)), int(round(g.lon * 1e7)), g.alt, 0))
                 self._mission_wps.append((i, p))
         return items
 
@@ -517,7 +520,8 @@ class FormationService:
         (integrator bias, altitude-dependent trim), which shows directly in R_i and d_ij.
         While the formation is at rest, each follower integrates, at --trim-gain (1/s), its
         own error minus the leader's (target - position, both), bounded to --trim-limit m,
-        and adds it to its target. Errors the vehicles share (they fly the same trajectory
+        and adds it to its target; only while that difference is under trim_window and its
+        rate (the follower's velocity relative to the leader's) under trim_rel_speed. Errors the vehicles share (they fly the same trajectory
         shifted by their offsets, so their transients match) cancel in that difference, so
         the trim removes only what distorts the shape; the leader itself is never trimmed.
         """
@@ -526,8 +530,10 @@ class FormationService:
             return target
         dt = t - m.trim_t if m.trim_t is not None else 0.0
         m.trim_t = t
-        rel = (target - m.v.pos_ned) - lead_err
-        if stationary and 0 < dt < 0.5 and float(np.linalg.norm(rel)) < self.cfg.trim_window:
+        rel = (target - m.v.pos_ned) - lead_err[0]
+        rel_speed = float(np.linalg.norm(m.v.vel_ned - lead_err[1]))
+        if (stationary and 0 < dt < 0.5 and float(np.linalg.norm(rel)) < self.cfg.trim_window
+                and rel_speed < self.cfg.trim_rel_speed):
             m.trim = np.clip(m.trim + k * dt * rel, -self.cfg.trim_limit, self.cfg.trim_limit)
         return target + m.trim
 
@@ -539,7 +545,7 @@ class FormationService:
         lm = self.members.get(lid)
         lead_err = None
         if lm is not None and lm.v.pos_ned is not None and self.path is not None:
-            lead_err = self.path.sample(t - self.t0).pos_ned - lm.v.pos_ned
+            lead_err = (self.path.sample(t - self.t0).pos_ned - lm.v.pos_ned, lm.v.vel_ned)
         for i, s in enumerate(fol):
             m = self.members[s]
             v = m.v
@@ -624,8 +630,9 @@ class FormationService:
                 self._mission_depart.append((self._mission_last_cur, t - self.t0))
             self._mission_last_cur = cur
         n_items = len(lv.mission_items)
+        # done: the last item reached (or AUTO left) and the leader at rest; the run ends a dwell later
         if self._mission_done_t is None and (lv.mission_reached >= n_items - 1 or lv.custom_mode != MODES["AUTO"]) \
-                and t - self.t0 > 2.0:
+                and t - self.t0 > 2.0 and float(np.linalg.norm(lv.vel_ned)) < 0.05:
             self._mission_done_t = t
 
     # ---- main loop -----------------------------------------------------------------
@@ -735,15 +742,21 @@ class FormationService:
                       dict(self.slot_of), self.ages, wall_elapsed, self.events)
 
     def _mission_rows(self):
-        rows = []
-        for seq, td in self._mission_depart:
+        """Table rows at each mission waypoint: the last window before the leader left it (or the end)."""
+        deps = list(self._mission_depart)
+        if self.record.ticks and self._mission_last_cur >= 1 and all(s != self._mission_last_cur for s, _ in deps):
+            deps.append((self._mission_last_cur, self.record.ticks[-1].t))
+        seqs, pts, tds = [], [], []
+        for seq, td in deps:
             p = next((p for i, p in self._mission_wps if i == seq), None)
             if p is None:
-                continue
-            r = tables.waypoint_rows(self.record, [p], [td], self.cfg.table_window)
-            for x in r:
-                x["wp"] = seq
-            rows += r
+                p = self.record.ticks[-1].pos[0]
+            seqs.append(seq)
+            pts.append(p)
+            tds.append(td)
+        rows = tables.waypoint_rows(self.record, pts, tds, self.cfg.table_window, wp_ids=seqs)
+        for r in rows:
+            r["wp"] = seqs[r["wp"]]
         return rows
 
 
@@ -807,6 +820,7 @@ def build_parser(prog="quadswarm gcs"):
     q.add_argument("--max-accel", type=float, default=0.5, help="m/s^2")
     q.add_argument("--max-jerk", type=float, default=1.0, help="m/s^3 (0: trapezoidal profile)")
     q.add_argument("--path-yaw", default="0", help="leader heading: degrees, or 'follow' (along each leg)")
+    q.add_argument("--max-yaw-rate", type=float, default=30.0, help="leader heading rate limit, deg/s")
     q.add_argument("--mission", default=None, help="upload this mission (QGC WPL or 'N E D [HOLD]' lines) and fly it in AUTO")
     o = p.add_argument_group("run")
     o.add_argument("--duration", type=float, default=None, help="sim s after the start (default: the path; 0: forever)")
@@ -829,7 +843,8 @@ def config_from_args(a) -> Config:
         parse_url(u)
     if not 0 < a.base_port < 65536 or a.base_port + max(a.count, 1) - 1 > 65535:
         raise ValueError("--base-port out of range")
-    for name in ("size", "rate", "d_safe", "max_speed", "max_accel", "k_att", "pf_max_speed", "settle_band", "converge_band"):
+    for name in ("size", "rate", "d_safe", "max_speed", "max_accel", "k_att", "pf_max_speed", "settle_band",
+                 "converge_band", "max_yaw_rate"):
         v = getattr(a, name)
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {v:g}")
@@ -879,7 +894,7 @@ def config_from_args(a) -> Config:
                  heading_locked=a.heading_locked, wedge_angle=math.radians(a.wedge_angle), k_att=a.k_att,
                  k_rep=a.k_rep, k_damp=a.k_damp, pf_mode=a.pf_mode, pf_max_speed=a.pf_max_speed, pf_feedback=a.pf_feedback, d_safe=a.d_safe,
                  k_avoid=a.k_avoid, rate=a.rate, waypoints=waypoints, dwell=dwell, max_speed=a.max_speed,
-                 max_accel=a.max_accel, max_jerk=a.max_jerk or None, path_yaw=path_yaw, mission=a.mission,
+                 max_accel=a.max_accel, max_jerk=a.max_jerk or None, path_yaw=path_yaw, max_yaw_rate=math.radians(a.max_yaw_rate), mission=a.mission,
                  anchor=a.anchor, anchor_slack=a.anchor_slack, trim_gain=a.trim_gain, trim_limit=a.trim_limit, takeoff_alt=ta, record=a.record,
                  duration=a.duration, start_timeout=a.start_timeout, speedup_hint=a.speedup_hint,
                  swarm_origin=Geodetic.parse(a.swarm_origin) if a.swarm_origin else None,

@@ -26,12 +26,17 @@ THESIS_D = {
 THESIS_LEADER = [(1, 0, 2), (2, 0, 2), (3, 0, 2), (4, 0, 2), (5, 0, 2)]
 
 
-def waypoint_rows(record, waypoints, depart, window=1.0):
-    """[{wp, leader_pos, followers, R: [..], d: {(a,b): ..}}] for every waypoint whose dwell was recorded."""
+def waypoint_rows(record, waypoints, depart, window=1.0, wp_ids=None):
+    """[{wp, leader_pos, followers, R: [..], d: {(a,b): ..}}] for every waypoint whose dwell was recorded.
+
+    A tick counts for waypoint k when its `wp` is k (or wp_ids[k]) and it lies in the last
+    `window` s before depart[k].
+    """
     t = record.times()
     rows = []
     for k, (wp, td) in enumerate(zip(waypoints, depart)):
-        sel = [n for n in np.flatnonzero((t > td - window - 1e-9) & (t <= td + 1e-9)) if record.ticks[n].wp == k]
+        want = k if wp_ids is None else wp_ids[k]
+        sel = [n for n in np.flatnonzero((t > td - window - 1e-9) & (t <= td + 1e-9)) if record.ticks[n].wp == want]
         if not sel:
             continue
         fol = record.ticks[sel[-1]].followers

@@ -54,8 +54,8 @@ def test_path_follow_heading_turns_in_dwell():
     p = Path(sq, dwell=1.0, yaw="follow", max_yaw_rate=math.radians(45))
     assert p.sample(p.depart[0] + 0.1).yaw == pytest.approx(0.0)
     assert p.sample(p.depart[1] + 0.1).yaw == pytest.approx(math.pi / 2)
-    # a 90 deg turn at 45 deg/s takes more than 2 s: the dwell was lengthened
-    assert p.depart[1] - p.arrive[1] > 2.0
+    # a 90 deg turn at 45 deg/s takes more than 2 s, then the 1 s dwell
+    assert p.depart[1] - p.arrive[1] > 3.0
     yaws = [p.sample(t).yaw for t in np.linspace(p.arrive[1], p.depart[1], 200)]
     assert np.all(np.diff(yaws) >= -1e-12)
 

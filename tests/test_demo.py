@@ -1,0 +1,81 @@
+"""The thesis's section 6.4 scenario flown by real agent processes over loopback (issue 4).
+
+One flight per method (module fixture), faster than real time; every assertion is on sim time.
+"""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gcs import demo
+
+SPEEDUP = 10
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+D = 1.5 * math.sqrt(3)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("demo"))
+    res = {m: demo.fly(m, SPEEDUP, 15.0, 8.0, out, log=lambda *_: None) for m in ("geometric", "potential")}
+    return res, out
+
+
+def test_geometric_tables_exact(runs):
+    r = runs[0]["geometric"]
+    assert len(r.rows) == 5
+    for k, row in enumerate(r.rows):
+        assert np.allclose(row["leader_plan"], [k + 1, 0, -2])
+        assert np.all(np.abs(np.array(row["R"]) - 1.5) <= 0.001), row["R"]
+        assert np.all(np.abs(np.array(list(row["d"].values())) - D) <= 0.002), row["d"]
+
+
+def test_potential_within_thesis_band(runs):
+    r = runs[0]["potential"]
+    assert len(r.rows) == 5
+    for row in r.rows:
+        R = np.array(row["R"])
+        d = np.array(list(row["d"].values()))
+        # the thesis's band, or closer to the nominal value
+        assert np.all((np.abs(R - 1.5) <= 0.0008) | ((R >= 1.4992) & (R <= 1.5024))), R
+        assert np.all((np.abs(d - D) <= 0.0003) | ((d >= 2.5957) & (d <= 2.5984))), d
+
+
+def test_geometric_converges_faster(runs):
+    g, p = runs[0]["geometric"].convergence, runs[0]["potential"].convergence
+    assert math.isfinite(g) and math.isfinite(p)
+    assert g < p, (g, p)
+    # and every follower settles within 5 cm of its slot during the first dwell
+    assert all(math.isfinite(v) and v < 10 for v in runs[0]["geometric"].settle.values())
+
+
+@pytest.mark.parametrize("method", ["geometric", "potential"])
+def test_formation_holds_while_leader_moves(runs, method):
+    rec = runs[0][method].record
+    legs = np.array([k.leg for k in rec.ticks])
+    assert set(legs[legs >= 0]) == {0, 1, 2, 3}
+    for leg in range(4):
+        R = np.array([rec.ticks[n].R for n in np.flatnonzero(legs == leg)])
+        assert np.all(np.abs(R - 1.5) <= 0.1), (leg, R.min(), R.max())
+
+
+def test_plots_from_the_demo_csv(runs):
+    from gcs.plot import plot_run
+    files = plot_run(os.path.join(runs[1], "run_geometric.csv"), runs[1], "geometric")
+    assert len(files) == 4 and all(os.path.getsize(f) > 5000 for f in files)
+
+
+def test_demo_command_line(tmp_path):
+    """`quadswarm demo` end to end (short dwells to keep the suite quick): tables, plots, exit 0."""
+    p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--out-dir", str(tmp_path), "--dwell-first", "6",
+                        "--dwell", "4", "--speedup", "15"], cwd=REPO, capture_output=True, text=True, timeout=240)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert "Table 6.1" in p.stdout and "Table 6.2" in p.stdout and "convergence time" in p.stdout
+    names = set(os.listdir(tmp_path))
+    assert {"run_geometric.csv", "run_potential.csv", "tables.txt", "run_geometric_R.png", "run_potential_d.png"} <= names
+    p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--speedup", "0"], cwd=REPO,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1

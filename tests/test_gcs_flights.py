@@ -1,0 +1,120 @@
+"""Formation service flights with real agent processes over loopback (issue 4's list).
+
+- six followers in a V behind a leader flying a square (shape turning with the heading);
+- vehicles whose LOCAL_NED origins differ, plus a follower that joins late and gets a slot;
+- the leader flying its own uploaded mission in AUTO while the followers keep the shape.
+Assertions are on sim time; agents run faster than real time.
+"""
+import math
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from gcs.frames import FrameMap, Geodetic, ned_to_geodetic
+from gcs.service import Config, FormationService
+from tests.agentproc import REPO, agent_cmd, free_port_block, start_agents, stop_process
+
+
+def _per_agent(starts, origins=None):
+    out = {}
+    for k, s in enumerate(starts, 1):
+        out[k] = ["--start=" + ",".join(f"{v:.6f}" for v in s)]
+        if origins:
+            o = origins[k - 1]
+            out[k] += [f"--origin={o.lat:.9f},{o.lon:.9f},{o.alt:.4f}"]
+    return out
+
+
+def test_v_of_six_behind_a_leader_flying_a_square():
+    speed = 5
+    starts = [(0, 0, 0)] + [(-2.0 - 1.5 * (k // 3), -2.0 + 2.0 * (k % 3), 0) for k in range(6)]
+    side = 4.0
+    square = np.array([[0, 0, -3], [side, 0, -3], [side, side, -3], [0, side, -3], [0, 0, -3]], float)
+    with start_agents(count=7, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
+        cfg = Config(count=7, base_port=fleet.base_port, method="geometric", shape="wedge", size=1.5,
+                     wedge_angle=math.radians(35), heading_locked=True, waypoints=square, dwell=[8.0],
+                     path_yaw="follow", max_yaw_rate=math.radians(20), max_speed=0.5, d_safe=1.0, takeoff_alt=3.0, speedup_hint=speed,
+                     quiet=True, start_timeout=60, max_wall=200)
+        svc = FormationService(cfg)
+        res = svc.run()
+    assert len(res.followers) == 6 and len(res.rows) == 5
+    slots = svc.shape.offsets_body
+    for row, wp in zip(res.rows, range(5)):
+        # the shape's body offsets, every one behind the leader (x < 0): distances as designed
+        want = np.array([np.linalg.norm(slots[res.slots[s]]) for s in res.followers])
+        assert np.allclose(row["R"], want, atol=0.01), (wp, row["R"], want)
+    # V behind the leader in its direction of travel at each corner, and nobody too close
+    for n, k in enumerate(res.record.ticks):
+        if k.wp >= 1 and k.t > res.path.arrive[k.wp] + 5:
+            yaw = res.path.sample(k.t).yaw
+            rel = k.pos[1:] - k.pos[0]
+            fwd = rel[:, 0] * math.cos(yaw) + rel[:, 1] * math.sin(yaw)
+            assert np.all(fwd < -0.5), (k.t, fwd)
+    dmin = min(np.min(k.d[np.triu_indices(len(k.followers), 1)]) for k in res.record.ticks if len(k.followers) > 1)
+    assert dmin > 0.8 * cfg.d_safe, dmin
+
+
+def test_different_origins_and_a_late_joiner():
+    speed = 10
+    swarm = Geodetic(47.397742, 8.545594, 488.0)
+    origins = [swarm, ned_to_geodetic([250.0, -120.0, 1.5], swarm), ned_to_geodetic([-180.0, 300.0, -2.0], swarm),
+               ned_to_geodetic([90.0, 60.0, 0.5], swarm)]
+    want = [(0, 0, 0), (-1.5, 1.5, 0), (-1.5, -1.5, 0), (3.0, 0.0, 0)]
+    starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
+    base = free_port_block(4)
+    per = _per_agent(starts, origins)
+    procs = {k: subprocess.Popen(agent_cmd("agent", "--sysid", str(k), "--base-port", str(base), "--speedup",
+                                           str(speed), "--out", "none", *per[k]), cwd=REPO, stdin=subprocess.DEVNULL)
+             for k in (1, 2, 3)}
+    try:
+        cfg = Config(count=4, base_port=base, method="geometric", shape="circle", size=1.5,
+                     waypoints=np.array([[0, 0, -2], [2, 0, -2]], float), dwell=[8.0, 30.0],
+                     speedup_hint=speed, quiet=True, start_timeout=4.0, d_safe=1.0, max_wall=200)
+        svc = FormationService(cfg)
+        out = {}
+        th = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
+        th.start()
+        t_end = time.monotonic() + 90
+        while not svc.started and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert svc.started and len(svc.followers) == 2
+        procs[4] = subprocess.Popen(agent_cmd("agent", "--sysid", "4", "--base-port", str(base), "--speedup",
+                                              str(speed), "--out", "none", *per[4]), cwd=REPO, stdin=subprocess.DEVNULL)
+        th.join(150)
+        assert not th.is_alive()
+        res = out["res"]
+    finally:
+        for p in procs.values():
+            stop_process(p)
+    # the frames: each vehicle's origin offset in the swarm frame is known exactly
+    for k, o in enumerate(origins, 1):
+        fr = svc.members[k].v.frame
+        assert np.allclose(fr.to_swarm([0, 0, 0]), FrameMap.between(o, swarm).offset, atol=0.02)
+    assert any("joined [4]" in e for e in res.events), res.events
+    assert res.followers == (2, 3, 4) and sorted(res.slots.values()) == [0, 1, 2]
+    last = res.rows[-1]
+    assert last["followers"] == (2, 3, 4)
+    assert np.allclose(last["R"], 1.5, atol=0.005), last["R"]
+    assert np.allclose(list(last["d"].values()), 1.5 * math.sqrt(3), atol=0.01), last["d"]
+
+
+def test_leader_flies_its_mission_in_auto(tmp_path):
+    speed = 10
+    mission = tmp_path / "mission.txt"
+    mission.write_text("# N E D HOLD\n3 0 -2 6\n3 3 -2 6\n")
+    starts = [(0, 0, 0), (-1.0, 1.3, 0), (-1.0, -1.3, 0), (1.5, 0, 0)]
+    with start_agents(count=4, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
+        cfg = Config(count=4, base_port=fleet.base_port, method="geometric", shape="circle", size=1.5,
+                     mission=str(mission), dwell=[3.0], speedup_hint=speed, quiet=True, start_timeout=60,
+                     d_safe=1.0, max_wall=150)
+        svc = FormationService(cfg)
+        res = svc.run()
+    assert any("uploaded" in e for e in res.events) and any("AUTO" in e for e in res.events)
+    assert len(res.rows) >= 1
+    lead = res.record.ticks[-1].pos[0]
+    assert np.linalg.norm(lead[:2] - [3, 3]) < 0.3, lead
+    for row in res.rows:
+        assert np.allclose(row["R"], 1.5, atol=0.05), row["R"]
