@@ -60,7 +60,11 @@ class FakeFleet:
             self.mavs.append(m)
         self._idx = {s.fileno(): k for k, s in enumerate(self.socks)}
         self.parsers = [mavlink.MAVLink(None, srcSystem=255) for _ in range(count)]
-        self.interval = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0}
+        # the agent's default streams that the GCS does not ask for, so the GCS parses a realistic load
+        self.interval = {mavlink.MAVLINK_MSG_ID_HEARTBEAT: 1.0, mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN: 1.0,
+                         mavlink.MAVLINK_MSG_ID_SYS_STATUS: 1.0, mavlink.MAVLINK_MSG_ID_VFR_HUD: 0.25,
+                         mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.1,
+                         mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.25}
         self.intervals = [dict(self.interval) for _ in range(count)]
         self.next_due = [dict() for _ in range(count)]
         self.t_sim = 0.0
@@ -139,6 +143,12 @@ class FakeFleet:
                 g = ned_to_geodetic(self.pos[k], self.origins[k])
                 msg = mv.global_position_int_encode(tb, int(g.lat * 1e7), int(g.lon * 1e7), int(g.alt * 1e3),
                                                     int(-self.pos[k, 2] * 1e3), 0, 0, 0, 65535)
+            elif mid == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
+                msg = mv.sys_status_encode(0, 0, 0, 500, 12000, -1, -1, 0, 0, 0, 0, 0, 0)
+            elif mid == mavlink.MAVLINK_MSG_ID_VFR_HUD:
+                msg = mv.vfr_hud_encode(0.0, 0.0, 0, 50, float(-self.pos[k, 2]), 0.0)
+            elif mid == mavlink.MAVLINK_MSG_ID_SYSTEM_TIME:
+                msg = mv.system_time_encode(0, tb)
             elif mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
                 msg = mv.attitude_encode(tb, 0.0, 0.0, float(self.yaw[k]), 0, 0, 0)
             else:

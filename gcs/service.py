@@ -539,6 +539,7 @@ class FormationService:
 
     def _compute_and_send(self, t, wall, force=False):
         fol, targets, ff, yaw, slots, anchor = self._targets(t)
+        wall = time.monotonic()      # ages are measured when the setpoints go out
         stale = 1.5 / self.cfg.rate
         still = self._stationary(t)
         lid = self.leader_id

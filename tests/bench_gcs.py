@@ -1,0 +1,89 @@
+"""Benchmark: the formation service flying 100 vehicles at 20 Hz (`python -m tests.bench_gcs`).
+
+Measures, over the formation flight only (bring-up excluded), at real time:
+  - the service's CPU share of one core (target < 25 %),
+  - the age of the position each setpoint was computed from: wall time from the position's
+    arrival to the setpoint leaving (target p99 < 20 ms).
+The vehicles are the stand-in fleet (gcs.fakefleet, one separate process, MAVLink over UDP
+with the agent's default telemetry streams), so the numbers are the service's own cost; 100
+real agents at real time would need more than this machine's two cores.
+Prints each measurement with its ratio to the target (< 1 is within target).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from gcs.demo import free_port_block
+from gcs.service import Config, FormationService
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+class _Timed(FormationService):
+    def _start(self, wall):
+        super()._start(wall)
+        self.cpu0, self.wall0 = _cpu(), time.monotonic()
+        self.ages.clear()
+
+    def _finish(self, wall_elapsed):
+        self.cpu1, self.wall1 = _cpu(), time.monotonic()
+        return super()._finish(wall_elapsed)
+
+
+def _cpu():
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
+
+
+def run(count=100, rate=20.0, seconds=30.0, method="geometric", speedup=1.0):
+    base = free_port_block(count)
+    fleet = subprocess.Popen([sys.executable, "-m", "gcs.fakefleet", "--count", str(count), "--base-port", str(base),
+                              "--speedup", str(speedup), "--grid", "2.5"], cwd=REPO)
+    try:
+        time.sleep(1.0)
+        wps = np.array([[0, 0, -5], [10, 0, -5], [10, 10, -5]], float)
+        cfg = Config(count=count, base_port=base, method=method, shape="grid", size=2.5, d_safe=1.0, rate=rate,
+                     waypoints=wps, dwell=[5.0], max_speed=1.0, duration=seconds, speedup_hint=speedup,
+                     takeoff_alt=5.0, quiet=True, start_timeout=60, max_wall=seconds / speedup + 120)
+        svc = _Timed(cfg)
+        res = svc.run()
+    finally:
+        fleet.terminate()
+        fleet.wait(10)
+    if not hasattr(svc, "cpu0"):
+        raise RuntimeError("the formation never started: " + "; ".join(res.events[-5:]))
+    wall = svc.wall1 - svc.wall0
+    share = (svc.cpu1 - svc.cpu0) / wall
+    ages = np.array(res.setpoint_ages) * 1000.0
+    n_sp = sum(m.v.setpoints_sent for m in svc.members.values())
+    return {"vehicles": len(svc.members), "followers": len(res.followers), "wall_s": wall,
+            "cpu_share": share, "age_p50_ms": float(np.percentile(ages, 50)), "age_p99_ms": float(np.percentile(ages, 99)),
+            "setpoints_per_s": n_sp / max(wall, 1e-9) if wall else 0.0, "msgs_in": svc.hub.msgs_in}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m tests.bench_gcs")
+    ap.add_argument("--count", type=int, default=100)
+    ap.add_argument("--rate", type=float, default=20.0)
+    ap.add_argument("--seconds", type=float, default=30.0, help="sim seconds of formation flight measured")
+    ap.add_argument("--method", choices=["geometric", "potential"], default="geometric")
+    a = ap.parse_args(argv)
+    r = run(a.count, a.rate, a.seconds, a.method)
+    print(f"formation service, {r['vehicles']} vehicles ({r['followers']} followers, {a.method}), "
+          f"{a.rate:g} Hz, {r['wall_s']:.1f} s of flight at real time")
+    print(f"  CPU share of one core: {r['cpu_share'] * 100:6.1f} %   target < 25 %   ratio {r['cpu_share'] / 0.25:.2f}")
+    print(f"  position age p99:      {r['age_p99_ms']:6.2f} ms  target < 20 ms  ratio {r['age_p99_ms'] / 20:.2f}"
+          f"   (p50 {r['age_p50_ms']:.2f} ms)")
+    print(f"  setpoints sent: {r['setpoints_per_s']:.0f}/s; telemetry messages parsed: {r['msgs_in']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
