@@ -19,6 +19,7 @@ import gc
 import math
 import os
 import signal
+import stat
 import sys
 import time
 
@@ -113,12 +114,32 @@ def _set_pdeathsig() -> None:
         pass
 
 
+def _close_inherited_sockets() -> None:
+    """Close every socket fd the child inherited. The parent holds no Python socket objects when it
+    forks, so these are fds it was handed from outside or that a native library owns (e.g. a zenoh
+    session the parent opens): an agent must not keep them open or use them."""
+    try:
+        fds = os.listdir("/proc/self/fd")
+    except OSError:
+        return
+    for name in fds:
+        fd = int(name)
+        if fd <= 2:
+            continue
+        try:
+            if stat.S_ISSOCK(os.fstat(fd).st_mode):
+                os.close(fd)
+        except OSError:
+            pass
+
+
 def _child(cfg: AgentConfig, parent_pid: int) -> None:
     """Runs in the forked child; never returns."""
     code = 1
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        _close_inherited_sockets()
         _set_pdeathsig()
         if os.getppid() != parent_pid:            # the parent died between fork and prctl
             os._exit(1)

@@ -38,16 +38,25 @@ def _listen(sock, want, timeout, on_msg=None):
 def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
     sock, out_port = udp_listener()
     base = free_port_block(8)
+    leaked, _ = udp_listener()            # an fd the spawn parent inherits: its children must close it
     proc = subprocess.Popen(agent_cmd("spawn", "--count", "8", "--base-port", str(base), "--layout", "circle",
                                       "--spacing", "3", "--speedup", "20", "--out", f"udp:127.0.0.1:{out_port}"),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, pass_fds=[leaked.fileno()])
     kids = []
     try:
         seen = _listen(sock, lambda s: len(s) == 8, 20)
         assert seen == set(range(1, 9))
         kids = psutil.Process(proc.pid).children()
         assert len(kids) == 8
+        # each child holds exactly one socket, its own UDP port (nothing inherited from the parent)
+        ports = set()
+        for k in kids:
+            conns = k.net_connections(kind="all")
+            assert len(conns) == 1 and conns[0].type == socket.SOCK_DGRAM, conns
+            ports.add(conns[0].laddr.port)
+        assert ports == {base + i for i in range(8)}
+        assert any(c.laddr.port == leaked.getsockname()[1] for c in psutil.Process(proc.pid).net_connections("udp"))
         # each one flies: arm + take off over its own port, watch the altitude on the shared --out listener
         gcs = [Gcs(base + k - 1, k) for k in range(1, 9)]
         try:
@@ -83,6 +92,7 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
             if k.is_running():
                 k.kill()
         sock.close()
+        leaked.close()
 
 
 def test_spawn_names_the_agent_that_died():
