@@ -118,3 +118,47 @@ def test_leader_flies_its_mission_in_auto(tmp_path):
     assert np.linalg.norm(lead[:2] - [3, 3]) < 0.3, lead
     for row in res.rows:
         assert np.allclose(row["R"], 1.5, atol=0.05), row["R"]
+
+
+def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
+    """`quadswarm gcs --url udpin:...` on agents streaming to it (--out); Ctrl-C prints the tables."""
+    import signal
+    import sys
+    speed = 10
+    listen = free_port_block(1)
+    base = free_port_block(3)
+    starts = {1: "0,0,0", 2: "-1,1,0", 3: "-1,-1,0"}
+    procs = [subprocess.Popen(agent_cmd("agent", "--sysid", str(k), "--base-port", str(base), "--speedup", str(speed),
+                                        "--out", f"udp:127.0.0.1:{listen}", f"--start={starts[k]}"),
+                              cwd=REPO, stdin=subprocess.DEVNULL) for k in (1, 2, 3)]
+    rec = tmp_path / "run.csv"
+    gcs = subprocess.Popen([sys.executable, "-m", "quadswarm", "gcs", "--url", f"udpin:127.0.0.1:{listen}",
+                            "--expect", "3", "--shape", "line", "--size", "2", "--path", "0,0,-2;2,0,-2",
+                            "--dwell", "4", "--duration", "0", "--speedup-hint", str(speed), "--record", str(rec)],
+                           cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        t_end = time.monotonic() + 90
+        lines = []
+        while time.monotonic() < t_end:
+            line = gcs.stdout.readline()
+            if not line:
+                break
+            lines.append(line)
+            if "formation started" in line:
+                break
+        time.sleep(4.0)                   # > 13 s of sim: both waypoints flown
+        gcs.send_signal(signal.SIGINT)
+        out, err = gcs.communicate(timeout=30)
+    finally:
+        if gcs.poll() is None:
+            gcs.kill()
+        for p in procs:
+            stop_process(p)
+    text = "".join(lines) + out
+    assert gcs.returncode == 0, err[-2000:]
+    assert "interrupted" in text and "Table 6.1" in text and "Table 6.2" in text and "settle time" in text, text
+    assert rec.exists() and rec.stat().st_size > 1000
+    from gcs.record import read_csv
+    cols = read_csv(str(rec))
+    last = cols["t"] > cols["t"][-1] - 1.0
+    assert np.allclose(cols["R_2"][last], 2.0, atol=0.02) and np.allclose(cols["R_3"][last], 2.0, atol=0.02)
