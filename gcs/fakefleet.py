@@ -70,6 +70,7 @@ class FakeFleet:
         self.t_sim = 0.0
         self.setpoints = 0
         self.stop = False
+        self.silent = set()      # vehicle indices that neither answer nor stream (a lost link)
 
     def _send(self, k, msg):
         buf = msg.pack(self.mavs[k])
@@ -184,6 +185,8 @@ class FakeFleet:
                             data, addr = s.recvfrom(4096)
                         except (BlockingIOError, OSError):
                             break
+                        if k in self.silent:
+                            continue
                         self.peers[k].add(addr)
                         for m in self.parsers[k].parse_buffer(data) or []:
                             self._handle(k, m)
@@ -192,7 +195,7 @@ class FakeFleet:
             self.step(dt)
             tb = int(self.t_sim * 1000)
             for k in range(self.n):
-                if self.peers[k]:
+                if self.peers[k] and k not in self.silent:
                     self._stream(k, tb)
 
 

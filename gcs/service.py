@@ -234,10 +234,15 @@ class FormationService:
             if v.pos_ned is not None and v.prearm_ok():
                 m.phase, m.t_phase = WAIT_POS, wall
         if m.phase == WAIT_POS:
-            if v.armed and v.pos_ned is not None and v.custom_mode == MODES["GUIDED"] and (
-                    m.ground_d is None and v.pos_ned[2] < -0.3):
-                m.phase = READY   # already flying under GUIDED
-                self.log(f"vehicle {v.sysid}: already flying in GUIDED")
+            ground = m.ground_d if m.ground_d is not None else 0.0
+            if v.armed and v.pos_ned is not None and v.pos_ned[2] < ground - 0.3:
+                # already flying (a restarted service, a vehicle back after a link loss): GUIDED, no takeoff
+                if v.custom_mode == MODES["GUIDED"]:
+                    m.phase, m.t_phase = READY, wall
+                    self.log(f"vehicle {v.sysid}: already flying in GUIDED")
+                elif wall - m.t_phase > 1.0 or v.acks.get(mavlink.MAV_CMD_DO_SET_MODE) is None:
+                    v.set_mode(MODES["GUIDED"])
+                    m.t_phase = wall
                 return
             m.ground_d = float(v.pos_ned[2]) if not v.armed else m.ground_d
             v.set_mode(MODES["GUIDED"])

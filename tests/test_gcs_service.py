@@ -127,3 +127,44 @@ def test_tables_text_and_settle():
     assert "Table 6.1" in text and "(1,0,2)" in text and "2.5981" in text
     cmp = tables.format_comparison({"geometric": rows, "potential": rows}, {"geometric": 1.0, "potential": 2.0}, "x")
     assert "1.5005" in cmp and "2.5984" in cmp and "geometric" in cmp
+
+
+def test_fake_fleet_lost_follower_reshapes_and_returns():
+    """A follower whose link goes silent leaves the shape (reassigned), and rejoins when it is back."""
+    base = _free_base(5)
+    starts = [(0, 0, 0), (-2, 2, 0), (-2, -2, 0), (2, 2, 0), (2, -2, 0)]
+    fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=starts)
+    th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
+    th.start()
+    cfg = Config(count=5, base_port=base, method="geometric", shape="circle", size=2.0, d_safe=1.0,
+                 waypoints=np.array([[0, 0, -2]], float), dwell=[60.0], speedup_hint=10, quiet=True)
+    svc = FormationService(cfg)
+    out = {}
+    run = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
+    try:
+        run.start()
+        t_end = time.monotonic() + 30
+        while not (svc.started and len(svc.followers) == 4) and time.monotonic() < t_end:
+            time.sleep(0.05)
+        time.sleep(0.5)
+        fleet.silent.add(4)                      # sysid 5
+        while len(svc.followers) != 3 and time.monotonic() < t_end:
+            time.sleep(0.05)
+        assert svc.followers == (2, 3, 4)
+        time.sleep(1.5)                          # 15 s of sim: the three re-form
+        R = [np.linalg.norm(svc.members[s].v.pos_ned - svc.members[1].v.pos_ned) for s in (2, 3, 4)]
+        assert np.allclose(R, 2.0, atol=0.01)
+        fleet.silent.clear()
+        while len(svc.followers) != 4 and time.monotonic() < t_end + 10:
+            time.sleep(0.05)
+        assert svc.followers == (2, 3, 4, 5)
+        run.join(30)
+    finally:
+        svc._stop = True
+        fleet.stop = True
+        th.join(5)
+        for s in fleet.socks:
+            s.close()
+    ev = out["res"].events
+    assert any("left [5]" in e for e in ev) and any("joined [5]" in e for e in ev)
+    assert any("vehicle 5: already flying" in e for e in ev), ev
