@@ -582,7 +582,17 @@ class FormationService:
             return
         fol = [s for s in self.followers if self.members[s].v.pos_ned is not None]
         sysids = (lid,) + tuple(fol)
-        pos = np.array([self.members[s].v.pos_ned for s in sysids])
+        # every vehicle's latest sample was taken at its own moment (streams are not in phase):
+        # bring each to the tick time along its velocity, so R_i and d_ij compare simultaneous
+        # positions (at 0.5 m/s a 50 ms skew would read as 2.5 cm)
+        wall = time.monotonic()
+        clk = self.hub.clock
+        now = clk.now(wall)
+        pos = np.empty((len(sysids), 3))
+        for i, s in enumerate(sysids):
+            v = self.members[s].v
+            dt = (t - now) + (wall - v.pos_wall) * clk.rate
+            pos[i] = v.pos_ned + v.vel_ned * min(max(dt, -0.2), 0.2)
         sp = np.array([self.members[s].sp_pos for s in sysids])
         lp = pos[0]
         fp = pos[1:]
