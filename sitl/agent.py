@@ -181,7 +181,6 @@ class Agent:
         # extra per-wake services (a zenoh neighbour link, a recorder): callables taking the agent,
         # run after the state snapshot is refreshed
         self.hooks: list = []
-        self._last_bad = 0
         ps, cs, ms, ts = self.param_service, self.commands, self.missions, self.telemetry
         self.dispatch = {
             "HEARTBEAT": self._on_heartbeat,
@@ -340,6 +339,11 @@ class Agent:
         n = int(min(IDLE_WAKE_S, fastest) / self.dt + 1e-9)
         return self.dt * max(1, n)
 
+    def refresh_stats(self) -> None:
+        """The read-only STAT_ parameters, brought up to date when one is sent."""
+        self.params.force("STAT_BADPKT", self.link.bad_packets)
+        self.params.force("STAT_RUNTIME", int(self.vehicle.t))
+
     def _announce_changes(self) -> None:
         """A mode / arming change goes out as a HEARTBEAT at once (GCSs wait for it), a new home as HOME_POSITION."""
         now = (self.vehicle.armed, self.ap.mode, tuple(self.ap.home))
@@ -366,12 +370,7 @@ class Agent:
             hook(self)
         self._drain_messages()
         self._announce_changes()
-        if link.bad_packets != self._last_bad:
-            self._last_bad = link.bad_packets
-            self.params.force("STAT_BADPKT", link.bad_packets)
         self.wakes += 1
-        if self.wakes % 50 == 0:
-            self.params.force("STAT_RUNTIME", int(v.t))
         self.missions.tick()
         self.param_service.tick()
         self.telemetry.tick(v.t)

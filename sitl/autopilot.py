@@ -530,6 +530,9 @@ class Autopilot:
             self.say("GCS Failsafe: disarming", SEV_CRITICAL)
             self.disarm(reason="GCS failsafe")
             return
+        if self.mode == LAND:
+            self.say("GCS Failsafe: continuing LAND", SEV_CRITICAL)
+            return
         if action == 1:
             self.say("GCS Failsafe: RTL", SEV_CRITICAL)
             self.set_mode(RTL)
@@ -839,11 +842,20 @@ class Autopilot:
                     self.landed_state = LANDED_IN_AIR
             elif self.landed_state == LANDED_LANDING and not landing:
                 self.landed_state = LANDED_IN_AIR
-            if landing and landed:
+            if landed and (landing or self.tgt.pos[2] >= v.ground_z - 0.05):
+                # on the ground for 1 s while landing, or flown down onto it by a GUIDED/AUTO target
                 if self._touch_t is None:
                     self._touch_t = t
                 elif t - self._touch_t >= 1.0:
-                    self._touchdown()
+                    if landing:
+                        self._touchdown()
+                        return
+                    self.flying = False           # DISARM_DELAY from now, as ArduCopter's land detector
+                    self.landed_state = LANDED_ON_GROUND
+                    self._touch_t = None
+                    self._armed_ground_t = t
+                    self.say("Landed", SEV_INFO)
+                    return
             elif not landed:
                 self._touch_t = None
             self._armed_ground_t = None

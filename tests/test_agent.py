@@ -185,8 +185,8 @@ def test_garbage_counted_and_agent_still_answers(agent):
         s.sendto(data, ("127.0.0.1", fleet.port(1)))
     s.close()
     g.wait_sim(1.0)
-    m = g.param_get("STAT_BADPKT")
-    assert m is not None and m.param_value >= 3
+    g.wait_until(lambda g: (g.param_get("STAT_BADPKT") or g.last["PARAM_VALUE"]).param_value >= 3, 10,
+                 "STAT_BADPKT counting the garbage")
     st = g.wait("SYS_STATUS", timeout=5)
     assert st.errors_comm >= 3
     # still answers PING and TIMESYNC (sim-time based)

@@ -343,3 +343,25 @@ def test_external_velocity_hook_moves_the_reference():
     s.run(4)
     assert s.v.pos_ned[1] > 1.0
     s.ap.external_vel = [0.0, 0.0, 0.0]
+
+
+def test_flown_onto_the_ground_in_guided_counts_as_landed_then_auto_disarms():
+    s = Sim(DISARM_DELAY=2)
+    s.fly_to(2)
+    s.ap.set_guided_target(pos=(0.0, 0.0, 0.0))
+    assert s.run(20, lambda s: not s.ap.flying)
+    assert s.v.armed and s.ap.landed_state == A.LANDED_ON_GROUND
+    assert s.run(2.5, lambda s: not s.v.armed)
+    # and it can take off again after re-arming
+    assert s.ap.arm()[0] and s.ap.takeoff(2)[0]
+    assert s.run(10, lambda s: abs(s.v.pos_ned[2] + 2) < 0.1)
+
+
+def test_failsafe_does_not_interrupt_a_landing():
+    s = Sim(FS_GCS_TIMEOUT=2)
+    s.fly_to(4)
+    s.p.set("FS_GCS_ENABLE", 1)
+    s.ap.gcs_heartbeat()
+    s.ap.set_mode(LAND)
+    s.run(3)
+    assert s.ap.failsafe and s.ap.mode == LAND

@@ -23,6 +23,8 @@ class ParamService:
 
     def send_value(self, name: str) -> None:
         p = self.p
+        if name.startswith("STAT_"):
+            self.a.refresh_stats()
         self.a.mav.param_value_send(name.encode(), p.values[name], TYPE_OF[p.defs[name].kind],
                                     len(p.names), p.index[name])
 
