@@ -103,6 +103,10 @@ class Gcs:
         with self._lock:
             getattr(self.mav, name + "_send")(*args)
 
+    def stop_heartbeats(self):
+        """Go silent (as a lost GCS) while still receiving telemetry."""
+        self._stop.set()
+
     def close(self):
         self._stop.set()
         if self._hb:
@@ -240,9 +244,6 @@ class Fleet:
     def alive(self) -> bool:
         return all(p.poll() is None for p in self.procs.values())
 
-    def stderr_text(self) -> str:
-        return ""
-
 
 @contextlib.contextmanager
 def start_agents(count: int = 1, base_port: int | None = None, speedup="20", extra_args=(), out=None,
@@ -253,6 +254,7 @@ def start_agents(count: int = 1, base_port: int | None = None, speedup="20", ext
     """
     base = base_port or free_port_block(count)
     procs = {}
+    fleet = None
     outs = []
     for o in (out or ["none"]):
         outs += ["--out", o]
@@ -264,7 +266,7 @@ def start_agents(count: int = 1, base_port: int | None = None, speedup="20", ext
         fleet = Fleet(base, count, procs)
         yield fleet
     finally:
-        for g in locals().get("fleet", Fleet(0, 0, {}))._gcs:
+        for g in (fleet._gcs if fleet is not None else []):
             with contextlib.suppress(Exception):
                 g.close()
         for p in procs.values():

@@ -49,7 +49,6 @@ def test_identity_params_mission_and_a_flight(agent):
     g.send("param_request_list", 1, 1)
     seen = {}
     count = None
-    g.wait_until(lambda g: count is not None and len(seen) == count, 0.01, "nothing") if False else None
     while True:
         m = g.wait("PARAM_VALUE", timeout=5)
         assert m is not None, f"param list stalled at {len(seen)}/{count}"
@@ -293,7 +292,7 @@ def test_gcs_failsafe_brakes_then_lands():
             assert g.param_set(name, v).param_value == v
         assert g.arm().result == 0 and g.takeoff(3).result == 0
         g.wait_position(0, 0, -3, 0.2, timeout=60)
-        g._stop.set()                                  # the GCS goes silent (telemetry still received)
+        g.stop_heartbeats()                            # the GCS goes silent (telemetry still received)
         g.wait_until(lambda g: g.mode() == 17, 30, "BRAKE on GCS loss")
         t_brake = g.sim_time
         g.wait_until(lambda g: g.mode() == 9, 30, "LAND after hold")
