@@ -66,6 +66,9 @@ class FakeFleet:
                          mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: 1.0, mavlink.MAVLINK_MSG_ID_ATTITUDE: 0.1,
                          mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 0.25}
         self.intervals = [dict(self.interval) for _ in range(count)]
+        # each vehicle's streams run at their own phase, as independent agents' do
+        rng = np.random.default_rng(sysid0)
+        self.phase = rng.uniform(0.0, 0.05, count)
         self.next_due = [dict() for _ in range(count)]
         self.t_sim = 0.0
         self.setpoints = 0
@@ -126,7 +129,7 @@ class FakeFleet:
         for mid, per in self.intervals[k].items():
             if per is None:
                 continue
-            due = self.next_due[k].get(mid, 0.0)
+            due = self.next_due[k].get(mid, self.phase[k])
             if self.t_sim + 1e-9 < due:
                 continue
             self.next_due[k][mid] = max(due + per, self.t_sim)

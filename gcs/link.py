@@ -434,7 +434,7 @@ class Hub:
 
     # ---- I/O ---------------------------------------------------------------------
     def heartbeat(self, wall: float):
-        """GCS HEARTBEAT to every configured target and every known vehicle (1 Hz wall)."""
+        """GCS HEARTBEAT to every configured target and every known vehicle (1 Hz sim time)."""
         self._last_hb = wall
         m = self._hb_mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                           mavlink.MAV_STATE_ACTIVE)
@@ -455,7 +455,8 @@ class Hub:
     def poll(self, timeout: float) -> int:
         """Wait up to `timeout` s for data, then drain every socket. Returns messages handled."""
         wall = time.monotonic()
-        if wall - self._last_hb >= 1.0:
+        # 1 Hz of SIM time (a vehicle's GCS failsafe counts sim seconds), at most 20 per wall second
+        if wall - self._last_hb >= min(1.0, max(0.05, 1.0 / max(self.clock.rate, 1e-6))):
             self.heartbeat(wall)
         if not self.socks:
             time.sleep(max(0.0, timeout))

@@ -58,8 +58,8 @@ class Config:
     yaw: float = 0.0
     heading_locked: bool = False
     wedge_angle: float = math.radians(30)
-    k_att: float = 1.0
-    k_rep: float = 2.0
+    k_att: float = 5.0
+    k_rep: float = 30.0
     k_damp: float = 0.2
     pf_mode: str = "2d"
     pf_max_speed: float = 2.0
@@ -812,8 +812,8 @@ def build_parser(prog="quadswarm gcs"):
     f.add_argument("--yaw", type=float, default=0.0, help="shape yaw theta_z, degrees")
     f.add_argument("--heading-locked", action="store_true", help="turn the shape with the leader's heading")
     f.add_argument("--wedge-angle", type=float, default=30.0, help="V half-angle, degrees")
-    f.add_argument("--k-att", type=float, default=1.0, help="potential: attraction gain, 1/s")
-    f.add_argument("--k-rep", type=float, default=2.0, help="potential: repulsion gain, 1/s")
+    f.add_argument("--k-att", type=float, default=5.0, help="potential: attraction gain, 1/s")
+    f.add_argument("--k-rep", type=float, default=30.0, help="potential: repulsion gain (gradient form), 1/s")
     f.add_argument("--k-damp", type=float, default=0.2, help="potential: relative-velocity damping, [0,1)")
     f.add_argument("--pf-mode", choices=list(fm.MODES), default="2d", help="potential: 2d (common altitude) or 3d")
     f.add_argument("--pf-feedback", choices=["reference", "measured"], default="reference",

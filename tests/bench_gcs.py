@@ -42,10 +42,20 @@ def _cpu():
     return r.ru_utime + r.ru_stime
 
 
-def run(count=100, rate=20.0, seconds=30.0, method="geometric", speedup=1.0):
+def _start_fleet(count, base, speedup, real):
+    if not real:
+        return [subprocess.Popen([sys.executable, "-m", "gcs.fakefleet", "--count", str(count), "--base-port",
+                                  str(base), "--speedup", str(speedup), "--grid", "2.5"], cwd=REPO)]
+    side = int(np.ceil(np.sqrt(count)))
+    return [subprocess.Popen([sys.executable, "-m", "quadswarm", "agent", "--sysid", str(k), "--base-port", str(base),
+                              "--speedup", str(speedup), "--out", "none",
+                              f"--start={2.5 * ((k - 1) // side)},{2.5 * ((k - 1) % side)},0"],
+                             cwd=REPO, stdin=subprocess.DEVNULL) for k in range(1, count + 1)]
+
+
+def run(count=100, rate=20.0, seconds=30.0, method="geometric", speedup=1.0, real=False):
     base = free_port_block(count)
-    fleet = subprocess.Popen([sys.executable, "-m", "gcs.fakefleet", "--count", str(count), "--base-port", str(base),
-                              "--speedup", str(speedup), "--grid", "2.5"], cwd=REPO)
+    procs = _start_fleet(count, base, speedup, real)
     try:
         time.sleep(1.0)
         wps = np.array([[0, 0, -5], [10, 0, -5], [10, 10, -5]], float)
@@ -55,8 +65,10 @@ def run(count=100, rate=20.0, seconds=30.0, method="geometric", speedup=1.0):
         svc = _Timed(cfg)
         res = svc.run()
     finally:
-        fleet.terminate()
-        fleet.wait(10)
+        for p in procs:
+            p.terminate()
+        for p in procs:
+            p.wait(10)
     if not hasattr(svc, "cpu0"):
         raise RuntimeError("the formation never started: " + "; ".join(res.events[-5:]))
     wall = svc.wall1 - svc.wall0
@@ -74,9 +86,11 @@ def main(argv=None):
     ap.add_argument("--rate", type=float, default=20.0)
     ap.add_argument("--seconds", type=float, default=30.0, help="sim seconds of formation flight measured")
     ap.add_argument("--method", choices=["geometric", "potential"], default="geometric")
+    ap.add_argument("--real", action="store_true", help="fly real `quadswarm agent` processes (keep --count small)")
     a = ap.parse_args(argv)
-    r = run(a.count, a.rate, a.seconds, a.method)
-    print(f"formation service, {r['vehicles']} vehicles ({r['followers']} followers, {a.method}), "
+    r = run(a.count, a.rate, a.seconds, a.method, real=a.real)
+    print(f"formation service, {r['vehicles']} {'real agents' if a.real else 'stand-in vehicles'} "
+          f"({r['followers']} followers, {a.method}), "
           f"{a.rate:g} Hz, {r['wall_s']:.1f} s of flight at real time")
     print(f"  CPU share of one core: {r['cpu_share'] * 100:6.1f} %   target < 25 %   ratio {r['cpu_share'] / 0.25:.2f}")
     print(f"  position age p99:      {r['age_p99_ms']:6.2f} ms  target < 20 ms  ratio {r['age_p99_ms'] / 20:.2f}"
