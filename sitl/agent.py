@@ -116,7 +116,11 @@ def config_from_args(a) -> AgentConfig:
         if o.strip().lower() == "none":
             continue
         outs.append(o)
-        parse_endpoint(o)
+        host, _ = parse_endpoint(o)
+        try:
+            socket.gethostbyname(host)
+        except OSError:
+            raise ValueError(f"--out {o}: cannot resolve {host!r}") from None
     start = _triple(a.start, "--start")
     if max(abs(v) for v in start) > apm.POS_LIMIT_M:
         raise ValueError("--start out of range")

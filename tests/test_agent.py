@@ -322,6 +322,7 @@ def test_params_file_loaded_and_saved(tmp_path):
     (["--origin", "95,0,0"], "--origin"),
     (["--out", "udp:localhost"], "udp:HOST:PORT"),
     (["--port", "70000"], "port"),
+    (["--out", "udp:no-such-host.invalid:14550"], "cannot resolve"),
     (["--bogus"], "unrecognized"),
 ])
 def test_bad_flags_one_line_exit_2(args, needle):

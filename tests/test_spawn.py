@@ -168,3 +168,23 @@ def test_layouts(tmp_path):
     assert layout_positions(str(f), 2, 1.0) == [(1.0, 2.0, 0.0), (3.0, 4.0, 0.0)]
     with pytest.raises(ValueError):
         layout_positions(str(f), 3, 1.0)
+
+
+def test_spawn_params_dir_saves_per_agent(tmp_path):
+    base = free_port_block(2)
+    (tmp_path / "agent2.parm").write_text("WPNAV_SPEED 420\n")
+    proc = subprocess.Popen(agent_cmd("spawn", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet",
+                                      "--speedup", "10", "--params-dir", str(tmp_path)),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    g = Gcs(base + 1, 2)
+    try:
+        g.wait_heartbeat()
+        assert g.param_get("WPNAV_SPEED").param_value == 420
+        assert g.param_get("SYSID_THISMAV").param_value == 2
+        assert g.param_set("RTL_ALT", 3000).param_value == 3000
+    finally:
+        g.close()
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=20)
+    assert "RTL_ALT 3000" in (tmp_path / "agent2.parm").read_text()
+    assert not (tmp_path / "agent1.parm").exists()
