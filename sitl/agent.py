@@ -185,7 +185,7 @@ class Agent:
         # extra per-wake services (a zenoh neighbour link, a recorder): callables taking the agent,
         # run after the state snapshot is refreshed
         self.hooks: list = []
-        ps, cs, ms, ts = self.param_service, self.commands, self.missions, self.telemetry
+        ps, cs, ms = self.param_service, self.commands, self.missions
         self.dispatch = {
             "HEARTBEAT": self._on_heartbeat,
             "COMMAND_LONG": cs.handle, "COMMAND_INT": cs.handle,
@@ -200,7 +200,6 @@ class Agent:
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
         }
-        del ts
         for prob in self.param_problems:
             self.statustext(4, prob)
 

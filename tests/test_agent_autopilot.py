@@ -71,7 +71,7 @@ def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
     s.run(16)
     assert near(s.v.pos_ned, (20, 0, -5), 0.1)
     assert s.max_speed_h <= 5.0 * 1.05
-    assert math.degrees(s.max_tilt) < 25
+    assert math.degrees(s.max_tilt) < 12.5            # WPNAV_ACCEL 200: inside the thesis's 12 deg (+ margin)
     # overshoot stays small (shaped reference, PSC_VEL_FF)
     s2 = Sim()
     s2.fly_to(5)
@@ -129,7 +129,7 @@ def test_brake_and_loiter_hold():
     assert s.ap.set_mode(BRAKE)[0]
     s.run(8)
     x1 = s.v.pos_ned[0]
-    assert x1 - x0 < 5.0 ** 2 / (2 * 2.5) + 1.5      # v^2/2a plus the LQR's lag
+    assert x1 - x0 < 5.0 ** 2 / (2 * 2.0) + 1.5      # v^2/2a plus the LQR's lag
     s.run(3)
     assert abs(s.v.pos_ned[0] - x1) < 0.1
     assert s.ap.set_mode(LOITER)[0]
