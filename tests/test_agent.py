@@ -342,3 +342,29 @@ def test_port_in_use_names_the_agent():
     finally:
         s.close()
     assert r.returncode == 1 and "sysid 5" in r.stderr and "Traceback" not in r.stderr
+
+
+def _climb_profile(speedup: str):
+    """Sim seconds from the takeoff ACK's time to 1, 2 and 2.9 m, as seen in 25 Hz LOCAL_POSITION_NED."""
+    with start_agents(1, speedup=speedup) as fleet:
+        g = fleet.gcs(1)
+        g.wait_heartbeat()
+        assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 40000).result == 0
+        assert g.arm().result == 0
+        assert g.takeoff(3.0).result == 0
+        start = g.wait("LOCAL_POSITION_NED", timeout=5).time_boot_ms
+        marks, out = [1.0, 2.0, 2.9], []
+        while marks:
+            m = g.wait("LOCAL_POSITION_NED", timeout=10)
+            assert m is not None
+            if -m.z >= marks[0]:
+                out.append((m.time_boot_ms - start) / 1000.0)
+                marks.pop(0)
+        return out
+
+
+def test_sim_time_behaviour_does_not_depend_on_speedup():
+    slow = _climb_profile("2")
+    fast = _climb_profile("50")
+    # the same climb in sim time; the slack is one wake-up on each side plus one telemetry period
+    assert all(abs(a - b) <= 0.12 for a, b in zip(slow, fast)), (slow, fast)

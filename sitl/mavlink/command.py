@@ -137,6 +137,7 @@ class CommandService:
         msgid = _int(c.p[0], 0, 2**24 - 1, "message id")
         b = self.a.telemetry.builders.get(msgid)
         if b is None:
+            self.a.statustext(M.MAV_SEVERITY_WARNING, f"REQUEST_MESSAGE: {msgid} not available")
             return DENIED
         self._later = b
         return ACCEPTED
