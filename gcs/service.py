@@ -1,24 +1,46 @@
 """`quadswarm gcs`: the formation service.
 
-Connects to N vehicles over MAVLink, brings them up the ArduCopter way (healthy position,
-GUIDED, arm, TAKEOFF), then flies the leader along a path (or lets it fly its own mission
-in AUTO) while streaming SET_POSITION_TARGET_LOCAL_NED to every follower: the formation
-target (geometric method, thesis ch. 6, or potential field, ch. 5) with collision
-avoidance (eqs 6.5-6.8), and the leader's planned velocity as feed-forward.
+Connects to N vehicles over MAVLink (gcs.link), learns each from its heartbeat, places
+every vehicle in one swarm NED frame (the leader's LOCAL_NED origin unless --swarm-origin;
+each vehicle's origin from GPS_GLOBAL_ORIGIN, else HOME_POSITION, else GLOBAL_POSITION_INT
+minus LOCAL_POSITION_NED; gcs.frames), brings each up the ArduCopter way (healthy position,
+GUIDED, arm, TAKEOFF to its --takeoff-alt), then flies the leader along a path (or lets it
+fly its own uploaded mission in AUTO) while streaming SET_POSITION_TARGET_LOCAL_NED
+(position + velocity feed-forward + yaw, type_mask 2496, converted into each vehicle's own
+LOCAL_NED) to every follower: the formation target of the geometric method (thesis ch. 6,
+eq 6.2) or the potential field (ch. 5), corrected by collision avoidance (eqs 6.5-6.8,
+formation.avoid, against the other followers and the leader).
 
-Timing: everything runs on sim time, read from the leader's time_boot_ms (gcs.link.SimClock),
-so a swarm running at --speedup 10 flies exactly as at real time. Each vehicle gets a
-setpoint as soon as its new position arrives (so the setpoint is computed from a fresh
-position), and at least every 1.5/rate s; the run is recorded at --rate.
+Timing: everything runs on SIM time, read from the leader's time_boot_ms (gcs.link.SimClock),
+so a swarm at --speedup 10 flies as at real time. Each vehicle gets a setpoint as soon as a
+new position of it arrives (so the setpoint is computed from a fresh position) and at least
+every 1.5/rate s; the run is recorded at --rate; the GCS heartbeat goes out at 1 Hz sim.
 
 Anchor: followers' targets are computed around the leader's PLANNED position and motion
-(--anchor plan, default), so leader and followers receive the same trajectory shifted
-by their offsets and the shape holds while the leader moves; --anchor measured uses the
-leader's measured position as the thesis does (eq 5.5), with the planned velocity fed
-forward. If the measured leader strays more than --anchor-slack m from its plan, the
-anchor follows the measured leader by the excess (the followers never abandon it).
-In --mission mode the leader's plan is unknown: the anchor is its measured position
-and velocity.
+(--anchor plan, default): leader and followers receive the same trajectory shifted by
+their offsets, with the planned velocity as feed-forward, so the shape holds while the
+leader moves. --anchor measured uses the leader's measured position as the thesis does
+(eq 5.5), with the planned velocity fed forward. If the measured leader strays more than
+--anchor-slack m from its plan, the anchor follows it by the excess. With --mission the
+plan is unknown: the anchor is the leader's measured position and velocity.
+
+Potential field (--pf-feedback reference, default): the field is a path generator; each
+follower has a reference point that moves at v_leader + F, F evaluated on the references
+(formation.potential_velocity, 10 ms Euler substeps), and the vehicle tracks it. With
+--pf-feedback measured the field acts on measured positions (formation.potential_step).
+Ring shapes (circle/polygon) use the thesis's ring potential; other shapes the slot potential.
+
+Trim: autopilots hold a point with small steady offsets that differ between vehicles; while
+the formation is at rest each follower slowly integrates its error relative to the leader's
+(--trim-gain, bounded by --trim-limit), which removes them from R_i and d_ij.
+
+Membership: slots are assigned by minimum total distance (formation.assign_slots) at the
+start and whenever the follower set changes (a late joiner is brought up and gets a slot;
+a vehicle silent for 3.5 s leaves; one that comes back already flying rejoins, no takeoff).
+At the end (path done, mission done + a dwell, --duration, or Ctrl-C) it prints tables
+6.1/6.2 (R_i, d_ij at each leader waypoint), each follower's settle time into
+--settle-band of its slot, the convergence time, and writes --record; the vehicles then
+hold their last setpoint (or --on-exit land|rtl|brake).
 """
 from __future__ import annotations
 
@@ -93,6 +115,7 @@ class Config:
     table_window: float = 1.0
     quiet: bool = False
     max_wall: float | None = None    # give up after this many wall seconds
+    on_exit: str = "hold"            # hold (GUIDED, last setpoint) | land | rtl | brake
 
 
 @dataclass
@@ -753,6 +776,15 @@ class FormationService:
             a = np.array(self.ages) * 1000
             print(f"setpoints: {len(a)} from fresh positions, position age p50 {np.percentile(a, 50):.2f} ms, "
                   f"p99 {np.percentile(a, 99):.2f} ms (wall)", file=self.out)
+        if c.on_exit != "hold":
+            mode = {"land": "LAND", "rtl": "RTL", "brake": "BRAKE"}[c.on_exit]
+            for m in self.members.values():
+                if m.phase == READY:
+                    m.v.set_mode(MODES[mode])
+            t_end = time.monotonic() + 2.0
+            while time.monotonic() < t_end and any(m.v.pending for m in self.members.values()):
+                self.hub.poll(0.02)
+            self.log(f"on exit: {mode} sent to {sum(m.phase == READY for m in self.members.values())} vehicles")
         self.hub.close()
         return Result(self.record, rows, settle, settle_shape, conv, self.path, self.t0, self.followers,
                       dict(self.slot_of), self.ages, wall_elapsed, self.events)
@@ -844,6 +876,8 @@ def build_parser(prog="quadswarm gcs"):
     o.add_argument("--settle-band", type=float, default=0.05, help="settle band around the slot, m")
     o.add_argument("--converge-band", type=float, default=0.01, help="convergence band on R_i and d_ij, m")
     o.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+    o.add_argument("--on-exit", choices=["hold", "land", "rtl", "brake"], default="hold",
+                   help="what the vehicles do when the service ends (hold: keep the last setpoint in GUIDED)")
     o.add_argument("--quiet", action="store_true")
     return p
 
@@ -914,7 +948,7 @@ def config_from_args(a) -> Config:
                  anchor=a.anchor, anchor_slack=a.anchor_slack, trim_gain=a.trim_gain, trim_limit=a.trim_limit, takeoff_alt=ta, record=a.record,
                  duration=a.duration, start_timeout=a.start_timeout, speedup_hint=a.speedup_hint,
                  swarm_origin=Geodetic.parse(a.swarm_origin) if a.swarm_origin else None,
-                 shared_frame=a.shared_frame, settle_band=a.settle_band, converge_band=a.converge_band, max_wall=a.max_wall, quiet=a.quiet)
+                 shared_frame=a.shared_frame, settle_band=a.settle_band, converge_band=a.converge_band, max_wall=a.max_wall, quiet=a.quiet, on_exit=a.on_exit)
     check_shape(cfg)
     return cfg
 

@@ -76,6 +76,7 @@ def _run_fake(cfg, fleet_kw, late=None):
         th.join(5)
         for s in fleet.socks:
             s.close()
+    svc.fleet = fleet
     return svc, res
 
 
@@ -85,9 +86,10 @@ def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
     rec = tmp_path / "run.csv"
     cfg = Config(count=10, base_port=base, method="geometric", shape="grid", size=2.0, d_safe=1.0,
                  waypoints=np.array([[0, 0, -3], [4, 0, -3]], float), dwell=[6.0], speedup_hint=10,
-                 record=str(rec), quiet=True, start_timeout=20)
+                 record=str(rec), quiet=True, start_timeout=20, on_exit="land")
     svc, res = _run_fake(cfg, dict(count=10, base_port=base, speedup=10, starts=starts))
     assert len(res.followers) == 9 and len(res.rows) == 2
+    assert list(svc.fleet.mode) == [9] * 10          # --on-exit land
     want = np.linalg.norm(svc.shape.offsets_body, axis=1)
     for row in res.rows:
         got = np.array([row["R"][res.followers.index(s)] for s in res.followers])
