@@ -143,6 +143,7 @@ def config_from_args(a) -> AgentConfig:
 class Agent:
     def __init__(self, cfg: AgentConfig, vehicle=None):
         from .mavlink.command import CommandService
+        from .mavlink.ftp import FtpService
         from .mavlink.link import UdpLink, parse_endpoint
         from .mavlink.mission import MissionService
         from .mavlink.param import ParamService
@@ -179,6 +180,7 @@ class Agent:
         self.param_service = ParamService(self)
         self.missions = MissionService(self)
         self.setpoints = SetpointService(self)
+        self.ftp = FtpService(self)
         self.running = True
         self.wakes = 0
         self._announced = (vehicle.armed, self.ap.mode, tuple(self.ap.home))
@@ -199,6 +201,7 @@ class Agent:
             "REQUEST_DATA_STREAM": self._on_request_data_stream,
             "TIMESYNC": self._on_timesync,
             "PING": self._on_ping,
+            "FILE_TRANSFER_PROTOCOL": self.ftp.handle,
         }
         for prob in self.param_problems:
             self.statustext(4, prob)

@@ -92,7 +92,7 @@ def warm_up() -> None:
     """Import and JIT everything an agent touches, so forked children inherit it compiled."""
     from . import agent  # noqa: F401
     from .autopilot import Autopilot
-    from .mavlink import command, heartbeat, link, mission, param, setpoints, telemetry  # noqa: F401
+    from .mavlink import command, ftp, heartbeat, link, mission, param, setpoints, telemetry  # noqa: F401
     from .vehicle import Vehicle
     v = Vehicle(pos_ned=(0.0, 0.0, 0.0))
     ap = Autopilot(v)

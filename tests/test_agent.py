@@ -368,3 +368,15 @@ def test_sim_time_behaviour_does_not_depend_on_speedup():
     fast = _climb_profile("50")
     # the same climb in sim time; the slack is one wake-up on each side plus one telemetry period
     assert all(abs(a - b) <= 0.12 for a, b in zip(slow, fast)), (slow, fast)
+
+
+def test_ftp_requests_are_refused_at_once(agent):
+    import struct
+    _, g = agent
+    path = b"@PARAM/param.pck"
+    req = struct.pack("<HBBBBBBI", 41, 0, 4, len(path), 0, 0, 0, 0) + path
+    g.send("file_transfer_protocol", 0, 1, 1, list(req.ljust(251, b"\x00")))
+    m = g.wait("FILE_TRANSFER_PROTOCOL", timeout=5)
+    assert m is not None
+    seq, _sess, opcode, size, req_opcode = struct.unpack_from("<HBBBB", bytes(m.payload))
+    assert (seq, opcode, size, req_opcode, m.payload[12]) == (42, 129, 1, 4, 10)   # NAK FileNotFound

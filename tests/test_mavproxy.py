@@ -43,6 +43,43 @@ class Reader:
         raise AssertionError(f"MAVProxy never printed {text!r}; last lines: {self.lines[-15:]}")
 
 
+def _kill_tree(mp):
+    procs = []
+    try:
+        procs = [psutil.Process(mp.pid)] + psutil.Process(mp.pid).children(recursive=True)
+    except psutil.NoSuchProcess:
+        pass
+    for p in procs:
+        try:
+            p.kill()
+        except psutil.NoSuchProcess:
+            pass
+    psutil.wait_procs(procs, timeout=5)
+    mp.wait(5)
+
+
+def test_mavproxy_default_ftp_attempt_falls_back_at_once(tmp_path):
+    """With param_ftp left on, MAVProxy's FTP request is NAKed and it uses the PARAM protocol."""
+    from sitl.autopilot import PARAM_DEFS
+    with start_agents(1, speedup="5") as fleet:
+        env = dict(os.environ, HOME=str(tmp_path), MAVLINK20="1")
+        mp = subprocess.Popen(
+            [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{fleet.port(1)}", "--no-state",
+             f"--state-basedir={tmp_path}"],
+            cwd=str(tmp_path), env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, bufsize=1)
+        out = Reader(mp.stdout)
+        try:
+            out.wait_for("Detected vehicle 1:1", 30)
+            t0 = time.monotonic()
+            line = out.wait_for("Received", 30)
+            assert f"Received {len(PARAM_DEFS)} parameters" in line
+            assert time.monotonic() - t0 < 8.0            # no FTP timeout on the way
+            assert not any("timed out" in ln or "fence breach" in ln for ln in out.lines), out.lines
+        finally:
+            _kill_tree(mp)
+
+
 def test_mavproxy_detects_downloads_params_guided_arm_takeoff(tmp_path):
     from sitl.autopilot import PARAM_DEFS
     with start_agents(1, speedup="10") as fleet:

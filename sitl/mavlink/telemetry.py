@@ -153,7 +153,8 @@ class Telemetry:
     # -- builders
     def sys_status(self):
         a, st = self.a, self.a.state
-        health = S | (GPS_BIT if st.gps_ok else 0) | (PREARM_BIT if st.healthy else 0)
+        # GEOFENCE: healthy though not present (no fence, never breached), as ArduPilot reports it
+        health = S | M.MAV_SYS_STATUS_GEOFENCE | (GPS_BIT if st.gps_ok else 0) | (PREARM_BIT if st.healthy else 0)
         a.mav.sys_status_send(
             SENSORS_PRESENT, SENSORS_PRESENT, health, _u16(a.load_permille),
             _u16(st.batt_volts * 1000), _i16(st.batt_amps * 100), max(-1, min(100, int(st.batt_remaining))),
