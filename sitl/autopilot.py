@@ -420,7 +420,7 @@ class Autopilot:
     # ------------------------------------------------------------ modes
     def set_mode(self, mode: int) -> tuple[bool, str]:
         if mode not in MODE_NAMES:
-            return self._refuse(f"Mode change to {mode} refused: unknown mode")
+            return self._refuse(f"Mode {mode} refused: not supported")
         if mode == AUTO and not self._has_nav_items():
             return self._refuse("Mode AUTO refused: no mission")
         if mode == self.mode:
@@ -546,11 +546,16 @@ class Autopilot:
             self.set_mode(LAND)
 
     # ------------------------------------------------------------ missions
+    @property
+    def mission_done(self) -> bool:
+        return self._mission_done
+
     def _has_nav_items(self) -> bool:
         return any(it.command in NAV_COMMANDS for it in self.mission[1:])
 
     def set_mission(self, items: list[MissionItem]) -> None:
         self.mission = list(items)
+        self._mission_done = False
         if self.mode == AUTO:
             if not self._has_nav_items():
                 self._end_mission_hold()

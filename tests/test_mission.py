@@ -84,7 +84,7 @@ def test_four_waypoints_in_auto_each_reached(agent):
     x, y, z = g.position()
     assert abs(x) < 0.5 and abs(y) < 0.5 and abs(z) < 0.05
     mc = g.wait("MISSION_CURRENT", timeout=5)
-    assert mc.seq == 6
+    assert mc.seq == 6 and mc.total == len(items) and mc.mission_state == M.MISSION_STATE_COMPLETE
     assert any("Mission complete" in t for t in g.statustexts)
 
 

@@ -175,9 +175,19 @@ class Telemetry:
                                12 if fix else 0)
 
     def mission_current(self):
-        a = self.a
-        n = len(a.ap.mission)
-        a.mav.mission_current_send(a.ap.mission_current, n, 0, 0)
+        a, ap = self.a, self.a.ap
+        n = len(ap.mission)
+        if n == 0:
+            state = M.MISSION_STATE_NO_MISSION
+        elif ap.mission_done:
+            state = M.MISSION_STATE_COMPLETE
+        elif ap.mode == 3 and ap.armed:
+            state = M.MISSION_STATE_ACTIVE
+        elif ap.mission_current > 0:
+            state = M.MISSION_STATE_PAUSED
+        else:
+            state = M.MISSION_STATE_NOT_STARTED
+        a.mav.mission_current_send(ap.mission_current, n, state, 1 if ap.mode == 3 else 0)
 
     def attitude(self):
         st = self.a.state
