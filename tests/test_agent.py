@@ -252,8 +252,8 @@ def test_global_setpoint_offset_frames_and_rtl():
         g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 0b0000_1111_1111_1000,
                3.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
         g.wait_position(5, -1, -4, 0.15, timeout=60)
-        # BODY_OFFSET_NED with a yaw of +90 deg: forward becomes east
-        g.goto_local(5, -1, -4, yaw=math.pi / 2)
+        # BODY_OFFSET_NED with a yaw of +90 deg (set by CONDITION_YAW): forward becomes east
+        assert g.command(M.MAV_CMD_CONDITION_YAW, 90, 0, 1, 0).result == M.MAV_RESULT_ACCEPTED
         g.wait_until(lambda g: "ATTITUDE" in g.last and abs(g.last["ATTITUDE"].yaw - math.pi / 2) < 0.03, 30, "yaw")
         g.wait_sim(1)
         g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_BODY_OFFSET_NED, 0b0000_1111_1111_1000,

@@ -5,7 +5,8 @@ or acted on; a bad value gets MAV_RESULT_DENIED and a STATUSTEXT, never an excep
 Supported (ArduCopter numbers): ARM_DISARM 400, NAV_TAKEOFF 22, NAV_LAND 21,
 NAV_RETURN_TO_LAUNCH 20, DO_SET_MODE 176, SET_MESSAGE_INTERVAL 511, REQUEST_MESSAGE 512,
 REQUEST_AUTOPILOT_CAPABILITIES 520, and as extras GET_HOME_POSITION 410, MISSION_START 300,
-DO_CHANGE_SPEED 178, DO_REPOSITION 192. Anything else: MAV_RESULT_UNSUPPORTED.
+DO_CHANGE_SPEED 178, DO_REPOSITION 192, DO_SET_MISSION_CURRENT 224, CONDITION_YAW 115.
+Anything else: MAV_RESULT_UNSUPPORTED.
 """
 from __future__ import annotations
 
@@ -70,6 +71,8 @@ class CommandService:
             M.MAV_CMD_MISSION_START: self.mission_start,
             M.MAV_CMD_DO_CHANGE_SPEED: self.change_speed,
             M.MAV_CMD_DO_REPOSITION: self.reposition,
+            M.MAV_CMD_DO_SET_MISSION_CURRENT: self.set_mission_current,
+            M.MAV_CMD_CONDITION_YAW: self.condition_yaw,
         }
         self.acks_sent = 0
         self._later = None
@@ -188,3 +191,26 @@ class CommandService:
         if d is None:
             return DENIED
         return self._ok(ap.set_guided_target(pos=(n, e, d)))
+
+    def set_mission_current(self, c: Cmd) -> int:
+        seq = _int(c.p[0], 0, 65535, "mission item")
+        ok = self.a.ap.set_mission_current(seq)
+        if ok[0]:
+            self._later = self.a.missions.send_current
+        return self._ok(ok)
+
+    def condition_yaw(self, c: Cmd) -> int:
+        """GUIDED heading: param1 angle (deg), param3 direction (-1 ccw, 1 cw, 0 shortest), param4 1 = relative."""
+        ap = self.a.ap
+        angle = _num(c.p[0], -360, 360, "yaw angle")
+        direction = _num(c.p[2], -1, 1, "direction")
+        relative = _num(c.p[3], 0, 1, "relative flag") >= 0.5
+        if ap.mode != ap_mod.GUIDED or not ap.flying:
+            self.a.statustext(M.MAV_SEVERITY_WARNING, "CONDITION_YAW refused: GUIDED and flying only")
+            return DENIED
+        yaw = math.radians(angle)
+        if relative:
+            yaw = ap.tgt.yaw + (yaw if direction >= 0 else -yaw)
+        ap.tgt.yaw = ap_mod.wrap_pi(yaw)
+        ap.tgt.yaw_rate = 0.0
+        return ACCEPTED
