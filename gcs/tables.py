@@ -98,7 +98,8 @@ def format_tables(rows, title=""):
 def format_settle(settle: dict, band: float, label="settle time"):
     parts = []
     for i, (s, v) in enumerate(sorted(settle.items())):
-        parts.append(f"F{i + 1} (sysid {s}): " + ("never" if not math.isfinite(v) else f"{v:.2f} s"))
+        txt = "never" if not math.isfinite(v) else ("0 s (in the band from the start)" if v == 0 else f"{v:.2f} s")
+        parts.append(f"F{i + 1} (sysid {s}): " + txt)
     return f"{label} within {band * 100:g} cm: " + ", ".join(parts)
 
 
@@ -132,6 +133,8 @@ def format_comparison(rows_by_method: dict, conv: dict, band_text: str) -> str:
                 line += "| " + " ".join(f"{v:8.4f}" for v in vals[:3]) + " | " + " ".join(f"{v:8.4f}" for v in th) + " "
             out.append(line)
         out.append("")
+    out.append("ours: measured positions, mean over the last 1 s of the dwell at each waypoint; "
+               "followers F1..F3 = sysids 2..4 at the thesis's initial positions")
     out.append(f"convergence time ({band_text}), from the formation start:")
     for m in methods:
         c = conv.get(m, math.nan)
