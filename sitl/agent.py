@@ -449,7 +449,15 @@ def run_config(cfg: AgentConfig, install_signals: bool = True) -> int:
     return 0
 
 
+def single_threaded_numerics() -> None:
+    """Agents do no linear algebra: keep numpy's BLAS pool at one thread (less memory, and a spawn
+    parent with no helper threads forks safely). Must run before numpy is imported."""
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+        os.environ.setdefault(var, "1")
+
+
 def main(argv: list[str] | None = None) -> int:
+    single_threaded_numerics()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

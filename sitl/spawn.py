@@ -25,7 +25,8 @@ import time
 
 from quadswarm import Parser, usage_error
 
-from .agent import DEFAULT_BASE_PORT, DEFAULT_ORIGIN, DEFAULT_OUT, AgentConfig, _triple, parse_speedup
+from .agent import (DEFAULT_BASE_PORT, DEFAULT_ORIGIN, DEFAULT_OUT, AgentConfig, _triple, parse_speedup,
+                    single_threaded_numerics)
 
 PROG = "quadswarm spawn"
 STOP_GRACE_S = 5.0
@@ -184,6 +185,7 @@ def _describe(status: int) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
+    single_threaded_numerics()
     parser = build_parser()
     a = parser.parse_args(argv)
     if not 1 <= a.count <= 250:
