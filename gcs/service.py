@@ -54,7 +54,7 @@ import numpy as np
 import formation as fm
 
 from . import tables
-from .frames import Geodetic, ned_to_geodetic
+from .frames import Geodetic, geodetic_to_ned, ned_to_geodetic
 from .link import MODES, Hub, mavlink
 from .path import Path, parse_waypoints, read_path_file
 from .record import Record, Tick
@@ -407,8 +407,8 @@ class FormationService:
                 w = loader.wp(i)
                 items.append(mk(lv.sysid, lv.compid, i, w.frame, w.command, int(i == 0), w.autocontinue,
                                 w.param1, w.param2, w.param3, w.param4, int(w.x * 1e7), int(w.y * 1e7), w.z, 0))
-                if w.command == mavlink.MAV_CMD_NAV_WAYPOINT:
-                    self._mission_wps.append((i, None))
+                if w.command == mavlink.MAV_CMD_NAV_WAYPOINT and i > 0:
+                    self._mission_wps.append((i, self._item_ned(lv, w.frame, w.x, w.y, w.z)))
         else:
             wps, dwell = read_path_file(path)
             org = self.hub.swarm_origin or lv.origin
@@ -424,6 +424,20 @@ class FormationService:
                                 0, 1, hold, 0, 0, 0, int(round(g.lat * 1e7)), int(round(g.lon * 1e7)), g.alt, 0))
                 self._mission_wps.append((i, p))
         return items
+
+    def _item_ned(self, lv, frame, lat, lon, alt):
+        """A global mission item's position in the swarm frame (None if its frame is not global)."""
+        org = self.hub.swarm_origin or lv.origin
+        if org is None:
+            return None
+        if frame in (mavlink.MAV_FRAME_GLOBAL, mavlink.MAV_FRAME_GLOBAL_INT):
+            amsl = alt
+        elif frame in (mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT, mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            home = lv.home.alt if lv.home is not None else (lv.origin.alt if lv.origin else org.alt)
+            amsl = home + alt
+        else:
+            return None
+        return geodetic_to_ned(Geodetic(lat, lon, amsl), org)
 
     def _upload_mission(self, lv, wall):
         items = self._mission_items(lv)
@@ -573,8 +587,10 @@ class FormationService:
         lid = self.leader_id
         lm = self.members.get(lid)
         lead_err = None
-        if lm is not None and lm.v.pos_ned is not None and self.path is not None:
-            lead_err = (self.path.sample(t - self.t0).pos_ned - lm.v.pos_ned, lm.v.vel_ned)
+        if lm is not None and lm.v.pos_ned is not None:
+            # with a mission the anchor IS the measured leader, so the follower's own error is relative
+            plan = self.path.sample(t - self.t0).pos_ned if self.path is not None else lm.v.pos_ned
+            lead_err = (plan - lm.v.pos_ned, lm.v.vel_ned)
         for i, s in enumerate(fol):
             m = self.members[s]
             v = m.v

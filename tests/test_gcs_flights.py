@@ -101,10 +101,19 @@ def test_different_origins_and_a_late_joiner():
     assert np.allclose(list(last["d"].values()), 1.5 * math.sqrt(3), atol=0.01), last["d"]
 
 
-def test_leader_flies_its_mission_in_auto(tmp_path):
+@pytest.mark.parametrize("fmt", ["ned", "qgc"])
+def test_leader_flies_its_mission_in_auto(tmp_path, fmt):
     speed = 10
     mission = tmp_path / "mission.txt"
-    mission.write_text("# N E D HOLD\n3 0 -2 6\n3 3 -2 6\n")
+    if fmt == "ned":
+        mission.write_text("# N E D HOLD\n3 0 -2 6\n3 3 -2 6\n")
+    else:   # QGroundControl's plain-text mission, relative altitudes, around the agents' default origin
+        o = Geodetic(47.397742, 8.545594, 488.0)
+        a, b = ned_to_geodetic([3, 0, 0], o), ned_to_geodetic([3, 3, 0], o)
+        mission.write_text("QGC WPL 110\n"
+                           f"0\t1\t0\t16\t0\t0\t0\t0\t{o.lat:.8f}\t{o.lon:.8f}\t488.0\t1\n"
+                           f"1\t0\t3\t16\t6\t0\t0\t0\t{a.lat:.8f}\t{a.lon:.8f}\t2.0\t1\n"
+                           f"2\t0\t3\t16\t6\t0\t0\t0\t{b.lat:.8f}\t{b.lon:.8f}\t2.0\t1\n")
     starts = [(0, 0, 0), (-1.0, 1.3, 0), (-1.0, -1.3, 0), (1.5, 0, 0)]
     with start_agents(count=4, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
         cfg = Config(count=4, base_port=fleet.base_port, method="geometric", shape="circle", size=1.5,
@@ -116,8 +125,10 @@ def test_leader_flies_its_mission_in_auto(tmp_path):
     assert len(res.rows) >= 1
     lead = res.record.ticks[-1].pos[0]
     assert np.linalg.norm(lead[:2] - [3, 3]) < 0.3, lead
-    for row in res.rows:
-        assert np.allclose(row["R"], 1.5, atol=0.05), row["R"]
+    assert [r["wp"] for r in res.rows] == [1, 2]
+    for row, want in zip(res.rows, ([3, 0, -2], [3, 3, -2])):
+        assert np.allclose(row["leader_plan"], want, atol=0.05), row["leader_plan"]
+        assert np.allclose(row["R"], 1.5, atol=0.04), row["R"]
 
 
 def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
