@@ -19,6 +19,7 @@ import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 
 import numpy as np
@@ -31,6 +32,8 @@ FOLLOWERS = {
     "geometric": [(0.4, 1.3, 2.4), (0.4, -1.3, 2.4), (2.3, 0.0, 1.3)],
     "potential": [(0.5, -1.4, 2.0), (0.1, 1.2, 2.0), (2.5, 0.2, 2.0)],
 }
+# the thesis's 3-D potential-field case (section 5.4.2): followers start at different altitudes
+FOLLOWERS_PF3D = [(2.2, 0.8, 1.8), (-0.3, 0.7, 2.1), (1.0, -1.5, 1.7)]
 PITCH_DEG = {"geometric": -30.0, "potential": 0.0}
 PATH_NED = np.array([(x, 0.0, -2.0) for x in (1, 2, 3, 4, 5)], dtype=float)
 
@@ -58,7 +61,7 @@ def start_agents(positions_alt, base_port: int, speedup: float, extra=()):
     procs = []
     for k, (x, y, _alt) in enumerate(positions_alt, 1):
         cmd = [sys.executable, "-m", "quadswarm", "agent", "--sysid", str(k), "--base-port", str(base_port),
-               "--start", f"{x},{y},0", "--speedup", f"{speedup:g}", "--out", "none", *extra]
+               f"--start={x},{y},0", "--speedup", f"{speedup:g}", "--out", "none", *extra]
         procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL))
     return procs
 
@@ -75,31 +78,56 @@ def stop_agents(procs):
             p.wait(5)
 
 
+def initial_positions(method: str, pf_mode: str = "2d"):
+    """Leader then followers, (x, y, altitude) as the thesis gives them."""
+    if method == "potential" and pf_mode == "3d":
+        return [LEADER] + FOLLOWERS_PF3D
+    return [LEADER] + FOLLOWERS[method]
+
+
 def scenario_config(method: str, base_port: int, speedup: float, dwell_first: float, dwell: float,
-                    record: str | None, quiet: bool = True, **over) -> Config:
-    pos = [LEADER] + FOLLOWERS[method]
+                    record: str | None, quiet: bool = True, pf_mode: str = "2d", **over) -> Config:
+    pos = initial_positions(method, pf_mode)
     cfg = Config(count=len(pos), base_port=base_port, method=method, shape="circle", size=1.5,
                  pitch=math.radians(PITCH_DEG[method]), k_att=5.0, k_rep=30.0, k_damp=0.2,
                  d_safe=1.0, waypoints=PATH_NED.copy(), dwell=[dwell_first] + [dwell] * (len(PATH_NED) - 1),
                  max_speed=0.5, max_accel=0.5, max_jerk=1.0,
                  takeoff_alt={k: p[2] for k, p in enumerate(pos, 1)}, record=record, speedup_hint=speedup,
-                 start_timeout=60.0, quiet=quiet, max_wall=300.0, converge_band=0.01)
+                 start_timeout=60.0, quiet=quiet, max_wall=300.0, converge_band=0.01, pf_mode=pf_mode)
     for k, v in over.items():
         setattr(cfg, k, v)
     return cfg
 
 
 def fly(method: str, speedup: float, dwell_first: float, dwell: float, out_dir: str | None, base_port=None,
-        quiet=True, log=print, **over):
+        quiet=True, log=print, pf_mode="2d", **over):
     """Spawn the agents, fly the scenario with `method`, stop them; returns the service Result."""
     base = base_port or free_port_block(4)
-    pos = [LEADER] + FOLLOWERS[method]
+    pos = initial_positions(method, pf_mode)
     procs = start_agents(pos, base, speedup)
     rec = os.path.join(out_dir, f"run_{method}.csv") if out_dir else None
     try:
-        cfg = scenario_config(method, base, speedup, dwell_first, dwell, rec, quiet, **over)
+        cfg = scenario_config(method, base, speedup, dwell_first, dwell, rec, quiet, pf_mode, **over)
         t = time.monotonic()
-        res = FormationService(cfg).run()
+        svc = FormationService(cfg)
+        stop = threading.Event()
+
+        def watchdog():   # an agent that dies ends the run at once (instead of waiting for it)
+            while not stop.wait(0.2):
+                dead = [k for k, p in enumerate(procs, 1) if p.poll() is not None]
+                if dead:
+                    svc.log(f"agent {dead[0]} exited with code {procs[dead[0] - 1].returncode}")
+                    svc._stop = True
+                    return
+
+        th = threading.Thread(target=watchdog, daemon=True)
+        th.start()
+        try:
+            res = svc.run()
+        finally:
+            stop.set()
+        if any(p.poll() is not None for p in procs):
+            raise RuntimeError(f"[{method}] an agent process died: " + "; ".join(res.events[-3:]))
         log(f"[{method}] flew {res.record.times()[-1] if res.record.ticks else 0:.1f} s of sim time in "
             f"{time.monotonic() - t:.1f} s wall (speedup {speedup:g})")
     finally:
@@ -115,6 +143,9 @@ def main(argv=None) -> int:
     p.add_argument("--dwell-first", type=float, default=15.0, help="s at the first waypoint (convergence)")
     p.add_argument("--dwell", type=float, default=8.0, help="s at each later waypoint")
     p.add_argument("--method", choices=["both", "geometric", "potential"], default="both")
+    p.add_argument("--pf-mode", choices=["2d", "3d"], default="2d",
+                   help="potential field at a common altitude (2d, the thesis's comparison) or in 3-D "
+                        "(from the thesis's 3-D initial positions)")
     p.add_argument("--base-port", type=int, default=None, help="first agent port (default: a free block)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="print the service's log")
@@ -134,7 +165,12 @@ def main(argv=None) -> int:
     methods = ["geometric", "potential"] if a.method == "both" else [a.method]
     results = {}
     for m in methods:
-        results[m] = fly(m, a.speedup, a.dwell_first, a.dwell, a.out_dir, a.base_port, quiet=not a.verbose)
+        try:
+            results[m] = fly(m, a.speedup, a.dwell_first, a.dwell, a.out_dir, a.base_port, quiet=not a.verbose,
+                             pf_mode=a.pf_mode)
+        except RuntimeError as exc:
+            print(f"demo: {exc}", file=sys.stderr)
+            return 1
         if not results[m].rows:
             print(f"demo: the {m} run reached no waypoint (see the log above; --verbose)", file=sys.stderr)
             return 1

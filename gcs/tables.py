@@ -129,8 +129,9 @@ def format_comparison(rows_by_method: dict, conv: dict, band_text: str) -> str:
                     vals = rows[k]["R"] if key == "R" else [rows[k]["d"].get(p, math.nan) for p in ((0, 1), (0, 2), (1, 2))]
                 else:
                     vals = [math.nan] * 3
+                vals = (list(vals) + [math.nan] * 3)[:3]
                 th = thesis[m][k] if k < len(thesis[m]) else [math.nan] * 3
-                line += "| " + " ".join(f"{v:8.4f}" for v in vals[:3]) + " | " + " ".join(f"{v:8.4f}" for v in th) + " "
+                line += "| " + " ".join(f"{v:8.4f}" for v in vals) + " | " + " ".join(f"{v:8.4f}" for v in th) + " "
             out.append(line)
         out.append("")
     out.append("ours: measured positions, mean over the last 1 s of the dwell at each waypoint; "
