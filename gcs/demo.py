@@ -181,6 +181,11 @@ def main(argv=None) -> int:
         text.append(f"{m}: " + tables.format_settle(r.settle, 0.05,
                                                     "settle time to the slot" if m == "geometric"
                                                     else "settle time to the shape"))
+    for m, r in results.items():
+        worst = [max(st.values()) if st and all(math.isfinite(v) for v in st.values()) else math.nan
+                 for st in r.leg_settle]
+        text.append(f"{m}: back within 5 cm after each leg (slowest follower, s after the leader's planned "
+                    "arrival): " + ", ".join("never" if not math.isfinite(w) else f"{w:.2f}" for w in worst))
     if len(results) == 2:
         g, q = conv["geometric"], conv["potential"]
         if math.isfinite(g) and math.isfinite(q):
@@ -192,9 +197,12 @@ def main(argv=None) -> int:
     with open(os.path.join(a.out_dir, "tables.txt"), "w", encoding="utf-8") as fh:
         fh.write(out)
     if not a.no_plots:
-        from .plot import plot_run
+        from .plot import plot_compare, plot_run
         for m in methods:
             files = plot_run(os.path.join(a.out_dir, f"run_{m}.csv"), a.out_dir, f"{m} method:")
             print(f"plots ({m}): " + ", ".join(files))
+        if len(methods) == 2:
+            files = plot_compare({m: os.path.join(a.out_dir, f"run_{m}.csv") for m in methods}, a.out_dir)
+            print("plots (figures 6.25-6.36, both methods): " + ", ".join(files))
     print(f"demo finished in {time.monotonic() - t_start:.1f} s wall")
     return 0

@@ -100,6 +100,38 @@ def plot_run(csv_path: str, out_dir: str | None = None, title: str = "") -> list
     return files
 
 
+def plot_compare(csv_by_method: dict, out_dir: str) -> list[str]:
+    """Figures 6.25-6.36: each follower's R_i(t) and each pair's d_ij(t), one panel each, both methods."""
+    plt = _mpl()
+    os.makedirs(out_dir, exist_ok=True)
+    runs = {m: read_csv(p) for m, p in csv_by_method.items()}
+    files = []
+    for what, ylabel, fname in (("R", "R_i, m", "compare_R.png"), ("d", "d_ij, m", "compare_d.png")):
+        keys = None
+        for cols in runs.values():
+            k = sorted(c for c in cols if re.match(rf"{what}_\d+(_\d+)?$", c))
+            keys = k if keys is None else [x for x in keys if x in k]
+        if not keys:
+            continue
+        fig, axes = plt.subplots(len(keys), 1, figsize=(7, 2.4 * len(keys)), sharex=True, squeeze=False)
+        for ax, key in zip(axes[:, 0], keys):
+            for m, cols in runs.items():
+                fol = sorted({int(c[2:]) for c in cols if re.match(r"R_\d+$", c)})
+                ids = [int(x) for x in key.split("_")[1:]]
+                name = ",".join(str(fol.index(i) + 1) for i in ids)
+                ax.plot(cols["t"], cols[key], label=f"{m}")
+                ax.set_ylabel(f"{what}_{name}, m")
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize=8)
+        axes[-1, 0].set_xlabel("t, s (sim, from the formation start)")
+        fig.suptitle(f"{ylabel.split(',')[0]} with the two methods")
+        fig.tight_layout()
+        files.append(os.path.join(out_dir, fname))
+        fig.savefig(files[-1], dpi=110)
+        plt.close(fig)
+    return files
+
+
 def main(argv=None) -> int:
     from quadswarm import Parser, usage_error
     p = Parser(prog="quadswarm plot", description="Draw the thesis's figures from a `quadswarm gcs --record` CSV.")

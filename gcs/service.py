@@ -132,6 +132,7 @@ class Result:
     setpoint_ages: list
     wall_elapsed: float
     events: list
+    leg_settle: list = field(default_factory=list)   # per later waypoint: {sysid: s after arrival}
 
 
 class _Member:
@@ -762,7 +763,7 @@ class FormationService:
 
     def _finish(self, wall_elapsed) -> Result:
         c = self.cfg
-        rows, settle, settle_shape, conv = [], {}, {}, math.nan
+        rows, settle, settle_shape, conv, leg_settle = [], {}, {}, math.nan, []
         if self.started and self.record.ticks:
             if self.path is not None:
                 k0 = self._wp_offset
@@ -778,6 +779,13 @@ class FormationService:
             settle_shape = tables.settle_times(self.record, t_from, t_to, c.converge_band, "shape_err")
             vals = list(settle_shape.values())
             conv = max(vals) if vals and all(math.isfinite(v) for v in vals) else math.nan
+            leg_settle = []
+            if self.path is not None:
+                # after each leg: time from the leader's (planned) arrival until back within the band
+                for k in range(self._wp_offset + 1, len(self.path.depart)):
+                    st = tables.settle_times(self.record, self.path.arrive[k], self.path.depart[k],
+                                             c.settle_band, "err")
+                    leg_settle.append(st)
             if not c.quiet:
                 print(tables.format_tables(rows, f" ({c.method})"), file=self.out)
                 print(tables.format_settle(settle, c.settle_band,
@@ -785,6 +793,9 @@ class FormationService:
                                            else "settle time to the shape"), file=self.out)
                 print(f"convergence (every R_i and nearest d_ij within {c.converge_band * 100:g} cm of the shape): "
                       + ("never" if not math.isfinite(conv) else f"{conv:.2f} s"), file=self.out)
+                for k, st in enumerate(leg_settle, 1):
+                    print(f"  after leg {k}: " + tables.format_settle(st, c.settle_band, "back in the band"),
+                          file=self.out)
             if c.record:
                 self.record.write_csv(c.record)
                 self.log(f"recorded {len(self.record.ticks)} ticks to {c.record}")
@@ -803,7 +814,7 @@ class FormationService:
             self.log(f"on exit: {mode} sent to {sum(m.phase == READY for m in self.members.values())} vehicles")
         self.hub.close()
         return Result(self.record, rows, settle, settle_shape, conv, self.path, self.t0, self.followers,
-                      dict(self.slot_of), self.ages, wall_elapsed, self.events)
+                      dict(self.slot_of), self.ages, wall_elapsed, self.events, leg_settle)
 
     def _mission_rows(self):
         """Table rows at each mission waypoint: the last window before the leader left it (or the end)."""

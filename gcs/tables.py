@@ -59,7 +59,7 @@ def settle_times(record, t_from, t_to, band=0.05, what="err"):
         e = record.series(what, s)[sel]
         ts = t[sel]
         ok = ~np.isnan(e)
-        out[s] = settle_time(ts[ok], e[ok], band) - t_from if ok.any() else float("nan")
+        out[s] = max(0.0, settle_time(ts[ok], e[ok], band) - t_from) if ok.any() else float("nan")
     return out
 
 
