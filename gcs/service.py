@@ -56,7 +56,7 @@ import formation as fm
 from . import tables
 from .frames import Geodetic, geodetic_to_ned, ned_to_geodetic
 from .link import MODES, Hub, mavlink
-from .path import Path, parse_waypoints, read_path_file
+from .path import Path, SCurve, parse_waypoints, read_path_file
 from .record import Record, Tick
 
 # bring-up phases
@@ -98,6 +98,7 @@ class Config:
     max_yaw_rate: float = math.radians(30)
     mission: str | None = None
     anchor: str = "plan"
+    approach: str = "smooth"         # geometric: glide onto a new slot (smooth) or step to it (step)
     trim_gain: float = 0.5           # 1/s, GCS-side integral on the steady position error (0: off)
     trim_limit: float = 0.05         # m
     trim_window: float = 0.1         # m: integrate only relative errors this small ...
@@ -187,6 +188,7 @@ class FormationService:
         self._wall0 = time.monotonic()
         self._wp_offset = 0
         self._pf_ref: dict = {}
+        self._approach: dict = {}
         self._pf_t = None
 
     # ---- logging -----------------------------------------------------------------
@@ -346,6 +348,16 @@ class FormationService:
         pos = np.array([self.members[s].v.pos_ned for s in self.followers])
         a = fm.assign_slots(pos, slots)
         self.slot_of = {s: int(a[i]) for i, s in enumerate(self.followers)}
+        if c.method == "geometric" and c.approach == "smooth":
+            # each follower's target starts where the follower is and glides onto its slot along a
+            # jerk-limited profile (the leader path's limits) instead of stepping there
+            t_now = self.now()
+            self._approach = {}
+            for i, s in enumerate(self.followers):
+                e0 = pos[i] - slots[a[i]]
+                L = float(np.linalg.norm(e0))
+                if L > 1e-3:
+                    self._approach[s] = (t_now, e0, L, SCurve(L, c.max_speed, c.max_accel, c.max_jerk))
         if c.method == "potential":
             off = self.shape.offsets_body
             if self._ring():
@@ -500,6 +512,16 @@ class FormationService:
                 r = slots - anchor
                 ff[:, 0] -= arate * r[:, 1]
                 ff[:, 1] += arate * r[:, 0]
+            for i, s in enumerate(fol):
+                ap = self._approach.get(s)
+                if ap is not None:
+                    t0, e0, L, prof = ap
+                    sc, vc, _ = prof(t - t0)
+                    if sc >= L:
+                        del self._approach[s]
+                        continue
+                    targets[i] += e0 * (1.0 - sc / L)
+                    ff[i] -= e0 * (vc / L)
         elif c.pf_feedback == "measured":
             # the field on the measured positions, one cycle ahead (formation.potential_step)
             dt = 1.0 / c.rate
@@ -882,6 +904,9 @@ def build_parser(prog="quadswarm gcs"):
     f.add_argument("--k-avoid", type=float, default=1.0, help="avoidance gain, m per m of intrusion")
     f.add_argument("--rate", type=float, default=20.0, help="setpoint rate, Hz (sim time)")
     f.add_argument("--anchor", choices=["plan", "measured"], default="plan")
+    f.add_argument("--approach", choices=["smooth", "step"], default="smooth",
+                   help="geometric: a follower glides onto a newly assigned slot along a jerk-limited "
+                        "profile (smooth), or its target steps there (step, the thesis's literal eq 6.2)")
     f.add_argument("--anchor-slack", type=float, default=0.5,
                    help="m the measured leader may stray from its plan before the anchor follows it")
     f.add_argument("--trim-gain", type=float, default=0.5,
@@ -972,7 +997,7 @@ def config_from_args(a) -> Config:
                  k_rep=a.k_rep, k_damp=a.k_damp, pf_mode=a.pf_mode, pf_max_speed=a.pf_max_speed, pf_feedback=a.pf_feedback, d_safe=a.d_safe,
                  k_avoid=a.k_avoid, rate=a.rate, waypoints=waypoints, dwell=dwell, max_speed=a.max_speed,
                  max_accel=a.max_accel, max_jerk=a.max_jerk or None, path_yaw=path_yaw, max_yaw_rate=math.radians(a.max_yaw_rate), mission=a.mission,
-                 anchor=a.anchor, anchor_slack=a.anchor_slack, trim_gain=a.trim_gain, trim_limit=a.trim_limit, takeoff_alt=ta, record=a.record,
+                 anchor=a.anchor, approach=a.approach, anchor_slack=a.anchor_slack, trim_gain=a.trim_gain, trim_limit=a.trim_limit, takeoff_alt=ta, record=a.record,
                  duration=a.duration, start_timeout=a.start_timeout, speedup_hint=a.speedup_hint,
                  swarm_origin=Geodetic.parse(a.swarm_origin) if a.swarm_origin else None,
                  shared_frame=a.shared_frame, settle_band=a.settle_band, converge_band=a.converge_band, max_wall=a.max_wall, quiet=a.quiet, on_exit=a.on_exit)
