@@ -98,7 +98,7 @@ class Config:
     max_yaw_rate: float = math.radians(30)
     mission: str | None = None
     anchor: str = "plan"
-    approach: str = "smooth"         # geometric: glide onto a new slot (smooth) or step to it (step)
+    approach: str = "step"           # geometric: glide onto a new slot (smooth) or step to it (step)
     trim_gain: float = 0.5           # 1/s, GCS-side integral on the steady position error (0: off)
     trim_limit: float = 0.05         # m
     trim_window: float = 0.1         # m: integrate only relative errors this small ...
@@ -904,7 +904,7 @@ def build_parser(prog="quadswarm gcs"):
     f.add_argument("--k-avoid", type=float, default=1.0, help="avoidance gain, m per m of intrusion")
     f.add_argument("--rate", type=float, default=20.0, help="setpoint rate, Hz (sim time)")
     f.add_argument("--anchor", choices=["plan", "measured"], default="plan")
-    f.add_argument("--approach", choices=["smooth", "step"], default="smooth",
+    f.add_argument("--approach", choices=["smooth", "step"], default="step",
                    help="geometric: a follower glides onto a newly assigned slot along a jerk-limited "
                         "profile (smooth), or its target steps there (step, the thesis's literal eq 6.2)")
     f.add_argument("--anchor-slack", type=float, default=0.5,
