@@ -77,8 +77,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
              "the 12 deg the thesis trusts its linear model to; ArduCopter's 250 reaches 14 deg)"),
     ParamDef("WPNAV_ACCEL_Z", 100, 50, 500, "f", "vertical acceleration limit, cm/s^2"),
     ParamDef("WPNAV_RADIUS", 200, 5, 1000, "f", "waypoint acceptance radius, cm"),
-    ParamDef("PSC_VEL_FF", 0.5, 0, 1, "f", "share of the reference velocity passed to the LQR as feed-forward "
-             "(1.0 overshoots ~14% with the thesis gain, 0.5 about 1%)"),
+    ParamDef("PSC_VEL_FF", 1.0, 0, 1, "f", "share of the shaped reference's velocity and acceleration passed "
+             "to the LQR as feed-forward (1: tracks a 20 m, 5 m/s move within 5 cm of overshoot)"),
     ParamDef("ATC_SLEW_YAW", 6000, 500, 18000, "f", "yaw slew rate limit, cdeg/s"),
     ParamDef("LAND_SPEED", 50, 30, 200, "f", "final descent speed, cm/s"),
     ParamDef("LAND_SPEED_HIGH", 0, 0, 500, "f", "descent speed above LAND_ALT_LOW, cm/s (0: WPNAV_SPEED_DN)"),
@@ -297,6 +297,7 @@ class Autopilot:
         # step). Zero by default.
         self.external_vel = [0.0, 0.0, 0.0]
         self._sp_t = 0.0                  # sim time of the last GUIDED setpoint with a velocity
+        self._vel_only = False            # GUIDED velocity control: no position to catch up
         # phases
         self._sub = ""                    # RTL / AUTO sub-phase
         self._phase_t = 0.0
@@ -338,6 +339,7 @@ class Autopilot:
     def _hold_at(self, pos, yaw=None):
         self.tgt.pos = [float(pos[0]), float(pos[1]), float(pos[2])]
         self.tgt.vel = [0.0, 0.0, 0.0]
+        self._vel_only = False
         self.tgt.yaw_rate = 0.0
         if yaw is not None:
             self.tgt.yaw = yaw
@@ -499,6 +501,7 @@ class Autopilot:
             # velocity control: the target starts where the reference is and moves at vel
             self.tgt.pos = list(self.ref_pos)
         self.tgt.vel = list(vel) if vel is not None else [0.0, 0.0, 0.0]
+        self._vel_only = pos is None and vel is not None
         self._sp_t = self.t
         if yaw is not None:
             self.tgt.yaw = wrap_pi(yaw)
@@ -755,6 +758,11 @@ class Autopilot:
             tgt.yaw_rate = 0.0
             tgt.pos = self.stopping_point()
             tgt.pos[2] = self._clamp_ground(tgt.pos[2])
+        if self._vel_only and mode == GUIDED:
+            # velocity control shapes the velocity alone: the target rides with the reference, so
+            # the lag its own acceleration builds is not chased back at a higher speed
+            tgt.pos = list(self.ref_pos)
+        vel_before = tuple(self.ref_vel)
         self._shape(dt, landing)
         # the target itself moves along its feed-forward velocity (target and reference both at t + dt next)
         ext = self.external_vel
@@ -768,14 +776,16 @@ class Autopilot:
             tgt.pos[2] = self._clamp_ground(tgt.pos[2] + tv[2] * dt) if not landing else tgt.pos[2] + tv[2] * dt
         if tgt.yaw_rate:
             tgt.yaw = wrap_pi(tgt.yaw + tgt.yaw_rate * dt)
+        # Over the coming interval the reference's velocity ramps from vel_before to ref_vel at a
+        # constant acceleration: the vehicle gets exactly that motion as feed-forward, so its own
+        # reference and this one stay together.
         ff = self.p["PSC_VEL_FF"]
-        v.set_reference((self.ref_pos[0], self.ref_pos[1], self.ref_pos[2]),
-                        (self.ref_vel[0] * ff, self.ref_vel[1] * ff, self.ref_vel[2] * ff), self.ref_yaw)
-        # the reference advances with its velocity during the coming interval (as the vehicle's does)
         rp, rv = self.ref_pos, self.ref_vel
-        rp[0] += rv[0] * dt
-        rp[1] += rv[1] * dt
-        rp[2] += rv[2] * dt
+        acc = [(rv[i] - vel_before[i]) / dt for i in range(3)]
+        v.set_reference((rp[0], rp[1], rp[2]), (vel_before[0] * ff, vel_before[1] * ff, vel_before[2] * ff),
+                        self.ref_yaw, (acc[0] * ff, acc[1] * ff, acc[2] * ff))
+        for i in range(3):
+            rp[i] += 0.5 * (vel_before[i] + rv[i]) * dt
 
     def _shape(self, dt: float, landing: bool) -> None:
         """Speed- and acceleration-limited pursuit of the (moving) target by the reference."""
@@ -815,7 +825,8 @@ class Autopilot:
             lim = dn if ez > 0 else up
             s = min(lim, math.sqrt(2.0 * az * abs(ez)), abs(ez) / dt)
             wz += math.copysign(s, ez)
-        wz = max(-up, min(dn if not landing else max(dn, tv[2]), wz))
+        # landing: the target already sinks at the landing speed, the reference must not outrun it
+        wz = max(-up, min(dn if not landing else tv[2], wz))
         dvz = wz - rv[2]
         if abs(dvz) > az * dt:
             dvz = math.copysign(az * dt, dvz)

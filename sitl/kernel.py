@@ -26,6 +26,11 @@ N_STATE = 16
 N_INTEG = 4           # integral states x17..x20 of eq 4.9: x, y, z, psi
 N_AUG = N_STATE + N_INTEG
 LIFTOFF_MARGIN = 1.02  # total thrust must exceed this many weights to leave the ground (no chatter)
+# The integral states learn only from errors inside these bands. With the small integral weight
+# the integrator mode is slow (pole -0.006/s): whatever a climb or a long move wound into it
+# would offset the hover for minutes. Steady-state errors are what it is for, and they are small.
+INTEG_BAND_M = 0.2
+INTEG_BAND_RAD = 0.1
 
 
 def _jit(fn):
@@ -139,22 +144,45 @@ def lqr_volts(prm, gain, s, xi, ref):
     """The LQR law u = U0 - K e on the 20-state error, clipped to [0, battery] (V).
 
     ``gain`` is K (4 x 20) flattened row-major; ``xi`` the four integral states (NED x, y, z, psi);
-    ``ref`` = (x, y, z, vx, vy, vz, psi) in NED. Horizontal errors, velocity feed-forward and the
-    x/y integrals are turned into the heading frame, because the hover model the gain was
-    designed on assumes psi = 0 (x-dot = u there).
+    ``ref`` = (x, y, z, vx, vy, vz, psi, ax, ay, az) in NED. Errors, velocities, feed-forwards
+    and the x/y integrals are taken in the heading frame (level, turned by psi), because the
+    hover model the gain was designed on has psi = 0 and x-dot = u.
+
+    The reference acceleration is fed forward as the steady state that carries it: the tilt
+    that points the thrust (du = -g dtheta, dv = g dphi on the hover model, exact here via atan),
+    and the collective rotor speed and voltage for the thrust magnitude m |a - g| (the LQR
+    alone would let the altitude sag by the thrust lost to tilt).
     """
     psi = s[10]
     cps, sps = math.cos(psi), math.sin(psi)
     ex, ey = s[0] - ref[0], s[2] - ref[1]
     vfx = cps * ref[3] + sps * ref[4]
     vfy = -sps * ref[3] + cps * ref[4]
+    afx = cps * ref[7] + sps * ref[8]
+    afy = -sps * ref[7] + cps * ref[8]
+    g = prm[P_G]
+    lift = g - ref[9]  # specific thrust needed along the vertical, m/s^2 (NED: az > 0 is down)
+    th_ff = -math.atan2(afx, lift)
+    ph_ff = math.atan2(afy, math.sqrt(lift * lift + afx * afx))
     whov = prm[P_WHOV]
-    e = (cps * ex + sps * ey, s[1] - vfx, -sps * ex + cps * ey, s[3] - vfy,
-         s[4] - ref[2], s[5] - ref[5], s[6], s[7], s[8], s[9], _wrap(psi - ref[6]), s[11],
-         s[12] - whov, s[13] - whov, s[14] - whov, s[15] - whov,
+    slope = prm[P_G1] + whov * (2.0 * prm[P_G2] + 3.0 * prm[P_G3] * whov)
+    thrust_ff = 0.25 * prm[P_M] * (math.sqrt(afx * afx + afy * afy + lift * lift) - g)
+    dw_ff = thrust_ff / slope
+    w_ff = whov + dw_ff
+    # Velocity in the heading frame (level, turned by psi): the body velocity's own w would read
+    # a level flight at speed v with pitch theta as a climb of v sin(theta).
+    sph, cph = math.sin(s[6]), math.cos(s[6])
+    sth, cth = math.sin(s[8]), math.cos(s[8])
+    w1 = sph * s[3] + cph * s[5]
+    vhx = cth * s[1] + sth * w1
+    vhy = cph * s[3] - sph * s[5]
+    vhz = -sth * s[1] + cth * w1
+    e = (cps * ex + sps * ey, vhx - vfx, -sps * ex + cps * ey, vhy - vfy,
+         s[4] - ref[2], vhz - ref[5], s[6] - ph_ff, s[7], s[8] - th_ff, s[9], _wrap(psi - ref[6]),
+         s[11], s[12] - w_ff, s[13] - w_ff, s[14] - w_ff, s[15] - w_ff,
          cps * xi[0] + sps * xi[1], -sps * xi[0] + cps * xi[1], xi[2], xi[3])
     vmax = prm[P_VBAT]
-    u0 = prm[P_UHOV]
+    u0 = prm[P_UHOV] + dw_ff * prm[P_LAM] / prm[P_KS]
     out0 = u0
     out1 = u0
     out2 = u0
@@ -170,14 +198,23 @@ def lqr_volts(prm, gain, s, xi, ref):
 
 
 @_jit
+def _integrate(xi, gain_dt, err, band, xi_max):
+    """One Euler step of an integral state, only while the error is inside band (anti-windup)."""
+    if -band < err < band:
+        xi += gain_dt * err
+    return min(max(xi, -xi_max), xi_max)
+
+
+@_jit
 def run_steps(prm, gain, kint, s, xi, ref, n, dt, armed, landed, ground_z, xi_max):
     """Advance n physics steps of dt seconds: LQR at every step, RK4 with the input held.
 
-    ``kint`` = (k1, k2, k3, k4) of eq 4.9. The reference position moves along its velocity
-    feed-forward (ref[3:6]) so a moving target is tracked smoothly inside one call. Ground
+    ``kint`` = (k1, k2, k3, k4) of eq 4.9. The reference moves along its velocity and
+    acceleration feed-forward (ref[3:6], ref[7:10]) so a moving target is tracked smoothly
+    inside one call. Ground
     contact at NED z = ground_z: a landed vehicle stays put (no sinking, no bouncing) until its
     thrust exceeds LIFTOFF_MARGIN weights; a descending one touches down and stops. Integrators
-    freeze on the ground and are clamped to +-xi_max (anti-windup).
+    freeze on the ground, learn only inside INTEG_BAND_* and are clamped to +-xi_max (anti-windup).
 
     Returns (s, xi, ref, landed, volts) after the last step.
     """
@@ -203,15 +240,17 @@ def run_steps(prm, gain, kint, s, xi, ref, n, dt, armed, landed, ground_z, xi_ma
         else:
             s = rk4(prm, s, volts[0], volts[1], volts[2], volts[3], armed, dt)
             if armed:
-                xi = (min(max(xi[0] + dt * kint[0] * (ref[0] - s[0]), -xi_max), xi_max),
-                      min(max(xi[1] + dt * kint[1] * (ref[1] - s[2]), -xi_max), xi_max),
-                      min(max(xi[2] + dt * kint[2] * (ref[2] - s[4]), -xi_max), xi_max),
-                      min(max(xi[3] + dt * kint[3] * _wrap(ref[6] - s[10]), -xi_max), xi_max))
+                xi = (_integrate(xi[0], dt * kint[0], ref[0] - s[0], INTEG_BAND_M, xi_max),
+                      _integrate(xi[1], dt * kint[1], ref[1] - s[2], INTEG_BAND_M, xi_max),
+                      _integrate(xi[2], dt * kint[2], ref[2] - s[4], INTEG_BAND_M, xi_max),
+                      _integrate(xi[3], dt * kint[3], _wrap(ref[6] - s[10]), INTEG_BAND_RAD, xi_max))
             if s[4] >= ground_z:
                 # Touchdown: the ground takes the vertical speed and levels the airframe.
                 s = (s[0], 0.0, s[2], 0.0, ground_z, 0.0, 0.0, 0.0, 0.0, 0.0, s[10], 0.0,
                      s[12], s[13], s[14], s[15])
                 landed = True
-        ref = (ref[0] + dt * ref[3], ref[1] + dt * ref[4], ref[2] + dt * ref[5],
-               ref[3], ref[4], ref[5], ref[6])
+        h2 = 0.5 * dt * dt
+        ref = (ref[0] + dt * ref[3] + h2 * ref[7], ref[1] + dt * ref[4] + h2 * ref[8],
+               ref[2] + dt * ref[5] + h2 * ref[9], ref[3] + dt * ref[7], ref[4] + dt * ref[8],
+               ref[5] + dt * ref[9], ref[6], ref[7], ref[8], ref[9])
     return s, xi, ref, landed, volts

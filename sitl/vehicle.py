@@ -54,7 +54,7 @@ class Vehicle:
         s[0], s[2], s[4], s[10] = float(pos_ned[0]), float(pos_ned[1]), self.ground_z, float(yaw)
         self._s = tuple(s)
         self._xi = (0.0, 0.0, 0.0, 0.0)
-        self._ref = (s[0], s[2], s[4], 0.0, 0.0, 0.0, float(yaw))
+        self._ref = (s[0], s[2], s[4], 0.0, 0.0, 0.0, float(yaw), 0.0, 0.0, 0.0)
         self._volts = (0.0, 0.0, 0.0, 0.0)
 
     # -- commands -------------------------------------------------------------------------
@@ -67,13 +67,16 @@ class Vehicle:
     def disarm(self) -> None:
         self.armed = False
 
-    def set_reference(self, pos_ned, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0) -> None:
-        """Position target (m), velocity feed-forward (m/s) and heading target (rad), all NED.
+    def set_reference(self, pos_ned, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0,
+                      acc_ned=(0.0, 0.0, 0.0)) -> None:
+        """Position target (m), velocity (m/s) and acceleration (m/s^2) feed-forward, heading (rad).
 
-        Between calls the reference position advances along ``vel_ned``.
+        All NED. Between calls the reference moves along ``vel_ned`` and ``acc_ned``; the
+        controller flies the tilt and thrust that the acceleration needs.
         """
         self._ref = (float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]),
-                     float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]), float(yaw))
+                     float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]), float(yaw),
+                     float(acc_ned[0]), float(acc_ned[1]), float(acc_ned[2]))
 
     def advance(self, duration: float) -> None:
         """Integrate ``round(duration / dt)`` physics steps (at least one)."""
@@ -136,7 +139,7 @@ class Vehicle:
 
     @property
     def reference(self) -> tuple[float, ...]:
-        """(x, y, z, vx, vy, vz, yaw) the controller is tracking now (NED, m, m/s, rad)."""
+        """(x, y, z, vx, vy, vz, yaw, ax, ay, az) the controller tracks now (NED, m, m/s, rad, m/s^2)."""
         return tuple(float(x) for x in self._ref)
 
     @property

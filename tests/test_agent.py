@@ -247,11 +247,12 @@ def test_global_setpoint_offset_frames_and_rtl():
         for name, v in (("RTL_ALT", 800), ("RTL_LOIT_TIME", 1000)):
             assert g.param_set(name, v).param_value == v
         assert g.arm().result == 0 and g.takeoff(4).result == 0
-        g.wait_position(2, -1, -4, 0.15, timeout=60)
+        # Offsets are taken from where the vehicle is when they arrive: let it settle first.
+        g.wait_position(2, -1, -4, 0.15, timeout=60, settle_s=5)
         # LOCAL_OFFSET_NED: 3 m north of where it is
         g.send("set_position_target_local_ned", 0, 1, 1, M.MAV_FRAME_LOCAL_OFFSET_NED, 0b0000_1111_1111_1000,
                3.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
-        g.wait_position(5, -1, -4, 0.15, timeout=60)
+        g.wait_position(5, -1, -4, 0.15, timeout=60, settle_s=5)
         # BODY_OFFSET_NED with a yaw of +90 deg (set by CONDITION_YAW): forward becomes east
         assert g.command(M.MAV_CMD_CONDITION_YAW, 90, 0, 1, 0).result == M.MAV_RESULT_ACCEPTED
         g.wait_until(lambda g: "ATTITUDE" in g.last and abs(g.last["ATTITUDE"].yaw - math.pi / 2) < 0.03, 30, "yaw")
