@@ -106,18 +106,18 @@ def test_leader_flies_its_mission_in_auto(tmp_path, fmt):
     speed = 10
     mission = tmp_path / "mission.txt"
     if fmt == "ned":
-        mission.write_text("# N E D HOLD\n3 0 -2 6\n3 3 -2 6\n")
+        mission.write_text("# N E D HOLD\n3 0 -2 10\n3 3 -2 10\n")
     else:   # QGroundControl's plain-text mission, relative altitudes, around the agents' default origin
         o = Geodetic(47.397742, 8.545594, 488.0)
         a, b = ned_to_geodetic([3, 0, 0], o), ned_to_geodetic([3, 3, 0], o)
         mission.write_text("QGC WPL 110\n"
                            f"0\t1\t0\t16\t0\t0\t0\t0\t{o.lat:.8f}\t{o.lon:.8f}\t488.0\t1\n"
-                           f"1\t0\t3\t16\t6\t0\t0\t0\t{a.lat:.8f}\t{a.lon:.8f}\t2.0\t1\n"
-                           f"2\t0\t3\t16\t6\t0\t0\t0\t{b.lat:.8f}\t{b.lon:.8f}\t2.0\t1\n")
+                           f"1\t0\t3\t16\t10\t0\t0\t0\t{a.lat:.8f}\t{a.lon:.8f}\t2.0\t1\n"
+                           f"2\t0\t3\t16\t10\t0\t0\t0\t{b.lat:.8f}\t{b.lon:.8f}\t2.0\t1\n")
     starts = [(0, 0, 0), (-1.0, 1.3, 0), (-1.0, -1.3, 0), (1.5, 0, 0)]
     with start_agents(count=4, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
         cfg = Config(count=4, base_port=fleet.base_port, method="geometric", shape="circle", size=1.5,
-                     mission=str(mission), dwell=[3.0], speedup_hint=speed, quiet=True, start_timeout=60,
+                     mission=str(mission), dwell=[8.0], speedup_hint=speed, quiet=True, start_timeout=60,
                      d_safe=1.0, max_wall=150)
         svc = FormationService(cfg)
         res = svc.run()
