@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     p.add_argument("--out-dir", default="out", help="where the CSVs, plots and tables go (default out)")
     p.add_argument("--speedup", type=float, default=10.0, help="sim speed (default 10x real time)")
     p.add_argument("--dwell-first", type=float, default=15.0, help="s at the first waypoint (convergence)")
-    p.add_argument("--dwell", type=float, default=8.0, help="s at each later waypoint")
+    p.add_argument("--dwell", type=float, default=12.0, help="s at each later waypoint")
     p.add_argument("--method", choices=["both", "geometric", "potential"], default="both")
     p.add_argument("--pf-mode", choices=["2d", "3d"], default="2d",
                    help="potential field at a common altitude (2d, the thesis's comparison) or in 3-D "

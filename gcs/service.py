@@ -99,6 +99,9 @@ class Config:
     mission: str | None = None
     anchor: str = "plan"
     approach: str = "step"           # geometric: glide onto a new slot (smooth) or step to it (step)
+    approach_speed: float = 1.0      # m/s, m/s^2, m/s^3: the glide's limits
+    approach_accel: float = 2.0
+    approach_jerk: float = 10.0
     trim_gain: float = 0.5           # 1/s, GCS-side integral on the steady position error (0: off)
     trim_limit: float = 0.05         # m
     trim_window: float = 0.1         # m: integrate only relative errors this small ...
@@ -357,7 +360,8 @@ class FormationService:
                 e0 = pos[i] - slots[a[i]]
                 L = float(np.linalg.norm(e0))
                 if L > 1e-3:
-                    self._approach[s] = (t_now, e0, L, SCurve(L, c.max_speed, c.max_accel, c.max_jerk))
+                    self._approach[s] = (t_now, e0, L, SCurve(L, c.approach_speed, c.approach_accel,
+                                                              c.approach_jerk))
         if c.method == "potential":
             off = self.shape.offsets_body
             if self._ring():

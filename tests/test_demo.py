@@ -20,7 +20,7 @@ D = 1.5 * math.sqrt(3)
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("demo"))
-    res = {m: demo.fly(m, SPEEDUP, 15.0, 8.0, out, log=lambda *_: None) for m in ("geometric", "potential")}
+    res = {m: demo.fly(m, SPEEDUP, 15.0, 12.0, out, log=lambda *_: None) for m in ("geometric", "potential")}
     return res, out
 
 
