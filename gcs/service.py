@@ -30,6 +30,11 @@ follower has a reference point that moves at v_leader + F, F evaluated on the re
 --pf-feedback measured the field acts on measured positions (formation.potential_step).
 Ring shapes (circle/polygon) use the thesis's ring potential; other shapes the slot potential.
 
+Approach (geometric): a follower given a new slot (at the start, on a reassignment, a late
+joiner) does not get a step command: its target glides from where it is onto the moving slot
+along a jerk-limited profile (approach_speed/accel/jerk), then is eq 6.2 exactly; autopilots
+ring less after a smooth command than after a step. --approach step is the literal eq 6.2.
+
 Trim: autopilots hold a point with small steady offsets that differ between vehicles; while
 the formation is at rest each follower slowly integrates its error relative to the leader's
 (--trim-gain, bounded by --trim-limit), which removes them from R_i and d_ij.
@@ -98,7 +103,7 @@ class Config:
     max_yaw_rate: float = math.radians(30)
     mission: str | None = None
     anchor: str = "plan"
-    approach: str = "step"           # geometric: glide onto a new slot (smooth) or step to it (step)
+    approach: str = "smooth"         # geometric: glide onto a new slot (smooth) or step to it (step)
     approach_speed: float = 1.0      # m/s, m/s^2, m/s^3: the glide's limits
     approach_accel: float = 2.0
     approach_jerk: float = 10.0
@@ -908,7 +913,7 @@ def build_parser(prog="quadswarm gcs"):
     f.add_argument("--k-avoid", type=float, default=1.0, help="avoidance gain, m per m of intrusion")
     f.add_argument("--rate", type=float, default=20.0, help="setpoint rate, Hz (sim time)")
     f.add_argument("--anchor", choices=["plan", "measured"], default="plan")
-    f.add_argument("--approach", choices=["smooth", "step"], default="step",
+    f.add_argument("--approach", choices=["smooth", "step"], default="smooth",
                    help="geometric: a follower glides onto a newly assigned slot along a jerk-limited "
                         "profile (smooth), or its target steps there (step, the thesis's literal eq 6.2)")
     f.add_argument("--anchor-slack", type=float, default=0.5,
