@@ -77,8 +77,10 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
              "the 12 deg the thesis trusts its linear model to; ArduCopter's 250 reaches 14 deg)"),
     ParamDef("WPNAV_ACCEL_Z", 100, 50, 500, "f", "vertical acceleration limit, cm/s^2"),
     ParamDef("WPNAV_RADIUS", 200, 5, 1000, "f", "waypoint acceptance radius, cm"),
-    ParamDef("PSC_VEL_FF", 1.0, 0, 1, "f", "share of the shaped reference's velocity and acceleration passed "
-             "to the LQR as feed-forward (1: tracks a 20 m, 5 m/s move within 5 cm of overshoot)"),
+    ParamDef("PSC_VEL_FF", 0.5, 0, 1, "f", "share of the shaped reference's velocity and acceleration passed "
+             "to the LQR as feed-forward. 0.5: gentle (20 m move: 10.6 deg peak tilt, no speed overshoot) but "
+             "trails its reference by up to 3.7 m at 5 m/s; 1: trails by 0.16 m, with a 6 % speed overshoot "
+             "and a 19 deg tilt transient where the shaped acceleration steps"),
     ParamDef("ATC_SLEW_YAW", 6000, 500, 18000, "f", "yaw slew rate limit, cdeg/s"),
     ParamDef("LAND_SPEED", 50, 30, 200, "f", "final descent speed, cm/s"),
     ParamDef("LAND_SPEED_HIGH", 0, 0, 500, "f", "descent speed above LAND_ALT_LOW, cm/s (0: WPNAV_SPEED_DN)"),
@@ -758,7 +760,8 @@ class Autopilot:
             tgt.yaw_rate = 0.0
             tgt.pos = self.stopping_point()
             tgt.pos[2] = self._clamp_ground(tgt.pos[2])
-        if self._vel_only and mode == GUIDED:
+        vel_only = self._vel_only and mode == GUIDED
+        if vel_only:
             # velocity control shapes the velocity alone: the target rides with the reference, so
             # the lag its own acceleration builds is not chased back at a higher speed
             tgt.pos = list(self.ref_pos)
@@ -779,7 +782,7 @@ class Autopilot:
         # Over the coming interval the reference's velocity ramps from vel_before to ref_vel at a
         # constant acceleration: the vehicle gets exactly that motion as feed-forward, so its own
         # reference and this one stay together.
-        ff = self.p["PSC_VEL_FF"]
+        ff = 1.0 if vel_only else self.p["PSC_VEL_FF"]  # a velocity command is flown as asked
         rp, rv = self.ref_pos, self.ref_vel
         acc = [(rv[i] - vel_before[i]) / dt for i in range(3)]
         v.set_reference((rp[0], rp[1], rp[2]), (vel_before[0] * ff, vel_before[1] * ff, vel_before[2] * ff),

@@ -70,12 +70,8 @@ def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
     assert 2.0 < s.v.pos_ned[0] < 18.0                 # still on its way after 4 s
     s.run(16)
     assert near(s.v.pos_ned, (20, 0, -5), 0.1)
-    # Full velocity + acceleration feed-forward: the vehicle stays within 0.2 m of its reference
-    # (it lagged 4 m with half the velocity fed forward), at the cost of a brief speed overshoot
-    # (measured 6 %) and a tilt transient (measured 19 deg, issue 2 allows 25) where the shaped
-    # acceleration steps.
-    assert s.max_speed_h <= 5.0 * 1.10
-    assert math.degrees(s.max_tilt) < 22.0
+    assert s.max_speed_h <= 5.0 * 1.05
+    assert math.degrees(s.max_tilt) < 12.5            # WPNAV_ACCEL 200: inside the thesis's 12 deg (+ margin)
     # overshoot stays small (shaped reference, PSC_VEL_FF)
     s2 = Sim()
     s2.fly_to(5)
@@ -281,7 +277,7 @@ def test_local_mission_with_hold_time_and_speed_change():
         if not s.v.armed:
             break
     assert sorted(reached_t) == [1, 2, 3, 4, 5]
-    assert s.max_speed_h <= 2.0 * 1.2                   # DO_CHANGE_SPEED 2 m/s (16 % transient, see above)
+    assert s.max_speed_h <= 2.0 * 1.1                   # DO_CHANGE_SPEED 2 m/s
     assert reached_t[4] - reached_t[3] >= 2.0           # param1 hold of 2 s at item 3
     assert near(s.v.pos_ned, (6, 4, 0), 0.2)
 
