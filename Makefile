@@ -15,9 +15,8 @@ $(STAMP): pyproject.toml
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
 
-# Until the formation demo lands, the main job draws the flight-core figures.
 demo: $(STAMP)
-	$(BIN)/quadswarm figures --out-dir out/figures
+	$(BIN)/quadswarm demo --out-dir out
 
 figures: $(STAMP)
 	$(BIN)/quadswarm figures --out-dir out/figures
