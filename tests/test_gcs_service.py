@@ -85,8 +85,8 @@ def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
     starts = [(3.0 * (k % 4), 3.0 * (k // 4), 0.0) for k in range(10)]
     rec = tmp_path / "run.csv"
     cfg = Config(count=10, base_port=base, method="geometric", shape="grid", size=2.0, d_safe=1.0,
-                 waypoints=np.array([[0, 0, -3], [4, 0, -3]], float), dwell=[6.0], speedup_hint=10,
-                 record=str(rec), quiet=True, start_timeout=20, on_exit="land")
+                 waypoints=np.array([[0, 0, -3], [4, 0, -3]], float), dwell=[10.0], speedup_hint=10,
+                 record=str(rec), quiet=True, start_timeout=20, on_exit="land", approach="step")
     svc, res = _run_fake(cfg, dict(count=10, base_port=base, speedup=10, starts=starts))
     assert len(res.followers) == 9 and len(res.rows) == 2
     assert list(svc.fleet.mode) == [9] * 10          # --on-exit land
@@ -113,7 +113,7 @@ def test_fake_fleet_different_origins_swarm_frame():
     from gcs.frames import FrameMap
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     cfg = Config(count=4, base_port=base, method="geometric", shape="circle", size=1.5,
-                 waypoints=np.array([[0, 0, -2], [2, 1, -2]], float), dwell=[6.0], speedup_hint=10, quiet=True)
+                 waypoints=np.array([[0, 0, -2], [2, 1, -2]], float), dwell=[10.0], speedup_hint=10, quiet=True)
     svc, res = _run_fake(cfg, dict(count=4, base_port=base, speedup=10, starts=starts, origins=origins))
     off = svc.members[2].v.frame.offset
     assert np.allclose(off, [300.0, -200.0, 2.0], atol=1e-3)
