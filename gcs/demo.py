@@ -184,8 +184,8 @@ def main(argv=None) -> int:
     for m, r in results.items():
         worst = [max(st.values()) if st and all(math.isfinite(v) for v in st.values()) else math.nan
                  for st in r.leg_settle]
-        text.append(f"{m}: back within 5 cm after each leg (slowest follower, s after the leader's planned "
-                    "arrival): " + ", ".join("never" if not math.isfinite(w) else f"{w:.2f}" for w in worst))
+        text.append(f"{m}: shape back within 1 cm after each leg (slowest follower, s after the leader's "
+                    "planned arrival): " + ", ".join("never" if not math.isfinite(w) else f"{w:.2f}" for w in worst))
     if len(results) == 2:
         g, q = conv["geometric"], conv["potential"]
         if math.isfinite(g) and math.isfinite(q):

@@ -812,10 +812,11 @@ class FormationService:
             conv = max(vals) if vals and all(math.isfinite(v) for v in vals) else math.nan
             leg_settle = []
             if self.path is not None:
-                # after each leg: time from the leader's (planned) arrival until back within the band
+                # after each leg: time from the leader's planned arrival until every follower's shape
+                # error (R_i and nearest d_ij against the shape) is back within the convergence band
                 for k in range(self._wp_offset + 1, len(self.path.depart)):
                     st = tables.settle_times(self.record, self.path.arrive[k], self.path.depart[k],
-                                             c.settle_band, "err")
+                                             c.converge_band, "shape_err")
                     leg_settle.append(st)
             if not c.quiet:
                 print(tables.format_tables(rows, f" ({c.method})"), file=self.out)
@@ -825,7 +826,7 @@ class FormationService:
                 print(f"convergence (every R_i and nearest d_ij within {c.converge_band * 100:g} cm of the shape): "
                       + ("never" if not math.isfinite(conv) else f"{conv:.2f} s"), file=self.out)
                 for k, st in enumerate(leg_settle, 1):
-                    print(f"  after leg {k}: " + tables.format_settle(st, c.settle_band, "back in the band"),
+                    print(f"  after leg {k}: " + tables.format_settle(st, c.converge_band, "shape back"),
                           file=self.out)
             if c.record:
                 self.record.write_csv(c.record)
