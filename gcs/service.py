@@ -124,6 +124,7 @@ class Config:
     table_window: float = 1.0
     quiet: bool = False
     max_wall: float | None = None    # give up after this many wall seconds
+    pass_gap: float = 0.005          # wall s between loop wake-ups (and formation passes), at most
     on_exit: str = "hold"            # hold (GUIDED, last setpoint) | land | rtl | brake
 
 
@@ -735,8 +736,16 @@ class FormationService:
     def _loop(self, wall_start):
         c = self.cfg
         period = 1.0 / c.rate
+        last_iter = 0.0
         while not self._stop:
+            # wake at most every pass_gap: datagrams that arrive meanwhile are handled in one batch
+            # (a wake-up costs more than a message; 100 agents send ~5000 a second, out of phase)
             wall = time.monotonic()
+            gap = min(c.pass_gap, 0.25 / (c.rate * max(self.hub.clock.rate, 1e-3)))   # <= a quarter period, sim
+            if wall - last_iter < gap:
+                time.sleep(gap - (wall - last_iter))
+                wall = time.monotonic()
+            last_iter = wall
             if c.max_wall is not None and wall - wall_start > c.max_wall:
                 self.log(f"stopping: {c.max_wall:g} s wall limit")
                 break
@@ -767,7 +776,7 @@ class FormationService:
                 self._mission_progress(t)
             fresh = any(self.members[s].v.fresh for s in self.followers) or (
                 self.leader_id in self.members and self.members[self.leader_id].v.fresh)
-            if fresh and wall - self._last_compute_wall >= 0.002:
+            if fresh and wall - self._last_compute_wall >= gap:
                 self._compute_and_send(t, wall)
             elif t - max((self.members[s].sp_sim for s in self.followers), default=t) > 1.5 * period:
                 self._compute_and_send(t, wall)
