@@ -26,11 +26,13 @@ N_STATE = 16
 N_INTEG = 4           # integral states x17..x20 of eq 4.9: x, y, z, psi
 N_AUG = N_STATE + N_INTEG
 LIFTOFF_MARGIN = 1.02  # total thrust must exceed this many weights to leave the ground (no chatter)
-# The integral states learn only from errors inside these bands. With the small integral weight
-# the integrator mode is slow (pole -0.006/s): whatever a climb or a long move wound into it
-# would offset the hover for minutes. Steady-state errors are what it is for, and they are small.
+# The integral states learn only while the reference is at rest and the error is inside these
+# bands. With the small integral weight the integrator mode is slow (pole -0.006/s): whatever a
+# climb or a move (the lag behind a moving reference) wound into it would offset the hover for
+# minutes. Steady-state errors at rest are what it is for, and they are small.
 INTEG_BAND_M = 0.2
 INTEG_BAND_RAD = 0.1
+INTEG_REST_SPEED = 0.05  # m/s, |vx| + |vy| + |vz| of the reference
 
 
 def _jit(fn):
@@ -214,7 +216,7 @@ def run_steps(prm, gain, kint, s, xi, ref, n, dt, armed, landed, ground_z, xi_ma
     inside one call. Ground
     contact at NED z = ground_z: a landed vehicle stays put (no sinking, no bouncing) until its
     thrust exceeds LIFTOFF_MARGIN weights; a descending one touches down and stops. Integrators
-    freeze on the ground, learn only inside INTEG_BAND_* and are clamped to +-xi_max (anti-windup).
+    freeze on the ground, learn only at rest inside INTEG_BAND_* and are clamped to +-xi_max (anti-windup).
 
     Returns (s, xi, ref, landed, volts) after the last step.
     """
@@ -239,7 +241,7 @@ def run_steps(prm, gain, kint, s, xi, ref, n, dt, armed, landed, ground_z, xi_ma
                 landed = False
         else:
             s = rk4(prm, s, volts[0], volts[1], volts[2], volts[3], armed, dt)
-            if armed:
+            if armed and abs(ref[3]) + abs(ref[4]) + abs(ref[5]) < INTEG_REST_SPEED:
                 xi = (_integrate(xi[0], dt * kint[0], ref[0] - s[0], INTEG_BAND_M, xi_max),
                       _integrate(xi[1], dt * kint[1], ref[1] - s[2], INTEG_BAND_M, xi_max),
                       _integrate(xi[2], dt * kint[2], ref[2] - s[4], INTEG_BAND_M, xi_max),
