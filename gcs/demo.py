@@ -39,6 +39,7 @@ PATH_NED = np.array([(x, 0.0, -2.0) for x in (1, 2, 3, 4, 5)], dtype=float)
 
 
 def free_port_block(n: int) -> int:
+    """First port of n consecutive UDP ports on 127.0.0.1 that are free right now (bind-checked)."""
     for _ in range(200):
         base = random.randrange(20000, 60000 - n)
         socks = []

@@ -17,7 +17,6 @@ from __future__ import annotations
 import contextlib
 import math
 import os
-import random
 import signal
 import socket
 import subprocess
@@ -28,28 +27,11 @@ import time
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
+from gcs.demo import free_port_block  # noqa: E402,F401 - re-exported for the tests
+
 M = mavutil.mavlink
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODES = {"AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
-
-
-def free_port_block(n: int, lo: int = 20000, hi: int = 60000, tries: int = 200) -> int:
-    """First port of n consecutive UDP ports on 127.0.0.1 that are free right now."""
-    for _ in range(tries):
-        base = random.randrange(lo, hi - n)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port block")
 
 
 def agent_cmd(*args: str) -> list[str]:
