@@ -44,10 +44,16 @@ class Reader:
 
 
 def _kill_tree(mp):
+    """Stop MAVProxy and the child it forks (which can outlive it): found first, then killed."""
     procs = []
     try:
         procs = [psutil.Process(mp.pid)] + psutil.Process(mp.pid).children(recursive=True)
     except psutil.NoSuchProcess:
+        pass
+    try:
+        mp.stdin.write("exit\n")
+        mp.stdin.flush()
+    except (BrokenPipeError, OSError):
         pass
     for p in procs:
         try:
@@ -118,20 +124,4 @@ def test_mavproxy_detects_downloads_params_guided_arm_takeoff(tmp_path):
             assert obs.sim_time - t0 < 15
         finally:
             obs.close()
-            procs = []
-            try:
-                procs = [psutil.Process(mp.pid)] + psutil.Process(mp.pid).children(recursive=True)
-            except psutil.NoSuchProcess:
-                pass
-            try:
-                mp.stdin.write("exit\n")
-                mp.stdin.flush()
-            except (BrokenPipeError, OSError):
-                pass
-            for p in procs:
-                try:
-                    p.kill()
-                except psutil.NoSuchProcess:
-                    pass
-            psutil.wait_procs(procs, timeout=5)
-            mp.wait(5)
+            _kill_tree(mp)
