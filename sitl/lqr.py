@@ -8,8 +8,9 @@ nonlinear vehicle flying a (1, 2) m step from a 3 m hover within 5 s, under 25 d
 its stops, where the linear design stops being true; velocity weight as large as position
 weight damps the approach; a small integral weight, because LQR drives the integral state back
 to zero and so overshoots in proportion to it. Measured with these defaults: linear step
-(3, 4, -5) settles in 3.9 s with 1.5 % overshoot; nonlinear (1, 2) step settles in 3.9 s with a
-15 deg peak tilt and a 5 cm altitude dip (ArduCopter SITL: 5.6 s, 15 deg).
+(3, 4, -5) settles in 3.9 s with 1.5 % overshoot; the nonlinear (1, 2) step (with the kernel's
+feed-forwards and integrator anti-windup) settles in 4.2 s with a 15 deg peak tilt and a 2.6 cm
+altitude dip (ArduCopter SITL: 5.6 s, 15 deg).
 
 The Riccati solve needs python-control (1.5 s and 135 MB to import). A vehicle must not pay
 that, so gains are cached: `gain_for` first looks in the package's shipped table
