@@ -21,6 +21,12 @@ def _pyplot():
     return plt
 
 
+def _save(plt, fig, path: Path) -> Path:
+    fig.savefig(path, dpi=110, bbox_inches="tight")
+    plt.close(fig)
+    return path
+
+
 def open_loop_figure(out: Path, ratio: float) -> Path:
     plt = _pyplot()
     run = open_loop_sinusoid(ratio=ratio)
@@ -40,10 +46,7 @@ def open_loop_figure(out: Path, ratio: float) -> Path:
         ax.legend(fontsize=7, ncol=2)
     axes[0].set_title(f"Open loop, eq 3.14 rotor input (p = {ratio:g}): linear vs nonlinear (figs 3.3-3.8)")
     axes[-1].set_xlabel("t (s)")
-    path = out / "fig3_open_loop.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "fig3_open_loop.png")
 
 
 def linear_figure(out: Path) -> Path:
@@ -59,10 +62,7 @@ def linear_figure(out: Path) -> Path:
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
     ax3.plot(run["x"], run["y"], -run["z"])
     ax3.set(xlabel="x (m)", ylabel="y (m)", zlabel="altitude (m)", title="in space (fig 4.5)")
-    path = out / "fig4_linear_step.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "fig4_linear_step.png")
 
 
 def nonlinear_figure(out: Path) -> Path:
@@ -78,10 +78,7 @@ def nonlinear_figure(out: Path) -> Path:
     ax2.plot(run["t"], run["volts"], lw=0.7)
     ax2.set(xlabel="t (s)", ylabel="tilt (deg) / motor volts (V)")
     ax2.legend()
-    path = out / "fig4_nonlinear_step.png"
-    fig.savefig(path, dpi=110, bbox_inches="tight")
-    plt.close(fig)
-    return path
+    return _save(plt, fig, out / "fig4_nonlinear_step.png")
 
 
 def main(argv: list[str]) -> int:
