@@ -14,15 +14,15 @@ from __future__ import annotations
 
 import math
 import os
-import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
 import time
 
 import numpy as np
+
+from quadswarm.ports import free_port_block
 
 from . import tables
 from .service import Config, FormationService
@@ -36,25 +36,6 @@ FOLLOWERS = {
 FOLLOWERS_PF3D = [(2.2, 0.8, 1.8), (-0.3, 0.7, 2.1), (1.0, -1.5, 1.7)]
 PITCH_DEG = {"geometric": -30.0, "potential": 0.0}
 PATH_NED = np.array([(x, 0.0, -2.0) for x in (1, 2, 3, 4, 5)], dtype=float)
-
-
-def free_port_block(n: int) -> int:
-    """First port of n consecutive UDP ports on 127.0.0.1 that are free right now (bind-checked)."""
-    for _ in range(200):
-        base = random.randrange(20000, 60000 - n)
-        socks = []
-        try:
-            for k in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + k))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free block of UDP ports")
 
 
 def start_agents(positions_alt, base_port: int, speedup: float, extra=()):
@@ -137,7 +118,7 @@ def fly(method: str, speedup: float, dwell_first: float, dwell: float, out_dir: 
 
 
 def main(argv=None) -> int:
-    from quadswarm import Parser, usage_error
+    from quadswarm.cli import Parser, usage_error
     p = Parser(prog="quadswarm demo", description="The thesis's section 6.4 scenario with both formation methods.")
     p.add_argument("--out-dir", default="out", help="where the CSVs, plots and tables go (default out)")
     p.add_argument("--speedup", type=float, default=10.0, help="sim speed (default 10x real time)")

@@ -8,26 +8,21 @@ answering whoever sends it a datagram), so the GCS runs exactly the code path it
 against real agents. One process hosts N vehicles (vectorised), cheap enough for a
 100-vehicle benchmark on two cores.
 
-    python -m gcs.fakefleet --count 100 --base-port 15560 [--speedup S] [--start FILE]
+    python -m quadswarm.gcs.fakefleet --count 100 --base-port 15560 [--speedup S] [--start FILE]
 """
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import select
 import socket
 import sys
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from .frames import Geodetic, ned_to_geodetic  # noqa: E402
-
-DEFAULT_ORIGIN = Geodetic(47.397742, 8.545594, 488.0)
+from quadswarm.dialect import mavlink
+from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN
 
 
 class FakeFleet:
@@ -144,7 +139,7 @@ class FakeFleet:
                 o = self.origins[k]
                 msg = mv.gps_global_origin_encode(int(round(o.lat * 1e7)), int(round(o.lon * 1e7)), int(round(o.alt * 1e3)))
             elif mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-                g = ned_to_geodetic(self.pos[k], self.origins[k])
+                g = ARDUPILOT.to_geodetic(self.pos[k], self.origins[k])
                 msg = mv.global_position_int_encode(tb, int(g.lat * 1e7), int(g.lon * 1e7), int(g.alt * 1e3),
                                                     int(-self.pos[k, 2] * 1e3), 0, 0, 0, 65535)
             elif mid == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
@@ -203,7 +198,7 @@ class FakeFleet:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="gcs.fakefleet")
+    ap = argparse.ArgumentParser(prog="quadswarm.gcs.fakefleet")
     ap.add_argument("--count", type=int, default=4)
     ap.add_argument("--base-port", type=int, default=15560)
     ap.add_argument("--sysid0", type=int, default=1)

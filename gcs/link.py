@@ -19,31 +19,24 @@ from __future__ import annotations
 
 import collections
 import math
-import os
 import select
 import socket
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+import numpy as np
 
-import numpy as np  # noqa: E402
+from quadswarm.dialect import COPTER_MODE_NAMES, mavlink
+from quadswarm.geodesy import Geodetic, for_autopilot
 
-from .frames import FrameMap, Geodetic, ned_to_geodetic  # noqa: E402
+from .frames import FrameMap
 
 GCS_SYSID = 255
 GCS_COMPID = 190
-
-# ArduCopter custom modes
-MODES = {"AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
-MODE_NAMES = {v: k for k, v in MODES.items()}
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask: use position + velocity + yaw, ignore accel, yaw rate
 TYPE_MASK_POS_VEL_YAW = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
                          | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
                          | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
-
-MSG = mavlink  # re-export for callers
 
 
 def parse_url(url: str) -> tuple[str, str, int]:
@@ -190,8 +183,13 @@ class Vehicle:
 
     # ---- derived -----------------------------------------------------------------
     @property
+    def geodesy(self):
+        """How this vehicle converts lat/lon to its LOCAL_NED (ArduPilot's sphere, or WGS-84 for PX4)."""
+        return for_autopilot(self.autopilot)
+
+    @property
     def mode_name(self) -> str:
-        return MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
+        return COPTER_MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
 
     def alive(self, wall: float, timeout: float = 3.5) -> bool:
         return wall - self.last_heartbeat < timeout
@@ -208,7 +206,7 @@ class Vehicle:
         if shared:
             self.frame = FrameMap.identity()
         elif swarm_origin is not None and self.origin is not None:
-            self.frame = FrameMap.between(self.origin, swarm_origin)
+            self.frame = FrameMap.between(self.origin, swarm_origin, self.geodesy)
         if self.frame is not None and self.pos_local is not None:
             self.pos_ned = self.frame.to_swarm(self.pos_local)
             self.vel_ned = self.frame.vec_to_swarm(self.vel_local)
@@ -318,7 +316,7 @@ class Vehicle:
             self.home = Geodetic.from_mavlink(m.latitude, m.longitude, m.altitude)
             self.home_local = np.array((m.x, m.y, m.z))
             if self.origin_source in (None, "GLOBAL_POSITION_INT"):
-                self.origin = ned_to_geodetic(-self.home_local, self.home)
+                self.origin = self.geodesy.to_geodetic(-self.home_local, self.home)
                 self.origin_source = "HOME_POSITION"
                 self.hub.on_origin(self)
         elif mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
@@ -326,7 +324,7 @@ class Vehicle:
             self.global_t_boot = m.time_boot_ms * 1e-3
             if (self.origin_source is None and self.pos_local is not None and wall - self.first_seen > 3.0
                     and abs(self.global_t_boot - self.t_boot) < 0.06):
-                self.origin = ned_to_geodetic(-self.pos_local, self.global_pos)
+                self.origin = self.geodesy.to_geodetic(-self.pos_local, self.global_pos)
                 self.origin_source = "GLOBAL_POSITION_INT"
                 self.hub.on_origin(self)
         elif mid == mavlink.MAVLINK_MSG_ID_SYS_STATUS:

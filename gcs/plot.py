@@ -133,7 +133,7 @@ def plot_compare(csv_by_method: dict, out_dir: str) -> list[str]:
 
 
 def main(argv=None) -> int:
-    from quadswarm import Parser, usage_error
+    from quadswarm.cli import Parser, usage_error
     p = Parser(prog="quadswarm plot", description="Draw the thesis's figures from a `quadswarm gcs --record` CSV.")
     p.add_argument("csv", help="run CSV")
     p.add_argument("--out-dir", default=None, help="directory for the PNGs (default: next to the CSV)")

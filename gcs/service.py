@@ -56,11 +56,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-import formation as fm
+from quadswarm import formation as fm
+from quadswarm.dialect import COPTER_MODES, mavlink
+from quadswarm.geodesy import Geodetic
 
 from . import tables
-from .frames import Geodetic, geodetic_to_ned, ned_to_geodetic
-from .link import MODES, Hub, mavlink
+from .link import Hub
 from .path import Path, SCurve, parse_waypoints, read_path_file
 from .record import Record, Tick
 
@@ -272,26 +273,26 @@ class FormationService:
             ground = m.ground_d if m.ground_d is not None else 0.0
             if v.armed and v.pos_ned is not None and v.pos_ned[2] < ground - 0.3:
                 # already flying (a restarted service, a vehicle back after a link loss): GUIDED, no takeoff
-                if v.custom_mode == MODES["GUIDED"]:
+                if v.custom_mode == COPTER_MODES["GUIDED"]:
                     m.phase, m.t_phase = READY, wall
                     self.log(f"vehicle {v.sysid}: already flying in GUIDED")
                 elif wall - m.t_phase > 1.0 or v.acks.get(mavlink.MAV_CMD_DO_SET_MODE) is None:
-                    v.set_mode(MODES["GUIDED"])
+                    v.set_mode(COPTER_MODES["GUIDED"])
                     m.t_phase = wall
                 return
             m.ground_d = float(v.pos_ned[2]) if not v.armed else m.ground_d
-            v.set_mode(MODES["GUIDED"])
+            v.set_mode(COPTER_MODES["GUIDED"])
             m.phase, m.t_phase = GUIDED, wall
         elif m.phase == GUIDED:
             res = v.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
-            if v.custom_mode == MODES["GUIDED"] or res == 0:
+            if v.custom_mode == COPTER_MODES["GUIDED"] or res == 0:
                 if v.armed:
                     m.phase, m.t_phase = ARMING, wall
                 else:
                     v.arm(True)
                     m.phase, m.t_phase = ARMING, wall
             elif res not in (None, 0) or wall - m.t_phase > 3.0:
-                v.set_mode(MODES["GUIDED"])
+                v.set_mode(COPTER_MODES["GUIDED"])
                 m.t_phase = wall
         elif m.phase == ARMING:
             res = v.acks.get(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
@@ -436,12 +437,12 @@ class FormationService:
             wps, dwell = read_path_file(path)
             org = self.hub.swarm_origin or lv.origin
             # item 0: home (ArduPilot convention), then one NAV_WAYPOINT per line (hold = dwell)
-            home = ned_to_geodetic(lv.pos_ned * np.array([1, 1, 0]), org) if org else None
+            home = lv.geodesy.to_geodetic(lv.pos_ned * np.array([1, 1, 0]), org) if org else None
             items.append(mk(lv.sysid, lv.compid, 0, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_WAYPOINT, 0, 1,
                             0, 0, 0, 0, int(home.lat * 1e7) if home else 0, int(home.lon * 1e7) if home else 0,
                             home.alt if home else 0, 0))
             for i, (p, dw) in enumerate(zip(wps, dwell), 1):
-                g = ned_to_geodetic(p, org)
+                g = lv.geodesy.to_geodetic(p, org)
                 hold = self.cfg.dwell[0] if dw is None else dw
                 items.append(mk(lv.sysid, lv.compid, i, mavlink.MAV_FRAME_GLOBAL_INT, mavlink.MAV_CMD_NAV_WAYPOINT,
                                 0, 1, hold, 0, 0, 0, int(round(g.lat * 1e7)), int(round(g.lon * 1e7)), g.alt, 0))
@@ -460,7 +461,7 @@ class FormationService:
             amsl = home + alt
         else:
             return None
-        return geodetic_to_ned(Geodetic(lat, lon, amsl), org)
+        return np.array(lv.geodesy.to_ned(Geodetic(lat, lon, amsl), org))
 
     def _upload_mission(self, lv, wall):
         items = self._mission_items(lv)
@@ -474,7 +475,7 @@ class FormationService:
 
     def _start_mission(self, lv):
         self._upload_mission(lv, time.monotonic())
-        lv.set_mode(MODES["AUTO"])
+        lv.set_mode(COPTER_MODES["AUTO"])
         self.log(f"vehicle {lv.sysid}: AUTO")
 
     # ---- the formation law ---------------------------------------------------------
@@ -719,7 +720,7 @@ class FormationService:
             self._mission_last_cur = cur
         n_items = len(lv.mission_items)
         # done: the last item reached (or AUTO left) and the leader at rest; the run ends a dwell later
-        if self._mission_done_t is None and (lv.mission_reached >= n_items - 1 or lv.custom_mode != MODES["AUTO"]) \
+        if self._mission_done_t is None and (lv.mission_reached >= n_items - 1 or lv.custom_mode != COPTER_MODES["AUTO"]) \
                 and t - self.t0 > 2.0 and float(np.linalg.norm(lv.vel_ned)) < 0.05:
             self._mission_done_t = t
 
@@ -848,7 +849,7 @@ class FormationService:
             mode = {"land": "LAND", "rtl": "RTL", "brake": "BRAKE"}[c.on_exit]
             for m in self.members.values():
                 if m.phase == READY:
-                    m.v.set_mode(MODES[mode])
+                    m.v.set_mode(COPTER_MODES[mode])
             t_end = time.monotonic() + 2.0
             while time.monotonic() < t_end and any(m.v.pending for m in self.members.values()):
                 self.hub.poll(0.02)
@@ -887,7 +888,7 @@ def _floats(text, n=None, name="value"):
 
 
 def build_parser(prog="quadswarm gcs"):
-    from quadswarm import Parser
+    from quadswarm.cli import Parser
     p = Parser(prog=prog, description="Fly N MAVLink vehicles in leader-follower formation.")
     g = p.add_argument_group("vehicles")
     g.add_argument("--count", type=int, default=0, help="vehicles on base-port .. base-port+count-1")
@@ -1054,7 +1055,7 @@ def check_shape(cfg: Config, n_followers: int | None = None):
 
 
 def main(argv=None) -> int:
-    from quadswarm import usage_error
+    from quadswarm.cli import usage_error
     p = build_parser()
     try:
         a = p.parse_args(argv)

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from formation import settle_time
+from quadswarm.formation import settle_time
 
 # The thesis's tables (section 6.4), rows = leader positions (1,0,2) .. (5,0,2).
 THESIS_R = {

@@ -21,45 +21,19 @@ import socket
 import sys
 import time
 
-from quadswarm import Parser, usage_error
+from quadswarm.cli import Parser, parse_speedup, parse_triple, usage_error
+from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN, Geodetic
 
 from . import autopilot as apm
 from .autopilot import Autopilot, Battery, Params, VehicleState
 
 DEFAULT_BASE_PORT = 14560
 DEFAULT_OUT = "udp:127.0.0.1:14550"
-DEFAULT_ORIGIN = (47.397742, 8.545594, 488.0)   # the swarm's home (same default as the gcs side)
 IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.next_dt)
 FIRMWARE_VERSION = (4 << 24) | (5 << 16) | (0 << 8) | 255   # reported as ArduCopter 4.5.0 "official"
 
 
 # ---------------------------------------------------------------- flags
-def _triple(text: str, what: str) -> tuple[float, float, float]:
-    parts = text.split(",")
-    if len(parts) != 3:
-        raise ValueError(f"{what} needs three comma-separated numbers, got {text!r}")
-    try:
-        vals = tuple(float(p) for p in parts)
-    except ValueError:
-        raise ValueError(f"{what}: not a number in {text!r}") from None
-    if not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"{what}: values must be finite")
-    return vals
-
-
-def parse_speedup(text: str) -> float:
-    """'max' -> inf; else a positive finite float."""
-    if text.strip().lower() == "max":
-        return math.inf
-    try:
-        s = float(text)
-    except ValueError:
-        raise ValueError(f"--speedup must be a positive number or 'max', got {text!r}") from None
-    if not math.isfinite(s) or s <= 0 or s > 1e6:
-        raise ValueError(f"--speedup must be a positive number or 'max', got {text!r}")
-    return s
-
-
 def build_parser(prog: str = "quadswarm agent") -> Parser:
     p = Parser(prog=prog, description="One simulated quadrotor speaking MAVLink 2 over UDP like an ArduCopter.")
     p.add_argument("--sysid", type=int, default=1, help="MAVLink system id, 1..250 (default 1)")
@@ -72,7 +46,8 @@ def build_parser(prog: str = "quadswarm agent") -> Parser:
                    help=f"also stream to this address (repeatable; default {DEFAULT_OUT}; 'none' for no target)")
     p.add_argument("--start", default="0,0,0", metavar="N,E,D", help="start position in the swarm frame, m")
     p.add_argument("--yaw", type=float, default=0.0, help="start heading, degrees")
-    p.add_argument("--origin", default=",".join(str(x) for x in DEFAULT_ORIGIN), metavar="LAT,LON,ALT",
+    p.add_argument("--origin", default=f"{DEFAULT_ORIGIN.lat},{DEFAULT_ORIGIN.lon},{DEFAULT_ORIGIN.alt:g}",
+                   metavar="LAT,LON,ALT",
                    help="the swarm's LOCAL_NED origin (deg, deg, m AMSL)")
     p.add_argument("--speedup", default="1", metavar="S|max", help="sim seconds per wall second (default 1)")
     p.add_argument("--params", metavar="FILE", help="parameter file to load at start and save on every PARAM_SET")
@@ -94,11 +69,19 @@ class AgentConfig:
         self.outs = list(outs) if outs is not None else [DEFAULT_OUT]
         self.start = tuple(start)
         self.yaw_deg = yaw_deg
-        self.origin = tuple(origin)
+        self.origin = origin
         self.speedup = speedup
         self.params_file = params_file
         self.wake_ms = wake_ms
         self.duration = duration
+
+
+def parse_origin(text: str) -> Geodetic:
+    """--origin LAT,LON,ALT; raises ValueError naming the flag."""
+    try:
+        return Geodetic.parse(text)
+    except ValueError as e:
+        raise ValueError(f"--origin: {e}") from None
 
 
 def config_from_args(a) -> AgentConfig:
@@ -121,12 +104,10 @@ def config_from_args(a) -> AgentConfig:
             socket.gethostbyname(host)
         except OSError:
             raise ValueError(f"--out {o}: cannot resolve {host!r}") from None
-    start = _triple(a.start, "--start")
+    start = parse_triple(a.start, "--start")
     if max(abs(v) for v in start) > apm.POS_LIMIT_M:
         raise ValueError("--start out of range")
-    origin = _triple(a.origin, "--origin")
-    if not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180 and abs(origin[2]) < 1e4):
-        raise ValueError(f"--origin out of range: {a.origin}")
+    origin = parse_origin(a.origin)
     speedup = parse_speedup(a.speedup)
     if not math.isfinite(a.yaw):
         raise ValueError("--yaw must be finite")
@@ -208,11 +189,12 @@ class Agent:
 
     # -- geometry helpers used by the services
     def ned_to_global(self, n, e, d):
-        return apm.ned_to_global(self.origin, n, e, d)
+        g = ARDUPILOT.to_geodetic((n, e, d), self.origin)
+        return g.lat, g.lon, g.alt
 
     def global_to_ned_frame(self, lat, lon, alt, frame):
         """(n, e, d) in the swarm frame for a global position; alt per frame (AMSL or above home)."""
-        n, e, d = apm.global_to_ned(self.origin, lat, lon, alt)
+        n, e, d = ARDUPILOT.to_ned(Geodetic(lat, lon, alt), self.origin)
         if frame in (apm.FRAME_GLOBAL_REL, apm.FRAME_GLOBAL_REL_INT):
             d = self.ap.home[2] - alt
         elif frame not in (apm.FRAME_GLOBAL, apm.FRAME_GLOBAL_INT):
@@ -228,7 +210,7 @@ class Agent:
         send_heartbeat(self.mav, self.vehicle.armed, self.ap.mode, self.ap.failsafe)
 
     def send_autopilot_version(self) -> None:
-        from .mavlink.link import mavlink as M
+        from quadswarm.dialect import mavlink as M
         caps = (M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT |
                 M.MAV_PROTOCOL_CAPABILITY_MISSION_INT | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT |
                 M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST |
@@ -264,7 +246,7 @@ class Agent:
             self.ap.gcs_heartbeat()
 
     def _on_set_mode(self, msg) -> None:
-        from .mavlink.link import mavlink as M
+        from quadswarm.dialect import mavlink as M
         if msg.target_system != self.sysid:
             return
         if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
@@ -307,7 +289,7 @@ class Agent:
         st.failsafe = ap.failsafe
         st.gps_ok = self.params["SIM_GPS_DISABLE"] < 1
         st.healthy = ap.healthy()
-        st.lat, st.lon, st.alt_amsl = apm.ned_to_global(self.origin, *pos)
+        st.lat, st.lon, st.alt_amsl = self.ned_to_global(*pos)
         st.alt_rel = ap.home[2] - pos[2]
         st.batt_volts = b.volts
         st.batt_amps = b.amps

@@ -26,10 +26,12 @@ import math
 import os
 from dataclasses import dataclass, field
 
+from quadswarm.dialect import COPTER_MODE_NAMES, COPTER_MODES
+from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN, Geodetic
+
 # ---------------------------------------------------------------- modes (ArduCopter numbers)
-AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = 3, 4, 5, 6, 9, 17
-MODE_NAMES = {AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER", RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE"}
-MODE_NUMBERS = {v: k for k, v in MODE_NAMES.items()}
+AUTO, GUIDED, LOITER, RTL, LAND, BRAKE = (COPTER_MODES[n] for n in ("AUTO", "GUIDED", "LOITER", "RTL", "LAND", "BRAKE"))
+MODE_NAMES = COPTER_MODE_NAMES
 ARMABLE_MODES = (GUIDED, LOITER, BRAKE, AUTO)
 
 FORCE_DISARM_MAGIC = 21196   # MAV_CMD_COMPONENT_ARM_DISARM param2: disarm even in the air
@@ -180,44 +182,6 @@ class Params:
         os.replace(tmp, path)
 
 
-# ---------------------------------------------------------------- geodesy (flat earth about the origin)
-WGS84_A = 6378137.0
-WGS84_E2 = 6.69437999014e-3
-
-
-_RADII_CACHE: dict = {}
-
-
-def _radii(lat0: float, alt0: float) -> tuple[float, float]:
-    """Metres per radian of latitude and of longitude at the origin (WGS-84 curvature radii)."""
-    r = _RADII_CACHE.get((lat0, alt0))
-    if r is None:
-        r = _RADII_CACHE[(lat0, alt0)] = _radii_calc(lat0, alt0)
-    return r
-
-
-def _radii_calc(lat0: float, alt0: float) -> tuple[float, float]:
-    s = math.sin(math.radians(lat0))
-    w = 1.0 - WGS84_E2 * s * s
-    r_n = WGS84_A * (1.0 - WGS84_E2) / (w * math.sqrt(w)) + alt0
-    r_e = (WGS84_A / math.sqrt(w) + alt0) * math.cos(math.radians(lat0))
-    return r_n, r_e
-
-
-def ned_to_global(origin, n: float, e: float, d: float) -> tuple[float, float, float]:
-    """Local NED about the origin (lat, lon deg, alt m AMSL) to (lat, lon, alt): the tangent-plane
-    approximation with WGS-84 radii of curvature (centimetre-exact within a few km)."""
-    lat0, lon0, alt0 = origin
-    r_n, r_e = _radii(lat0, alt0)
-    return lat0 + math.degrees(n / r_n), lon0 + math.degrees(e / r_e), alt0 - d
-
-
-def global_to_ned(origin, lat: float, lon: float, alt: float) -> tuple[float, float, float]:
-    lat0, lon0, alt0 = origin
-    r_n, r_e = _radii(lat0, alt0)
-    return math.radians(lat - lat0) * r_n, math.radians(lon - lon0) * r_e, alt0 - alt
-
-
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -276,10 +240,10 @@ class _Target:
 
 
 class Autopilot:
-    def __init__(self, vehicle, params: Params | None = None, origin=(0.0, 0.0, 0.0)):
+    def __init__(self, vehicle, params: Params | None = None, origin: Geodetic = DEFAULT_ORIGIN):
         self.v = vehicle
         self.p = params or Params()
-        self.origin = tuple(origin)                 # lat, lon, alt of the swarm's LOCAL_NED origin
+        self.origin = origin                        # the swarm's LOCAL_NED origin
         pos = vehicle.pos_ned
         self.home = [pos[0], pos[1], vehicle.ground_z]   # launch point, NED (RTL returns above it)
         yaw = vehicle.euler[2]
@@ -595,11 +559,11 @@ class Autopilot:
         if here:
             n, e = self.ref_pos[0], self.ref_pos[1]
         else:
-            n, e, _ = global_to_ned(self.origin, it.x, it.y, 0.0)
+            n, e, _ = ARDUPILOT.to_ned(Geodetic(it.x, it.y, 0.0), self.origin)
         if it.frame in (FRAME_GLOBAL_REL, FRAME_GLOBAL_REL_INT):
             d = self.home[2] - it.z
         else:
-            d = self.origin[2] - it.z
+            d = self.origin.alt - it.z
         return [n, e, d]
 
     def _start_item(self, seq: int):
@@ -622,7 +586,7 @@ class Autopilot:
             if it.frame == FRAME_LOCAL_NED:
                 alt = self.home[2] - it.z
             elif it.frame in (FRAME_GLOBAL, FRAME_GLOBAL_INT):
-                alt = it.z - (self.origin[2] - self.home[2])
+                alt = it.z - (self.origin.alt - self.home[2])
             else:
                 alt = it.z
             alt = max(alt, 0.5)

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadswarm import Parser
+from quadswarm.cli import Parser
 
 from .experiments import linear_closed_loop, nonlinear_step, open_loop_sinusoid
 from .params import LINEAR_TILT_LIMIT

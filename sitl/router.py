@@ -9,7 +9,7 @@ import json
 import signal
 import threading
 
-from quadswarm import Parser
+from quadswarm.cli import Parser
 
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 

@@ -23,10 +23,10 @@ import stat
 import sys
 import time
 
-from quadswarm import Parser, usage_error
+from quadswarm.cli import Parser, parse_speedup, parse_triple, usage_error
+from quadswarm.geodesy import DEFAULT_ORIGIN
 
-from .agent import (DEFAULT_BASE_PORT, DEFAULT_ORIGIN, DEFAULT_OUT, AgentConfig, _triple, parse_speedup,
-                    single_threaded_numerics)
+from .agent import DEFAULT_BASE_PORT, DEFAULT_OUT, AgentConfig, parse_origin, single_threaded_numerics
 
 PROG = "quadswarm spawn"
 STOP_GRACE_S = 5.0
@@ -43,7 +43,8 @@ def build_parser() -> Parser:
     p.add_argument("--speedup", default="1", metavar="S|max", help="sim seconds per wall second (default 1)")
     p.add_argument("--out", action="append", metavar="udp:HOST:PORT",
                    help=f"every agent also streams here (repeatable; default {DEFAULT_OUT}; 'none')")
-    p.add_argument("--origin", default=",".join(str(x) for x in DEFAULT_ORIGIN), metavar="LAT,LON,ALT",
+    p.add_argument("--origin", default=f"{DEFAULT_ORIGIN.lat},{DEFAULT_ORIGIN.lon},{DEFAULT_ORIGIN.alt:g}",
+                   metavar="LAT,LON,ALT",
                    help="the swarm's shared LOCAL_NED origin")
     p.add_argument("--bind", default="127.0.0.1", help="address the agents listen on (default 127.0.0.1)")
     p.add_argument("--listen-all", action="store_true", help="agents listen on every interface")
@@ -83,7 +84,7 @@ def layout_positions(layout: str, count: int, spacing: float) -> list[tuple[floa
             parts.append("0")
         if len(parts) != 3:
             raise ValueError(f"{layout}:{i}: expected N,E[,D]")
-        pos.append(_triple(",".join(parts), f"{layout}:{i}"))
+        pos.append(parse_triple(",".join(parts), f"{layout}:{i}"))
     if len(pos) < count:
         raise ValueError(f"{layout}: {len(pos)} positions for --count {count}")
     return pos[:count]
@@ -196,9 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         return usage_error(PROG, f"--spacing must be 0.1..1000 m, got {a.spacing}")
     try:
         speedup = parse_speedup(a.speedup)
-        origin = _triple(a.origin, "--origin")
-        if not (-90 <= origin[0] <= 90 and -180 <= origin[1] <= 180):
-            raise ValueError(f"--origin out of range: {a.origin}")
+        origin = parse_origin(a.origin)
         starts = layout_positions(a.layout, a.count, a.spacing)
         from .mavlink.link import parse_endpoint
         outs = [o for o in (a.out or [DEFAULT_OUT]) if o.strip().lower() != "none"]

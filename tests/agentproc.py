@@ -27,11 +27,11 @@ import time
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.demo import free_port_block  # noqa: E402,F401 - re-exported for the tests
+from quadswarm.ports import free_port_block  # noqa: E402,F401 - re-exported for the tests
 
 M = mavutil.mavlink
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-MODES = {"AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "BRAKE": 17}
+from quadswarm.dialect import COPTER_MODES as MODES  # noqa: E402
 
 
 def agent_cmd(*args: str) -> list[str]:

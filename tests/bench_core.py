@@ -9,7 +9,7 @@ TARGET_US = 20.0  # issue 2: at most 20 µs per RK4 step in the hot loop
 
 _PROBE = """
 import time
-from sitl.vehicle import Vehicle
+from quadswarm.sitl.vehicle import Vehicle
 v = Vehicle(); v.arm(); v.set_reference((0.0, 0.0, -3.0)); v.advance(0.2)  # compile / warm up
 n = {n}
 t0 = time.process_time(); v.step_n(n); cpu = time.process_time() - t0

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-import formation as F
+from quadswarm import formation as F
 
 SIZES = (10, 100, 250, 1000)
 D_SAFE = 1.0

@@ -20,8 +20,8 @@ import time
 
 import numpy as np
 
-from gcs.demo import free_port_block
-from gcs.service import Config, FormationService
+from quadswarm.ports import free_port_block
+from quadswarm.gcs.service import Config, FormationService
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -44,7 +44,7 @@ def _cpu():
 
 def _start_fleet(count, base, speedup, real):
     if not real:
-        return [subprocess.Popen([sys.executable, "-m", "gcs.fakefleet", "--count", str(count), "--base-port",
+        return [subprocess.Popen([sys.executable, "-m", "quadswarm.gcs.fakefleet", "--count", str(count), "--base-port",
                                   str(base), "--speedup", str(speedup), "--grid", "2.5"], cwd=REPO)]
     side = int(np.ceil(np.sqrt(count)))
     return [subprocess.Popen([sys.executable, "-m", "quadswarm", "agent", "--sysid", str(k), "--base-port", str(base),

@@ -261,8 +261,9 @@ def test_global_setpoint_offset_frames_and_rtl():
                2.0, 0.0, 0.0, 0, 0, 0, 0, 0, 0, 0, 0)
         g.wait_position(5, 1, -4, 0.15, timeout=60)
         # GLOBAL_RELATIVE_ALT_INT: the point 10 m north of the origin at 6 m above home
-        from sitl.autopilot import ned_to_global
-        lat, lon, _ = ned_to_global((47.397742, 8.545594, 488.0), 10.0, 0.0, 0.0)
+        from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN
+        p = ARDUPILOT.to_geodetic((10.0, 0.0, 0.0), DEFAULT_ORIGIN)
+        lat, lon = p.lat, p.lon
         g.send("set_position_target_global_int", 0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
                0b0000_1111_1111_1000, int(round(lat * 1e7)), int(round(lon * 1e7)), 6.0, 0, 0, 0, 0, 0, 0, 0, 0)
         g.wait_position(10, 0, -6, 0.15, timeout=60)

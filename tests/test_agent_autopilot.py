@@ -5,9 +5,11 @@ import math
 
 import pytest
 
-from sitl import autopilot as A
-from sitl.autopilot import AUTO, BRAKE, GUIDED, LAND, LOITER, RTL, Autopilot, MissionItem, Params
-from sitl.vehicle import Vehicle
+from quadswarm.sitl import autopilot as A
+from quadswarm.sitl.autopilot import AUTO, BRAKE, GUIDED, LAND, LOITER, RTL, Autopilot, MissionItem, Params
+from quadswarm.sitl.vehicle import Vehicle
+
+pytestmark = pytest.mark.fast  # pure functions: no processes, no sockets
 
 DT = 0.02
 
@@ -305,16 +307,6 @@ def test_params_ranges_files_and_readonly(tmp_path):
     f.write_text("WPNAV_SPEED 9e9\nBOGUS 1\nLAND_SPEED\n")
     probs = Params().load(str(f))
     assert len(probs) == 3
-
-
-def test_geodesy_roundtrip():
-    origin = (47.397742, 8.545594, 488.0)
-    for n, e, d in ((0, 0, 0), (1000.0, -250.0, -30.0), (-3.5, 7.25, 2.0)):
-        lat, lon, alt = A.ned_to_global(origin, n, e, d)
-        back = A.global_to_ned(origin, lat, lon, alt)
-        assert near(back, (n, e, d), 1e-6)
-    lat, _, _ = A.ned_to_global(origin, 1000.0, 0.0, 0.0)
-    assert abs((lat - origin[0]) * 111_200 - 1000) < 5     # ~111.2 km per degree at 47 deg
 
 
 def test_snapshot_battery():

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from gcs import demo
+from quadswarm.gcs import demo
 
 SPEEDUP = 10
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -63,7 +63,7 @@ def test_formation_holds_while_leader_moves(runs, method):
 
 
 def test_plots_from_the_demo_csv(runs):
-    from gcs.plot import plot_run
+    from quadswarm.gcs.plot import plot_run
     files = plot_run(os.path.join(runs[1], "run_geometric.csv"), runs[1], "geometric")
     assert len(files) == 4 and all(os.path.getsize(f) > 5000 for f in files)
 

@@ -6,12 +6,14 @@ import math
 import numpy as np
 import pytest
 
-from sitl import kernel
-from sitl.experiments import linear_closed_loop, nonlinear_step, open_loop_sinusoid, step_metrics
-from sitl.linearize import augment, hover_model, hover_point, linearize
-from sitl.lqr import LqrWeights, design, gain_for
-from sitl.params import LINEAR_TILT_LIMIT, ROTOR_DC_MOTOR, QuadParams
-from sitl.vehicle import Vehicle
+from quadswarm.sitl import kernel
+from quadswarm.sitl.experiments import linear_closed_loop, nonlinear_step, open_loop_sinusoid, step_metrics
+from quadswarm.sitl.linearize import augment, hover_model, hover_point, linearize
+from quadswarm.sitl.lqr import LqrWeights, design, gain_for
+from quadswarm.sitl.params import LINEAR_TILT_LIMIT, ROTOR_DC_MOTOR, QuadParams
+from quadswarm.sitl.vehicle import Vehicle
+
+pytestmark = pytest.mark.fast  # pure functions: no processes, no sockets
 
 IDENTIFIED = QuadParams()
 DC_MOTOR = QuadParams(rotor_model=ROTOR_DC_MOTOR)

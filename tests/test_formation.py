@@ -5,7 +5,9 @@ import itertools
 import numpy as np
 import pytest
 
-import formation as F
+from quadswarm import formation as F
+
+pytestmark = pytest.mark.fast  # pure functions: no processes, no sockets
 
 R_THESIS = 1.5
 D_THESIS = 2.0 * R_THESIS * np.sin(np.pi / 3)

@@ -13,8 +13,9 @@ import time
 import numpy as np
 import pytest
 
-from gcs.frames import FrameMap, Geodetic, ned_to_geodetic
-from gcs.service import Config, FormationService
+from quadswarm.gcs.frames import FrameMap
+from quadswarm.geodesy import ARDUPILOT, Geodetic
+from quadswarm.gcs.service import Config, FormationService
 from tests.agentproc import REPO, agent_cmd, free_port_block, start_agents, stop_process
 
 
@@ -60,8 +61,8 @@ def test_v_of_six_behind_a_leader_flying_a_square():
 def test_different_origins_and_a_late_joiner():
     speed = 10
     swarm = Geodetic(47.397742, 8.545594, 488.0)
-    origins = [swarm, ned_to_geodetic([250.0, -120.0, 1.5], swarm), ned_to_geodetic([-180.0, 300.0, -2.0], swarm),
-               ned_to_geodetic([90.0, 60.0, 0.5], swarm)]
+    origins = [swarm] + [ARDUPILOT.to_geodetic(p, swarm) for p in ([250.0, -120.0, 1.5], [-180.0, 300.0, -2.0],
+                                                                   [90.0, 60.0, 0.5])]
     want = [(0, 0, 0), (-1.5, 1.5, 0), (-1.5, -1.5, 0), (3.0, 0.0, 0)]
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     base = free_port_block(4)
@@ -109,7 +110,7 @@ def test_leader_flies_its_mission_in_auto(tmp_path, fmt):
         mission.write_text("# N E D HOLD\n3 0 -2 10\n3 3 -2 10\n")
     else:   # QGroundControl's plain-text mission, relative altitudes, around the agents' default origin
         o = Geodetic(47.397742, 8.545594, 488.0)
-        a, b = ned_to_geodetic([3, 0, 0], o), ned_to_geodetic([3, 3, 0], o)
+        a, b = ARDUPILOT.to_geodetic([3, 0, 0], o), ARDUPILOT.to_geodetic([3, 3, 0], o)
         mission.write_text("QGC WPL 110\n"
                            f"0\t1\t0\t16\t0\t0\t0\t0\t{o.lat:.8f}\t{o.lon:.8f}\t488.0\t1\n"
                            f"1\t0\t3\t16\t10\t0\t0\t0\t{a.lat:.8f}\t{a.lon:.8f}\t2.0\t1\n"
@@ -169,7 +170,7 @@ def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
     assert gcs.returncode == 0, err[-2000:]
     assert "interrupted" in text and "Table 6.1" in text and "Table 6.2" in text and "settle time" in text, text
     assert rec.exists() and rec.stat().st_size > 1000
-    from gcs.record import read_csv
+    from quadswarm.gcs.record import read_csv
     cols = read_csv(str(rec))
     last = cols["t"] > cols["t"][-1] - 1.0
     assert np.allclose(cols["R_2"][last], 2.0, atol=0.02) and np.allclose(cols["R_3"][last], 2.0, atol=0.02)

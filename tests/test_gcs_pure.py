@@ -4,8 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from gcs.frames import FrameMap, Geodetic, ecef_to_geodetic, geodetic_to_ecef, geodetic_to_ned, ned_to_geodetic
-from gcs.path import Path, SCurve, parse_waypoints
+from quadswarm.gcs.frames import FrameMap
+from quadswarm.geodesy import ARDUPILOT, WGS84, Geodetic
+from quadswarm.gcs.path import Path, SCurve, parse_waypoints
+
+pytestmark = pytest.mark.fast  # pure functions: no processes, no sockets
 
 
 @pytest.mark.parametrize("L", [0.0, 0.01, 0.3, 1.0, 4.0, 25.0])
@@ -67,25 +70,16 @@ def test_parse_waypoints_errors():
             parse_waypoints(bad)
 
 
-def test_geodetic_round_trip():
-    o = Geodetic(47.397742, 8.545594, 488.0)
-    for ned in ([0, 0, 0], [10.0, -3.0, -2.0], [1234.5, 987.6, -50.0], [-20000.0, 15000.0, 30.0]):
-        g = ned_to_geodetic(ned, o)
-        back = geodetic_to_ned(g, o)
-        assert np.allclose(back, ned, atol=1e-6)
-    lat, lon, alt = ecef_to_geodetic(geodetic_to_ecef(-33.9, 151.2, 1200.0))
-    assert (lat, lon, alt) == pytest.approx((-33.9, 151.2, 1200.0), abs=1e-9)
-
-
-def test_frame_map_between_origins():
+@pytest.mark.parametrize("model", [ARDUPILOT, WGS84], ids=lambda m: m.name)
+def test_frame_map_between_origins(model):
     swarm = Geodetic(47.397742, 8.545594, 488.0)
-    veh = ned_to_geodetic([150.0, -80.0, 1.0], swarm)
-    fm = FrameMap.between(veh, swarm)
+    veh = model.to_geodetic([150.0, -80.0, 1.0], swarm)
+    fm = FrameMap.between(veh, swarm, model)
     # the vehicle's origin lies at its offset in the swarm frame
     assert np.allclose(fm.to_swarm([0, 0, 0]), [150.0, -80.0, 1.0], atol=1e-6)
     # a point given geodetically maps identically through both frames
-    pt = ned_to_geodetic([3.0, 4.0, -2.0], swarm)
-    local = geodetic_to_ned(pt, veh)
+    pt = model.to_geodetic([3.0, 4.0, -2.0], swarm)
+    local = model.to_ned(pt, veh)
     assert np.allclose(fm.to_swarm(local), [3.0, 4.0, -2.0], atol=1e-6)
     assert np.allclose(fm.to_local(fm.to_swarm(local)), local, atol=1e-9)
     v = np.array([1.0, 2.0, 0.5])

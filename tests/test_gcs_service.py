@@ -13,17 +13,17 @@ import time
 import numpy as np
 import pytest
 
-from gcs import service, tables
-from gcs.fakefleet import FakeFleet
-from gcs.frames import Geodetic, ned_to_geodetic
-from gcs.record import read_csv
-from gcs.service import Config, FormationService
+from quadswarm.gcs import service, tables
+from quadswarm.gcs.fakefleet import FakeFleet
+from quadswarm.geodesy import ARDUPILOT, Geodetic
+from quadswarm.gcs.record import read_csv
+from quadswarm.gcs.service import Config, FormationService
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _free_base(n):
-    from gcs.demo import free_port_block
+    from quadswarm.ports import free_port_block
     return free_port_block(n)
 
 
@@ -98,7 +98,7 @@ def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
     cols = read_csv(str(rec))
     assert {"t", "wp", "leg", "v1_n", "v2_sp_d", "R_2", "d_2_3", "d_min"} <= set(cols)
     assert np.nanmin(cols["d_min"][cols["t"] > 3]) > 0.9 * cfg.d_safe
-    from gcs.plot import plot_run
+    from quadswarm.gcs.plot import plot_run
     files = plot_run(str(rec), str(tmp_path))
     assert len(files) == 4 and all(os.path.getsize(f) > 5000 for f in files)
 
@@ -107,16 +107,18 @@ def test_fake_fleet_different_origins_swarm_frame():
     """Vehicles with their own LOCAL_NED origins: the service converts both ways."""
     base = _free_base(4)
     swarm = Geodetic(47.397742, 8.545594, 488.0)
-    origins = [swarm, ned_to_geodetic([300.0, -200.0, 2.0], swarm), ned_to_geodetic([-150.0, 400.0, -1.0], swarm),
-               ned_to_geodetic([50.0, 50.0, 0.0], swarm)]
+    # origins as a vehicle can report them: whole degE7 and millimetres
+    origins = [swarm] + [Geodetic(round(g.lat, 7), round(g.lon, 7), round(g.alt, 3)) for g in (
+        ARDUPILOT.to_geodetic(p, swarm) for p in ([300.0, -200.0, 2.0], [-150.0, 400.0, -1.0], [50.0, 50.0, 0.0]))]
     want = [(0, 0, 0), (-2, 1, 0), (-2, -1, 0), (1, 3, 0)]
-    from gcs.frames import FrameMap
+    from quadswarm.gcs.frames import FrameMap
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     cfg = Config(count=4, base_port=base, method="geometric", shape="circle", size=1.5,
                  waypoints=np.array([[0, 0, -2], [2, 1, -2]], float), dwell=[10.0], speedup_hint=10, quiet=True)
     svc, res = _run_fake(cfg, dict(count=4, base_port=base, speedup=10, starts=starts, origins=origins))
     off = svc.members[2].v.frame.offset
-    assert np.allclose(off, [300.0, -200.0, 2.0], atol=1e-3)
+    assert np.allclose(off, [300.0, -200.0, 2.0], atol=0.01)                        # degE7 rounding
+    assert np.allclose(off, ARDUPILOT.to_ned(origins[1], swarm), atol=1e-6)          # exactly its origin
     for row in res.rows:
         assert np.allclose(row["R"], 1.5, atol=3e-3)
         assert np.allclose(list(row["d"].values()), 1.5 * math.sqrt(3), atol=5e-3)

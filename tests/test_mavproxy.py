@@ -66,7 +66,7 @@ def _kill_tree(mp):
 
 def test_mavproxy_default_ftp_attempt_falls_back_at_once(tmp_path):
     """With param_ftp left on, MAVProxy's FTP request is NAKed and it uses the PARAM protocol."""
-    from sitl.autopilot import PARAM_DEFS
+    from quadswarm.sitl.autopilot import PARAM_DEFS
     with start_agents(1, speedup="5") as fleet:
         env = dict(os.environ, HOME=str(tmp_path), MAVLINK20="1")
         mp = subprocess.Popen(
@@ -87,7 +87,7 @@ def test_mavproxy_default_ftp_attempt_falls_back_at_once(tmp_path):
 
 
 def test_mavproxy_detects_downloads_params_guided_arm_takeoff(tmp_path):
-    from sitl.autopilot import PARAM_DEFS
+    from quadswarm.sitl.autopilot import PARAM_DEFS
     with start_agents(1, speedup="10") as fleet:
         env = dict(os.environ, HOME=str(tmp_path), MAVLINK20="1")
         mp = subprocess.Popen(

@@ -3,10 +3,10 @@ from __future__ import annotations
 
 import pytest
 
-from sitl.autopilot import ned_to_global
+from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN
 from tests.agentproc import M, start_agents
 
-ORIGIN = (47.397742, 8.545594, 488.0)
+ORIGIN = (DEFAULT_ORIGIN.lat, DEFAULT_ORIGIN.lon, DEFAULT_ORIGIN.alt)
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 
 
@@ -16,7 +16,8 @@ def _items(points, alt=5.0, takeoff=True, land=True):
     if takeoff:
         items.append((REL, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0.0, 0.0, alt))
     for n, e in points:
-        lat, lon, _ = ned_to_global(ORIGIN, n, e, 0.0)
+        p = ARDUPILOT.to_geodetic((n, e, 0.0), DEFAULT_ORIGIN)
+        lat, lon = p.lat, p.lon
         items.append((REL, M.MAV_CMD_NAV_WAYPOINT, 0, 0, lat, lon, alt))
     if land:
         items.append((REL, M.MAV_CMD_NAV_LAND, 0, 0, 0.0, 0.0, 0.0))

@@ -156,7 +156,7 @@ def test_spawn_bad_flags(args, needle):
 
 
 def test_layouts(tmp_path):
-    from sitl.spawn import layout_positions
+    from quadswarm.sitl.spawn import layout_positions
     import math
     c = layout_positions("circle", 6, 2.0)
     d = [math.dist(c[i], c[(i + 1) % 6]) for i in range(6)]

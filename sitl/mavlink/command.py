@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 
 from .. import autopilot as ap_mod
-from .link import mavlink as M
+from quadswarm.dialect import mavlink as M
 
 ACCEPTED, TEMP_REJECTED, DENIED, UNSUPPORTED, FAILED = (
     M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED,

@@ -1,7 +1,7 @@
 """HEARTBEAT out (the ArduCopter identity) and in (which senders count as our ground station)."""
 from __future__ import annotations
 
-from .link import mavlink as M
+from quadswarm.dialect import mavlink as M
 
 ARMED_FLAGS = M.MAV_MODE_FLAG_SAFETY_ARMED
 

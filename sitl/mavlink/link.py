@@ -13,13 +13,11 @@ not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in `
 """
 from __future__ import annotations
 
-import os
 import select
 import socket
 import time
 
-os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
+from quadswarm.dialect import mavlink
 
 MAX_DATAGRAM = 1400        # stay under a 1500-byte Ethernet MTU
 MAX_PEERS = 32

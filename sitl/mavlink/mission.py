@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 
 from .. import autopilot as ap_mod
-from .link import mavlink as M
+from quadswarm.dialect import mavlink as M
 
 MAX_ITEMS = 720
 RETRY_S = 0.5

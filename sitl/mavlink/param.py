@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 
-from .link import mavlink as M
+from quadswarm.dialect import mavlink as M
 
 TYPE_OF = {"f": M.MAV_PARAM_TYPE_REAL32, "i": M.MAV_PARAM_TYPE_INT32}
 

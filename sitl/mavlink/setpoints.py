@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from .link import mavlink as M
+from quadswarm.dialect import mavlink as M
 
 IGNORE_POS = 0b111
 IGNORE_VEL = 0b111000

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 
-from .link import mavlink as M
+from quadswarm.dialect import mavlink as M
 
 # MAVLink message ids
 HEARTBEAT, SYS_STATUS, SYSTEM_TIME, GPS_RAW_INT, ATTITUDE = 0, 1, 2, 24, 30
@@ -236,5 +236,5 @@ class Telemetry:
 
     def gps_global_origin(self):
         a = self.a
-        lat, lon, alt = a.origin
+        lat, lon, alt = a.origin.lat, a.origin.lon, a.origin.alt
         a.mav.gps_global_origin_send(_i32(lat * 1e7), _i32(lon * 1e7), _i32(alt * 1000), int(a.state.t * 1e6))

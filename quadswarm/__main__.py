@@ -1,0 +1,5 @@
+import sys
+
+from quadswarm.cli import main
+
+sys.exit(main())
