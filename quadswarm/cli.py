@@ -1,7 +1,4 @@
-"""The `quadswarm` command: one dispatcher, and the flag helpers every subcommand shares.
-
-Each subcommand's flags live in its own module, imported only when chosen, so `quadswarm agent`
-never pays for the formation service and `quadswarm gcs` never loads the vehicle model.
+"""Flag helpers every subcommand shares (the dispatcher is `quadswarm.__main__`).
 
 A user's mistake is one line on stderr and exit code 2 (`Parser`, `usage_error`), never a
 traceback. `parse_args_with_config` lets a whole run be given as a TOML file (`--config`),
@@ -10,21 +7,12 @@ with command-line flags overriding it; `--help` shows every flag's default.
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import sys
 
-# subcommand -> ("module:function", one-line help). Each function takes argv (list[str]) and
-# returns an exit code.
-COMMANDS = {
-    "agent": ("quadswarm.sitl.agent:main", "run one simulated vehicle (an ArduCopter-like MAVLink SITL)"),
-    "spawn": ("quadswarm.sitl.spawn:main", "run N agents from one command, with a status table"),
-    "gcs": ("quadswarm.gcs.service:main", "the formation service: fly N agents in formation"),
-    "demo": ("quadswarm.gcs.demo:main", "the thesis scenario (section 6.4) with both methods: tables and plots"),
-    "plot": ("quadswarm.gcs.plot:main", "draw the thesis's figures from a --record CSV"),
-    "figures": ("quadswarm.sitl.figures:main", "reproduce the chapter 3 and 4 figures of the flight core"),
-    "router": ("quadswarm.sitl.router:main", "a Zenoh router for multi-host swarms"),
-}
+def _has_default(action) -> bool:
+    d = action.default
+    return bool(action.option_strings) and d not in (None, argparse.SUPPRESS, False) and d != []
 
 
 class _DefaultsFormatter(argparse.HelpFormatter):
@@ -32,11 +20,9 @@ class _DefaultsFormatter(argparse.HelpFormatter):
 
     def _get_help_string(self, action):
         text = action.help or ""
-        if "default" in text or action.default in (None, argparse.SUPPRESS, False) or not action.option_strings:
+        if "default" in text or not _has_default(action):
             return text
-        if isinstance(action.default, list) and not action.default:
-            return text
-        return f"{text} (default: %(default)s)".lstrip()
+        return f"{text} (default: %(default)s)"
 
 
 class Parser(argparse.ArgumentParser):
@@ -48,8 +34,8 @@ class Parser(argparse.ArgumentParser):
 
     def format_help(self):
         for action in self._actions:
-            if action.help is None and action.option_strings:
-                action.help = ""          # so the formatter is asked for its default
+            if action.help is None and _has_default(action):
+                action.help = "(default: %(default)s)"
         return super().format_help()
 
     def error(self, message: str):  # noqa: D401 - argparse hook
@@ -172,25 +158,3 @@ def add_config_flag(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--config", metavar="RUN.toml",
                         help="read any of these flags from a TOML file (keys are flag names, tables group "
                              "them); flags given here override the file")
-
-
-def main(argv: list[str] | None = None) -> int:
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if not argv or argv[0] in ("-h", "--help"):
-        print("usage: quadswarm COMMAND [flags]   (quadswarm COMMAND --help for its flags)\n")
-        for name, (_, text) in COMMANDS.items():
-            print(f"  {name:<8} {text}")
-        return 0 if argv else 2
-    name, rest = argv[0], argv[1:]
-    if name not in COMMANDS:
-        return usage_error("quadswarm", f"unknown command {name!r} (one of: {', '.join(COMMANDS)})")
-    module_name, func_name = COMMANDS[name][0].split(":")
-    func = getattr(importlib.import_module(module_name), func_name)
-    try:
-        return int(func(rest) or 0)
-    except KeyboardInterrupt:
-        return 130
-
-
-if __name__ == "__main__":
-    sys.exit(main())
