@@ -1,0 +1,183 @@
+"""One agent's Zenoh session: publish its state, hear its neighbours, keep the neighbour table.
+
+The agent calls `tick(t, ...)` once per wake-up, on its own thread; nothing here runs Python on
+Zenoh's threads (every subscription is a FIFO channel drained by `tick`), so the agent's state
+is never touched concurrently. Keys, cells and wire formats are in `sitl.neighbours`.
+
+Session: client mode, explicit endpoints (`--zenoh-connect`, default the spawn's router on
+tcp/127.0.0.1:7447), multicast scouting off, a 1 s lease so a vanished agent is noticed within a
+second. A client cannot open without a reachable router, so while none answers the agent flies
+on and `tick` tries again every `RETRY_WALL_S`; once open, Zenoh reconnects by itself when the
+router restarts (tokens and subscriptions are declared again). The order in which router and
+agents start does not matter.
+
+Costs (see `make bench`): per agent, two puts per publish period and one FIFO receive per
+neighbour message heard (about 1 µs of Python each, the packed cell format decodes without JSON).
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass
+
+import zenoh
+
+from . import neighbours as nb
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+RETRY_WALL_S = 1.0
+FIFO_DEPTH = 4096
+
+
+@dataclass
+class PlaneSettings:
+    """What the plane needs to know; rate and range follow the ZN_RATE / ZN_RANGE parameters."""
+
+    swarm: str = "default"
+    connect: tuple = (DEFAULT_ENDPOINT,)
+    config_file: str | None = None     # JSON5, any Zenoh setting (TLS, mTLS, ...); our defaults fill the rest
+    rate_hz: float = 20.0              # publish rate, sim Hz
+    sensing_range: float = 5.0         # D, m
+    stale_s: float = 0.5               # sim s after which a silent neighbour is dropped
+    lease_ms: int = 1000
+
+
+def session_config(connect, config_file: str | None, lease_ms: int = 1000, mode: str = "client"):
+    """A zenoh.Config: the file's settings first, then ours wherever the file left the default.
+
+    Ours: the mode, the connect endpoints, multicast scouting off and the lease."""
+    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
+    plain = zenoh.Config()
+    ours = {"mode": json.dumps(mode), "connect/endpoints": json.dumps(list(connect)),
+            "scouting/multicast/enabled": "false", "transport/link/tx/lease": str(int(lease_ms))}
+    for key, value in ours.items():
+        if key == "connect/endpoints" and not connect:
+            continue
+        if not config_file or conf.get_json(key) == plain.get_json(key):
+            conf.insert_json5(key, value)
+    return conf
+
+
+class ZenohPlane:
+    """The Zenoh side of one agent. `table` holds the neighbours; `stats` counts what was heard."""
+
+    def __init__(self, sysid: int, settings: PlaneSettings):
+        self.sysid = sysid
+        self.s = settings
+        self.table = nb.NeighbourTable(sysid, settings.stale_s)
+        self.stats = {"published": 0, "heard": 0, "dropped": 0, "opens": 0, "open_failures": 0}
+        self.dropped_by_reason: dict[str, int] = {}
+        self.last_error = ""
+        self.session = None
+        self._next_open_wall = 0.0
+        self._next_pub_t = -1.0
+        self._cells: dict[tuple[int, int], object] = {}   # cell -> subscriber
+        self._sub_at = None                                # where the cell set was last chosen
+        self._my_cell = None
+        self._cell_pub = None
+        self._state_pub = None
+        self._token = None
+        self._alive = None
+
+    # ---- session ---------------------------------------------------------------------
+    @property
+    def connected(self) -> bool:
+        return self.session is not None
+
+    def _open(self, wall: float) -> None:
+        self._next_open_wall = wall + RETRY_WALL_S
+        try:
+            self.session = zenoh.open(session_config(self.s.connect, self.s.config_file, self.s.lease_ms))
+        except zenoh.ZError as e:
+            self.stats["open_failures"] += 1
+            self.last_error = str(e).split(" at ")[0]
+            return
+        self.stats["opens"] += 1
+        sw = self.s.swarm
+        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid))
+        self._token = self.session.liveliness().declare_token(nb.token_key(sw, self.sysid))
+        self._alive = self.session.liveliness().declare_subscriber(
+            nb.all_tokens(sw), handler=zenoh.handlers.FifoChannel(FIFO_DEPTH), history=True)
+
+    def close(self) -> None:
+        if self.session is not None:
+            try:
+                self.session.close()
+            except Exception:      # closing a session whose router vanished must not stop the agent
+                pass
+            self.session = None
+
+    # ---- cells -----------------------------------------------------------------------
+    def _follow_cells(self, pos_ned) -> None:
+        d = self.s.sensing_range
+        size = nb.cell_size(d)
+        sw = self.s.swarm
+        cell = nb.cell_of(pos_ned, size)
+        if cell != self._my_cell:
+            if self._cell_pub is not None:
+                self._cell_pub.undeclare()
+            self._cell_pub = self.session.declare_publisher(nb.cell_key(sw, cell, self.sysid))
+            self._my_cell = cell
+        h = 0.25 * d
+        if self._sub_at is not None and max(abs(pos_ned[0] - self._sub_at[0]), abs(pos_ned[1] - self._sub_at[1])) <= h:
+            return
+        want = nb.cells_around(pos_ned, d + h, size)
+        for c in set(self._cells) - want:
+            self._cells.pop(c).undeclare()
+        for c in want - set(self._cells):
+            self._cells[c] = self.session.declare_subscriber(nb.cell_expr(sw, c),
+                                                             handler=zenoh.handlers.FifoChannel(FIFO_DEPTH))
+        self._sub_at = (pos_ned[0], pos_ned[1])
+
+    def resubscribe(self) -> None:
+        """Choose the cells again at the next tick (the sensing range changed)."""
+        self._sub_at = None
+        self._my_cell = None
+
+    # ---- the per-wake work -----------------------------------------------------------
+    def _drop(self, reason: str) -> None:
+        self.stats["dropped"] += 1
+        self.dropped_by_reason[reason] = self.dropped_by_reason.get(reason, 0) + 1
+
+    def _hear(self, t: float) -> None:
+        for sub in self._cells.values():
+            while (sample := sub.try_recv()) is not None:
+                try:
+                    state = nb.unpack_cell(sample.payload.to_bytes(), nb.sysid_of(str(sample.key_expr)))
+                except nb.BadMessage as e:
+                    self._drop(str(e))
+                    continue
+                if state.sysid != self.sysid:
+                    self.stats["heard"] += 1
+                    self.table.heard(state, t)
+        while (sample := self._alive.try_recv()) is not None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                sysid = nb.sysid_of(str(sample.key_expr))
+                if sysid is not None:
+                    self.table.remove(sysid)
+        self.table.prune(t)
+
+    def tick(self, t: float, pos_ned, vel_ned, yaw: float, armed: bool, mode: str) -> None:
+        """Once per wake-up, t in swarm sim seconds: open if needed, hear, publish when due."""
+        if self.session is None:
+            wall = time.monotonic()
+            if wall < self._next_open_wall:
+                return
+            self._open(wall)
+            if self.session is None:
+                return
+        try:
+            self._follow_cells(pos_ned)
+            self._hear(t)
+            if t >= self._next_pub_t:
+                period = 1.0 / self.s.rate_hz
+                self._next_pub_t = max(self._next_pub_t + period, t) if self._next_pub_t >= 0 else t + period
+                self._cell_pub.put(nb.pack_cell(self.sysid, t, pos_ned, vel_ned, yaw, armed))
+                self._state_pub.put(nb.state_json(self.sysid, t, pos_ned, vel_ned, yaw, armed, mode))
+                self.stats["published"] += 1
+        except Exception as e:       # a session error must never stop the vehicle: start over
+            self.last_error = f"{type(e).__name__}: {e}"
+            self.close()
+            self._cells.clear()
+            self._cell_pub = self._state_pub = self._token = self._alive = None
+            self._sub_at = self._my_cell = None
