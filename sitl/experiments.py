@@ -13,7 +13,7 @@ from scipy.linalg import expm
 from . import kernel
 from .linearize import augment, hover_model, hover_point
 from .lqr import LqrWeights, gain_for
-from .params import ROTOR_IDENTIFIED, QuadParams
+from .airframe import ROTOR_IDENTIFIED, QuadParams
 from .vehicle import PHYSICS_DT, Vehicle
 
 

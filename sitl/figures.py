@@ -9,7 +9,7 @@ import numpy as np
 from quadswarm.cli import Parser
 
 from .experiments import linear_closed_loop, nonlinear_step, open_loop_sinusoid
-from .params import LINEAR_TILT_LIMIT
+from .airframe import LINEAR_TILT_LIMIT
 
 
 def _pyplot():

@@ -12,7 +12,7 @@ import math
 
 import numpy as np
 
-from .params import ROTOR_IDENTIFIED, QuadParams
+from .airframe import ROTOR_IDENTIFIED, QuadParams
 
 SIGN = np.array([-1.0, 1.0, -1.0, 1.0])  # (-1)^j for rotors j = 1..4
 

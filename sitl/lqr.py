@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .linearize import augment, hover_model
-from .params import QuadParams
+from .airframe import QuadParams
 
 SHIPPED = Path(__file__).with_name("data") / "gains.json"
 

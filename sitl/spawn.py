@@ -23,10 +23,11 @@ import stat
 import sys
 import time
 
-from quadswarm.cli import Parser, parse_speedup, parse_triple, usage_error
-from quadswarm.geodesy import DEFAULT_ORIGIN
+from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, parse_speedup, parse_triple, usage_error
 
-from .agent import DEFAULT_BASE_PORT, DEFAULT_OUT, AgentConfig, parse_origin, single_threaded_numerics
+from .agent import single_threaded_numerics
+from .config import (AgentConfig, add_network_flags, add_origin_flag, add_time_flags, check_time, parse_origin,
+                     parse_outs)
 
 PROG = "quadswarm spawn"
 STOP_GRACE_S = 5.0
@@ -34,23 +35,17 @@ STOP_GRACE_S = 5.0
 
 def build_parser() -> Parser:
     p = Parser(prog=PROG, description="Run N simulated vehicles (one process each) with a status table.")
-    p.add_argument("--count", type=int, required=True, help="number of agents, 1..250 (sysids 1..N)")
-    p.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT,
-                   help=f"agent K listens on base+K-1 (default {DEFAULT_BASE_PORT})")
-    p.add_argument("--layout", default="line",
-                   help="start positions: line (east), circle, grid, or a FILE of 'N,E[,D]' lines (default line)")
-    p.add_argument("--spacing", type=float, default=2.0, help="distance between neighbours, m (default 2)")
-    p.add_argument("--speedup", default="1", metavar="S|max", help="sim seconds per wall second (default 1)")
-    p.add_argument("--out", action="append", metavar="udp:HOST:PORT",
-                   help=f"every agent also streams here (repeatable; default {DEFAULT_OUT}; 'none')")
-    p.add_argument("--origin", default=f"{DEFAULT_ORIGIN.lat},{DEFAULT_ORIGIN.lon},{DEFAULT_ORIGIN.alt:g}",
-                   metavar="LAT,LON,ALT",
-                   help="the swarm's shared LOCAL_NED origin")
-    p.add_argument("--bind", default="127.0.0.1", help="address the agents listen on (default 127.0.0.1)")
-    p.add_argument("--listen-all", action="store_true", help="agents listen on every interface")
-    p.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
-    p.add_argument("--wake-ms", type=float, default=40.0, help="sim ms per agent wake-up (default 40)")
-    p.add_argument("--duration", type=float, default=0.0, help="agents stop after this many sim s (0: run on)")
+    add_config_flag(p)
+    g = p.add_argument_group("swarm")
+    g.add_argument("--count", type=int, required=True, help="number of agents, 1..250 (sysids 1..N)")
+    g.add_argument("--layout", default="line",
+                   help="start positions: line (east), circle, grid, or a FILE of 'N,E[,D]' lines")
+    g.add_argument("--spacing", type=float, default=2.0, help="distance between neighbours, m")
+    add_network_flags(p.add_argument_group("network"), "agents")
+    g = p.add_argument_group("vehicles")
+    add_origin_flag(g)
+    g.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
+    add_time_flags(p.add_argument_group("time"))
     p.add_argument("--quiet", action="store_true", help="no table")
     return p
 
@@ -92,9 +87,8 @@ def layout_positions(layout: str, count: int, spacing: float) -> list[tuple[floa
 
 def warm_up() -> None:
     """Import and JIT everything an agent touches, so forked children inherit it compiled."""
-    from . import agent  # noqa: F401
+    from . import agent  # noqa: F401 - imports every MAVLink service and the autopilot's rooms
     from .autopilot import Autopilot
-    from .mavlink import command, ftp, heartbeat, link, mission, param, setpoints, telemetry  # noqa: F401
     from .vehicle import Vehicle
     v = Vehicle(pos_ned=(0.0, 0.0, 0.0))
     ap = Autopilot(v)
@@ -188,7 +182,7 @@ def _describe(status: int) -> str:
 def main(argv: list[str] | None = None) -> int:
     single_threaded_numerics()
     parser = build_parser()
-    a = parser.parse_args(argv)
+    a = parse_args_with_config(parser, argv)
     if not 1 <= a.count <= 250:
         return usage_error(PROG, f"--count must be 1..250, got {a.count}")
     if not 1 <= a.base_port <= 65535 - a.count + 1:
@@ -199,14 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         speedup = parse_speedup(a.speedup)
         origin = parse_origin(a.origin)
         starts = layout_positions(a.layout, a.count, a.spacing)
-        from .mavlink.link import parse_endpoint
-        outs = [o for o in (a.out or [DEFAULT_OUT]) if o.strip().lower() != "none"]
-        for o in outs:
-            parse_endpoint(o)
-        if not (math.isfinite(a.wake_ms) and 2 <= a.wake_ms <= 1000):
-            raise ValueError("--wake-ms must be 2..1000")
-        if not (math.isfinite(a.duration) and a.duration >= 0):
-            raise ValueError("--duration must be >= 0")
+        outs = parse_outs(a.out, resolve=False)
+        check_time(a)
     except ValueError as e:
         return usage_error(PROG, str(e))
     if a.params_dir and not os.path.isdir(a.params_dir):

@@ -12,7 +12,7 @@ import numpy as np
 
 from . import kernel
 from .lqr import LqrGain, LqrWeights, gain_for
-from .params import QuadParams
+from .airframe import QuadParams
 
 PHYSICS_DT = 0.002  # s. RK4 is stable to |lambda dt| < 2.78; the fastest closed-loop pole is -18.2/s,
 # so |lambda dt| = 0.036 leaves a 75x margin (and RK4 error ~ (lambda dt)^5 is negligible).

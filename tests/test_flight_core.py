@@ -10,7 +10,7 @@ from quadswarm.sitl import kernel
 from quadswarm.sitl.experiments import linear_closed_loop, nonlinear_step, open_loop_sinusoid, step_metrics
 from quadswarm.sitl.linearize import augment, hover_model, hover_point, linearize
 from quadswarm.sitl.lqr import LqrWeights, design, gain_for
-from quadswarm.sitl.params import LINEAR_TILT_LIMIT, ROTOR_DC_MOTOR, QuadParams
+from quadswarm.sitl.airframe import LINEAR_TILT_LIMIT, ROTOR_DC_MOTOR, QuadParams
 from quadswarm.sitl.vehicle import Vehicle
 
 pytestmark = pytest.mark.fast  # pure functions: no processes, no sockets

@@ -9,22 +9,19 @@ from __future__ import annotations
 
 import struct
 
+from .service import Service
+
 OP_TERMINATE_SESSION, OP_RESET_SESSIONS, OP_LIST_DIRECTORY, OP_OPEN_FILE_RO = 1, 2, 3, 4
-OP_CREATE_FILE, OP_OPEN_FILE_WO = 6, 11
 OP_ACK, OP_NAK = 128, 129
 ERR_UNKNOWN_COMMAND, ERR_FILE_NOT_FOUND = 7, 10
 _HDR = struct.Struct("<HBBBBBBI")     # seq, session, opcode, size, req_opcode, burst_complete, padding, offset
 
 
-class FtpService:
-    def __init__(self, agent):
-        self.a = agent
-        self.refused = 0
+class FtpService(Service):
+    def register(self, reg) -> None:
+        reg.on_message("FILE_TRANSFER_PROTOCOL", self.on_ftp)
 
-    def handle(self, msg) -> None:
-        a = self.a
-        if msg.target_system not in (0, a.sysid) or msg.target_component not in (0, 1):
-            return
+    def on_ftp(self, msg) -> None:
         payload = bytes(msg.payload)
         if len(payload) < _HDR.size:
             return
@@ -34,7 +31,6 @@ class FtpService:
         else:
             err = ERR_FILE_NOT_FOUND if opcode in (OP_LIST_DIRECTORY, OP_OPEN_FILE_RO) else ERR_UNKNOWN_COMMAND
             reply, data = OP_NAK, bytes([err])
-            self.refused += 1
         out = _HDR.pack((seq + 1) & 0xFFFF, session, reply, len(data), opcode, 0, 0, offset) + data
-        a.mav.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                          list(out.ljust(251, b"\x00")))
+        self.host.mav.file_transfer_protocol_send(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                  list(out.ljust(251, b"\x00")))

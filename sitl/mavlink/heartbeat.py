@@ -1,23 +1,21 @@
-"""HEARTBEAT out (the ArduCopter identity) and in (which senders count as our ground station)."""
+"""HEARTBEAT in: which senders count as our ground station (the GCS failsafe listens to them).
+
+HEARTBEAT out is a telemetry message (telemetry.heartbeat): streamed at 1 Hz and sent at once
+when the mode or arming changes (streams.py).
+"""
 from __future__ import annotations
 
 from quadswarm.dialect import mavlink as M
 
-ARMED_FLAGS = M.MAV_MODE_FLAG_SAFETY_ARMED
+from .registry import To
+from .service import Service
 
 
-def send_heartbeat(mav, armed: bool, custom_mode: int, failsafe: bool) -> None:
-    base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED | \
-        M.MAV_MODE_FLAG_GUIDED_ENABLED
-    if armed:
-        base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-    if failsafe:
-        status = M.MAV_STATE_CRITICAL
-    else:
-        status = M.MAV_STATE_ACTIVE if armed else M.MAV_STATE_STANDBY
-    mav.heartbeat_send(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, custom_mode, status)
+class HeartbeatService(Service):
+    def register(self, reg) -> None:
+        reg.on_message("HEARTBEAT", self.on_heartbeat, to=To.ANYONE)
 
-
-def is_gcs_heartbeat(msg, my_gcs_sysid: int) -> bool:
-    """A HEARTBEAT from a ground station: MAV_TYPE_GCS, or from the SYSID_MYGCS system."""
-    return msg.type == M.MAV_TYPE_GCS or msg.get_srcSystem() == my_gcs_sysid
+    def on_heartbeat(self, msg) -> None:
+        """A ground station: MAV_TYPE_GCS, or the SYSID_MYGCS system."""
+        if msg.type == M.MAV_TYPE_GCS or msg.get_srcSystem() == int(self.host.params["SYSID_MYGCS"]):
+            self.host.vehicle.gcs_heartbeat()

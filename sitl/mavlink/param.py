@@ -8,67 +8,62 @@ sent as floats with the integer types cast (MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE
 """
 from __future__ import annotations
 
-import math
-
 from quadswarm.dialect import mavlink as M
 
+from ..autopilot import Severity
+from .service import Service
+
 TYPE_OF = {"f": M.MAV_PARAM_TYPE_REAL32, "i": M.MAV_PARAM_TYPE_INT32}
+LIST_BUDGET = 64       # PARAM_VALUEs per wake-up while answering a list request (bounds a wake's work)
 
 
-class ParamService:
-    def __init__(self, agent):
-        self.a = agent
-        self.p = agent.params
+class ParamService(Service):
+    def __init__(self, host):
+        super().__init__(host)
+        self.p = host.params
         self._pending: list[int] = []      # indices still to send for a list request
+
+    def register(self, reg) -> None:
+        reg.on_message("PARAM_REQUEST_LIST", self.on_request_list)
+        reg.on_message("PARAM_REQUEST_READ", self.on_request_read)
+        reg.on_message("PARAM_SET", self.on_set)
 
     def send_value(self, name: str) -> None:
         p = self.p
         if name.startswith("STAT_"):
-            self.a.refresh_stats()
-        self.a.mav.param_value_send(name.encode(), p.values[name], TYPE_OF[p.defs[name].kind],
-                                    len(p.names), p.index[name])
+            st = self.host.state
+            p.force("STAT_BADPKT", st.bad_packets)
+            p.force("STAT_RUNTIME", int(st.t))
+        self.host.mav.param_value_send(name.encode(), p.values[name], TYPE_OF[p.defs[name].kind],
+                                       len(p.names), p.index[name])
 
-    def for_me(self, msg) -> bool:
-        return msg.target_system in (0, self.a.sysid) and msg.target_component in (0, 1)
+    def on_request_list(self, msg) -> None:
+        self._pending = list(range(len(self.p.names)))
 
-    def handle(self, msg) -> None:
-        t = msg.get_type()
-        if not self.for_me(msg):
-            return
-        if t == "PARAM_REQUEST_LIST":
-            self._pending = list(range(len(self.p.names)))
-        elif t == "PARAM_REQUEST_READ":
-            idx = msg.param_index
-            if idx >= 0:
-                if idx < len(self.p.names):
-                    self.send_value(self.p.names[idx])
-            else:
-                name = _name(msg.param_id)
-                if name in self.p:
-                    self.send_value(name)
-        elif t == "PARAM_SET":
-            self._set(_name(msg.param_id), msg.param_value)
+    def on_request_read(self, msg) -> None:
+        idx = msg.param_index
+        if idx >= 0:
+            if idx < len(self.p.names):
+                self.send_value(self.p.names[idx])
+        else:
+            name = _name(msg.param_id)
+            if name in self.p:
+                self.send_value(name)
 
-    def _set(self, name: str, value: float) -> None:
-        a = self.a
+    def on_set(self, msg) -> None:
+        name, value = _name(msg.param_id), msg.param_value
         if name not in self.p:
-            a.statustext(M.MAV_SEVERITY_WARNING, f"PARAM_SET: unknown {name}")
+            self.host.statustext(Severity.WARNING, f"PARAM_SET: unknown {name}")
             return
-        if not math.isfinite(value):
-            ok, why = False, f"{name}: value not finite"
-        else:
-            ok, why = self.p.set(name, value)
-        if ok:
-            a.on_param_changed(name)
-        else:
-            a.statustext(M.MAV_SEVERITY_WARNING, f"PARAM_SET refused: {why}")
+        done = self.host.set_param(name, value)
+        if not done.ok:
+            self.host.statustext(Severity.WARNING, f"PARAM_SET refused: {done.reason}")
         self.send_value(name)
 
-    def tick(self, budget: int = 64) -> None:
-        """Send part of a pending PARAM_REQUEST_LIST (spread over wake-ups to bound a wake's work)."""
+    def tick(self) -> None:
         if not self._pending:
             return
-        now, self._pending = self._pending[:budget], self._pending[budget:]
+        now, self._pending = self._pending[:LIST_BUDGET], self._pending[LIST_BUDGET:]
         for i in now:
             self.send_value(self.p.names[i])
 

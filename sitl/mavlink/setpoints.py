@@ -12,13 +12,19 @@ type_mask bits (POSITION_TARGET_TYPEMASK): 1/2/4 ignore x/y/z, 8/16/32 ignore vx
 
 A setpoint with any used field not finite or out of range is refused with a STATUSTEXT
 and changes nothing. Outside GUIDED, or before takeoff, setpoints are ignored (ArduCopter
-does the same); the refusal reason is sent as STATUSTEXT at most once per second of sim time.
+does the same; the autopilot answers TEMPORARILY_REJECTED); the reason is sent as STATUSTEXT at
+most once per second of sim time.
 """
 from __future__ import annotations
 
 import math
 
 from quadswarm.dialect import mavlink as M
+
+from ..autopilot import Result, Severity
+from .frames import global_to_local
+from .registry import To
+from .service import Service
 
 IGNORE_POS = 0b111
 IGNORE_VEL = 0b111000
@@ -31,23 +37,27 @@ GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_
                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
-class SetpointService:
-    def __init__(self, agent):
-        self.a = agent
+class SetpointService(Service):
+    def __init__(self, host):
+        super().__init__(host)
         self._last_note = -math.inf
-        self.accepted = 0
-        self.refused = 0
+
+    def register(self, reg) -> None:
+        # ArduCopter takes setpoints addressed to it alone, never broadcast ones
+        reg.on_message("SET_POSITION_TARGET_LOCAL_NED", self.on_setpoint, to=To.ME)
+        reg.on_message("SET_POSITION_TARGET_GLOBAL_INT", self.on_setpoint, to=To.ME)
+
+    def _refuse(self, text: str) -> None:
+        self.host.statustext(Severity.WARNING, text)
 
     def _note(self, text: str) -> None:
-        t = self.a.vehicle.t
+        """A refusal that a stream repeats many times a second: told at most once per sim second."""
+        t = self.host.state.t
         if t - self._last_note >= 1.0:
             self._last_note = t
-            self.a.statustext(M.MAV_SEVERITY_WARNING, text)
+            self.host.statustext(Severity.WARNING, text)
 
-    def handle(self, msg) -> None:
-        a = self.a
-        if msg.target_system != a.sysid or msg.target_component not in (0, 1):
-            return
+    def on_setpoint(self, msg) -> None:
         mask = msg.type_mask
         frame = msg.coordinate_frame
         is_global = msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
@@ -65,50 +75,43 @@ class SetpointService:
         if use_rate:
             vals.append(msg.yaw_rate)
         if not all(math.isfinite(v) for v in vals):
-            self.refused += 1
-            a.statustext(M.MAV_SEVERITY_WARNING, "Setpoint refused: not finite")
+            self._refuse("Setpoint refused: not finite")
             return
         if (is_global and frame not in GLOBAL_FRAMES) or (not is_global and frame not in LOCAL_FRAMES):
-            self.refused += 1
             self._note(f"Setpoint refused: frame {frame} unsupported")
             return
-        st = a.state
-        cur = st.pos_ned
+        st = self.host.state
+        cur_ned = st.pos_ned
         yaw_now = st.euler[2]
         c, s = math.cos(yaw_now), math.sin(yaw_now)
         body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-        pos = vel = yaw = rate = None
+        pos_ned = vel_ned = yaw = rate = None
         if use_pos:
             if is_global:
                 lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
                 if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-                    self.refused += 1
-                    a.statustext(M.MAV_SEVERITY_WARNING, "Setpoint refused: lat/lon out of range")
+                    self._refuse("Setpoint refused: lat/lon out of range")
                     return
-                n, e, d = a.global_to_ned_frame(lat, lon, msg.alt, frame)
-                pos = (n, e, d)
+                pos_ned = global_to_local(st, lat, lon, msg.alt, frame)
             else:
                 x, y, z = msg.x, msg.y, msg.z
                 if body:
                     x, y = c * x - s * y, s * x + c * y
                 if frame != M.MAV_FRAME_LOCAL_NED:
-                    x, y, z = x + cur[0], y + cur[1], z + cur[2]
-                # an axis left out of a position setpoint keeps the current target on that axis
-                tp = a.ap.tgt.pos
-                pos = (x if not mask & 1 else tp[0], y if not mask & 2 else tp[1], z if not mask & 4 else tp[2])
+                    x, y, z = x + cur_ned[0], y + cur_ned[1], z + cur_ned[2]
+                # an axis left out of a position setpoint keeps the present target on that axis (None)
+                pos_ned = (None if mask & 1 else x, None if mask & 2 else y, None if mask & 4 else z)
         if use_vel:
             vx, vy, vz = msg.vx, msg.vy, msg.vz
             if body and not is_global:
                 vx, vy = c * vx - s * vy, s * vx + c * vy
-            vel = (vx if not mask & 8 else 0.0, vy if not mask & 16 else 0.0, vz if not mask & 32 else 0.0)
+            vel_ned = (vx if not mask & 8 else 0.0, vy if not mask & 16 else 0.0, vz if not mask & 32 else 0.0)
         if use_yaw:
             yaw = msg.yaw + (yaw_now if frame == M.MAV_FRAME_BODY_OFFSET_NED and not is_global else 0.0)
         if use_rate:
             rate = msg.yaw_rate
-        ok, why = a.ap.set_guided_target(pos=pos, vel=vel, yaw=yaw, yaw_rate=rate)
-        if ok:
-            self.accepted += 1
-        else:
-            self.refused += 1
-            if "refused" not in why:          # the autopilot already queued a STATUSTEXT for refusals
-                self._note(why)
+        done = self.host.vehicle.set_guided_target(pos=pos_ned, vel=vel_ned, yaw=yaw, yaw_rate=rate)
+        if done.result is Result.TEMPORARILY_REJECTED:
+            self._note(done.reason)
+        elif not done.ok:
+            self._refuse(done.reason)

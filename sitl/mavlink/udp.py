@@ -43,7 +43,7 @@ def parse_endpoint(text: str) -> tuple[str, int]:
     return host, p
 
 
-class UdpLink:
+class UdpTransport:
     """A MAVLink 2 endpoint on one UDP socket. ``mav`` is the pymavlink encoder to send with."""
 
     def __init__(self, sysid: int, bind: tuple[str, int], outs=(), compid: int = 1):

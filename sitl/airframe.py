@@ -1,8 +1,10 @@
-"""Vehicle parameters: table 3.1 of the thesis, the identified thrust and rotor models, the battery.
+"""The airframe: table 3.1 of the thesis, the identified thrust and rotor models, the battery voltage.
 
-One frozen table with units, kept apart from the dynamics (as RotorPy keeps `*_params.py`
-apart from `multirotor.py`). Everything derived from it (hover speed, hover voltage, thrust
-slope) is a function of the table, never a second copy of a number.
+One frozen table of physical constants with units, kept apart from the dynamics (as RotorPy keeps
+`*_params.py` apart from `multirotor.py`). Not to be confused with the autopilot's MAVLink parameter
+table (`sitl.autopilot.params`), which a ground station reads and sets. Everything derived from
+this one (hover speed, hover voltage, thrust slope) is a function of the table, never a second
+copy of a number.
 """
 from __future__ import annotations
 

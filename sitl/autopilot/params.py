@@ -1,0 +1,142 @@
+"""The parameter table a ground station reads and sets (PARAM protocol), and its files.
+
+ArduCopter names and units where one exists (cm, cm/s, cdeg/s, ms); the SIM_, STAT_, AVD_ and
+BATT_ groups follow ArduPilot's SITL / battery naming. Each definition carries its range (PARAM_SET
+outside it is refused) and a one-line meaning. A table's order is the PARAM_VALUE index.
+
+Files are ArduPilot/MAVProxy ".parm" text: "NAME VALUE" (or "NAME,VALUE") per line, '#' comments.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+from quadswarm.dialect import COPTER_MODES
+
+from .results import ACCEPTED, Outcome
+
+
+@dataclass(frozen=True)
+class ParamDef:
+    name: str
+    default: float
+    lo: float
+    hi: float
+    kind: str = "f"          # "f" REAL32, "i" INT32
+    doc: str = ""
+    readonly: bool = False
+
+
+PARAM_DEFS: tuple[ParamDef, ...] = (
+    ParamDef("SYSID_THISMAV", 1, 1, 250, "i", "this vehicle's MAVLink system id (fixed by --sysid)", readonly=True),
+    ParamDef("SYSID_MYGCS", 255, 1, 255, "i", "ground station sysid whose HEARTBEAT counts for the GCS failsafe"),
+    ParamDef("INITIAL_MODE", COPTER_MODES["GUIDED"], 0, 255, "i", "flight mode at boot"),
+    ParamDef("WPNAV_SPEED", 500, 20, 2000, "f", "horizontal speed limit, cm/s"),
+    ParamDef("WPNAV_SPEED_UP", 250, 10, 1000, "f", "climb speed limit, cm/s"),
+    ParamDef("WPNAV_SPEED_DN", 150, 10, 500, "f", "descent speed limit, cm/s"),
+    ParamDef("WPNAV_ACCEL", 200, 50, 500, "f", "horizontal acceleration limit, cm/s^2 (200 keeps the tilt under "
+             "the 12 deg the thesis trusts its linear model to; ArduCopter's 250 reaches 14 deg)"),
+    ParamDef("WPNAV_ACCEL_Z", 100, 50, 500, "f", "vertical acceleration limit, cm/s^2"),
+    ParamDef("WPNAV_RADIUS", 200, 5, 1000, "f", "waypoint acceptance radius, cm"),
+    ParamDef("PSC_VEL_FF", 0.5, 0, 1, "f", "share of the shaped reference's velocity and acceleration passed "
+             "to the LQR as feed-forward. 0.5: gentle (20 m move: 10.6 deg peak tilt, no speed overshoot) but "
+             "trails its reference by up to 3.7 m at 5 m/s; 1: trails by 0.16 m, with a 6 % speed overshoot "
+             "and a 19 deg tilt transient where the shaped acceleration steps"),
+    ParamDef("ATC_SLEW_YAW", 6000, 500, 18000, "f", "yaw slew rate limit, cdeg/s"),
+    ParamDef("LAND_SPEED", 50, 30, 200, "f", "final descent speed, cm/s"),
+    ParamDef("LAND_SPEED_HIGH", 0, 0, 500, "f", "descent speed above LAND_ALT_LOW, cm/s (0: WPNAV_SPEED_DN)"),
+    ParamDef("LAND_ALT_LOW", 1000, 100, 10000, "f", "altitude below which LAND slows to LAND_SPEED, cm"),
+    ParamDef("RTL_ALT", 1500, 0, 300000, "f", "RTL return altitude above home, cm (0: current altitude)"),
+    ParamDef("RTL_SPEED", 0, 0, 2000, "f", "RTL horizontal speed, cm/s (0: WPNAV_SPEED)"),
+    ParamDef("RTL_LOIT_TIME", 5000, 0, 60000, "f", "RTL hover above home before landing, ms"),
+    ParamDef("GUID_TIMEOUT", 3, 0.1, 60, "f", "GUIDED: a velocity / feed-forward setpoint lapses after this many s "
+             "without a new one (the vehicle brakes and holds)"),
+    ParamDef("DISARM_DELAY", 10, 0, 127, "i", "auto-disarm after this many s armed on the ground (0: never)"),
+    ParamDef("ARMING_CHECK", 1, 0, 1, "i", "1: run the pre-arm checks, 0: skip them"),
+    ParamDef("FS_GCS_ENABLE", 0, 0, 7, "i", "GCS failsafe: 0 off, 1 RTL, 5 LAND, 7 BRAKE then LAND after FS_GCS_HOLD"),
+    ParamDef("FS_GCS_TIMEOUT", 5, 2, 120, "f", "GCS failsafe: seconds without a GCS HEARTBEAT"),
+    ParamDef("FS_GCS_HOLD", 10, 0, 600, "f", "GCS failsafe 7: seconds to hold (BRAKE) before landing"),
+    ParamDef("BATT_CAPACITY", 20000, 100, 1000000, "f", "battery capacity, mAh (3S pack; the thesis motors draw ~350 W)"),
+    ParamDef("BATT_ARM_VOLT", 0, 0, 13, "f", "pre-arm: minimum battery voltage, V"),
+    ParamDef("SIM_GPS_DISABLE", 0, 0, 1, "i", "1: simulate a lost GPS (no fix, unhealthy, arming refused)"),
+    ParamDef("AVD_ENABLE", 1, 0, 1, "i", "neighbour repulsion on/off (zenoh neighbour data)"),
+    ParamDef("AVD_DIST", 1.0, 0.1, 50, "f", "repulsion sensing range D, m"),
+    ParamDef("AVD_K_REP", 1.0, 0, 100, "f", "repulsion gain k_rep"),
+    ParamDef("STAT_BADPKT", 0, 0, 2**31 - 1, "i", "malformed MAVLink packets dropped since boot", readonly=True),
+    ParamDef("STAT_RUNTIME", 0, 0, 2**31 - 1, "i", "sim seconds since boot", readonly=True),
+)
+
+
+class Params:
+    """The parameter table: ordered names (PARAM_VALUE index = position), typed values, ranges."""
+
+    def __init__(self, defs=PARAM_DEFS):
+        self.defs = {d.name: d for d in defs}
+        self.names = [d.name for d in defs]
+        self.index = {n: i for i, n in enumerate(self.names)}
+        self.values = {d.name: float(d.default) for d in defs}
+
+    def __getitem__(self, name: str) -> float:
+        return self.values[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self.values
+
+    def __len__(self) -> int:
+        return len(self.names)
+
+    def force(self, name: str, value: float) -> None:
+        """Set without checks: the program's own values (sysid, the STAT_ counters)."""
+        self.values[name] = float(value)
+
+    def set(self, name: str, value: float) -> Outcome:
+        d = self.defs.get(name)
+        if d is None:
+            return Outcome.denied(f"unknown parameter {name}")
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            return Outcome.denied(f"{name}: not a number")
+        if not math.isfinite(value):
+            return Outcome.denied(f"{name}: value not finite")
+        if d.readonly:
+            return Outcome.denied(f"{name} is read-only")
+        if not d.lo <= value <= d.hi:
+            return Outcome.denied(f"{name} out of range {d.lo:g}..{d.hi:g}")
+        if d.kind == "i":
+            value = float(round(value))
+        self.values[name] = value
+        return ACCEPTED
+
+    def load(self, path: str) -> list[str]:
+        """Load a parameter file; returns the problems found (unknown names, bad values)."""
+        problems = []
+        with open(path, encoding="utf-8") as f:
+            for lineno, line in enumerate(f, 1):
+                line = line.split("#", 1)[0].strip()
+                if not line:
+                    continue
+                parts = line.replace(",", " ").split()
+                if len(parts) != 2:
+                    problems.append(f"{path}:{lineno}: expected NAME VALUE")
+                    continue
+                name, text = parts
+                if name in self.defs and self.defs[name].readonly:
+                    continue                      # a saved read-only value is only informational
+                done = self.set(name, text)
+                if not done.ok:
+                    problems.append(f"{path}:{lineno}: {done.reason}")
+        return problems
+
+    def save(self, path: str) -> None:
+        """Write every writable parameter; atomic (a crash mid-write leaves the old file)."""
+        tmp = f"{path}.tmp{os.getpid()}"
+        with open(tmp, "w", encoding="utf-8") as f:
+            for n in self.names:
+                d = self.defs[n]
+                if d.readonly:
+                    continue
+                v = self.values[n]
+                f.write(f"{n} {int(v) if d.kind == 'i' else repr(v)}\n")
+        os.replace(tmp, path)

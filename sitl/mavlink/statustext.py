@@ -1,0 +1,12 @@
+"""What the autopilot says on its own ("Arming motors", "Mode RTL", failsafes), out as STATUSTEXT."""
+from __future__ import annotations
+
+from .service import Service
+
+
+class StatusTextService(Service):
+    def tick(self) -> None:
+        for severity, text in self.host.vehicle.pop_messages():
+            self.host.statustext(severity, text)
+
+    settle = tick
