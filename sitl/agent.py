@@ -42,9 +42,9 @@ IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.
 
 
 class Agent:
-    def __init__(self, cfg: AgentConfig, vehicle=None):
+    def __init__(self, cfg: AgentConfig, vehicle=None, transport=None):
+        """vehicle, transport: the agent builds its own (the physics, a UDP socket) unless given."""
         self.cfg = cfg
-        self.sysid = cfg.sysid
         self.params = Params()
         self.params.force("SYSID_THISMAV", cfg.sysid)
         self.param_problems = []
@@ -59,13 +59,14 @@ class Agent:
         self.vehicle = vehicle
         self.dt = round(cfg.wake_ms / 1000.0 / vehicle.dt) * vehicle.dt
         self.ap = Autopilot(vehicle, self.params, cfg.origin)
-        self.transport = UdpTransport(cfg.sysid, (cfg.bind, cfg.port), [parse_endpoint(o) for o in cfg.outs])
+        self.transport = transport or UdpTransport(cfg.sysid, (cfg.bind, cfg.port),
+                                                   [parse_endpoint(o) for o in cfg.outs])
         uid = int.from_bytes(hashlib.blake2b(
             f"{socket.gethostname()}:{cfg.port}:{cfg.sysid}:{cfg.start}".encode(), digest_size=8).digest(), "little")
         self.state = VehicleState(cfg.sysid, uid, cfg.origin, int(time.time() * 1e6))
         self.pacer = Pacer(cfg.speedup, vehicle.t)
         self._refresh_state()
-        self.host = Host(cfg.sysid, self.transport.mav, self.state, self.ap, self.params, self.set_param)
+        self.host = Host(self.transport.mav, self.state, self.ap, self.params, self.set_param)
         self.registry = Registry(cfg.sysid, lambda text: self.host.statustext(Severity.ERROR, text))
         self.services = build_services(self.host, self.registry, self.dt)
         self.streams = next(s for s in self.services if isinstance(s, StreamService))

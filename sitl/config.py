@@ -45,13 +45,13 @@ class AgentConfig:
 
 
 # ---------------------------------------------------------------- flags both commands take
-def add_network_flags(g, who: str) -> None:
+def add_network_flags(g) -> None:
     g.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT,
                    help="port of sysid 1: sysid K listens on base-port + K - 1")
-    g.add_argument("--bind", default="127.0.0.1", help=f"address {who} listen on")
-    g.add_argument("--listen-all", action="store_true", help=f"{who} listen on every interface (--bind 0.0.0.0)")
+    g.add_argument("--bind", default="127.0.0.1", help="address to listen on")
+    g.add_argument("--listen-all", action="store_true", help="listen on every interface (same as --bind 0.0.0.0)")
     g.add_argument("--out", action="append", metavar="udp:HOST:PORT",
-                   help=f"{who} also stream here; repeatable, 'none' for no target (default: {DEFAULT_OUT})")
+                   help=f"also stream to this address; repeatable, 'none' for no target (default: {DEFAULT_OUT})")
 
 
 def add_origin_flag(g) -> None:
@@ -64,7 +64,9 @@ def add_time_flags(g) -> None:
     g.add_argument("--wake-ms", type=float, default=DEFAULT_WAKE_MS,
                    help="sim milliseconds integrated per wake-up, a multiple of 2 (streams run at up to "
                         "1000/MS Hz: 40 gives 25 Hz, 20 gives 50 Hz)")
-    g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds (0: run on)")
+    # a zero default is spelled out: quadswarm.cli's formatter takes 0 for "no default"
+    g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds, 0 runs on "
+                                                                "(default: 0)")
 
 
 def parse_origin(text: str) -> Geodetic:
@@ -105,11 +107,11 @@ def build_parser(prog: str = "quadswarm agent") -> Parser:
     g = p.add_argument_group("identity and network")
     g.add_argument("--sysid", type=int, default=1, help="MAVLink system id, 1..250")
     g.add_argument("--port", type=int, help="UDP port to listen on (default: base-port + sysid - 1)")
-    add_network_flags(g, "it")
+    add_network_flags(g)
     g = p.add_argument_group("vehicle")
     g.add_argument("--start", default="0,0,0", metavar="N,E,D",
                    help="start position in the swarm frame, m; it stands on the ground there")
-    g.add_argument("--yaw", type=float, default=0.0, help="start heading, degrees")
+    g.add_argument("--yaw", type=float, default=0.0, help="start heading, degrees (default: 0)")
     add_origin_flag(g)
     g.add_argument("--params", metavar="FILE", help="parameter file to load at start and save on every PARAM_SET")
     add_time_flags(p.add_argument_group("time"))

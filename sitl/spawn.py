@@ -41,12 +41,12 @@ def build_parser() -> Parser:
     g.add_argument("--layout", default="line",
                    help="start positions: line (east), circle, grid, or a FILE of 'N,E[,D]' lines")
     g.add_argument("--spacing", type=float, default=2.0, help="distance between neighbours, m")
-    add_network_flags(p.add_argument_group("network"), "agents")
+    add_network_flags(p.add_argument_group("network"))
     g = p.add_argument_group("vehicles")
     add_origin_flag(g)
     g.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
     add_time_flags(p.add_argument_group("time"))
-    p.add_argument("--quiet", action="store_true", help="no table")
+    p.add_argument_group("output").add_argument("--quiet", action="store_true", help="no table")
     return p
 
 

@@ -11,6 +11,9 @@ Ports: ``free_port_block(n)`` finds n consecutive free UDP ports (random start, 
 parallel test runs do not collide. Agents get ``--out none`` unless ``out`` is given, so nothing
 leaks to 14550. Every process started here is stopped (SIGTERM, then SIGKILL) on exit.
 Assertions should use SIM time: ``Gcs.sim_time`` is the latest time_boot_ms seen, in seconds.
+
+``InProcessAgent`` is the same agent (autopilot, physics, every MAVLink service) in this process
+on an in-memory transport: no socket, no wall clock, for fast unit tests of the services.
 """
 from __future__ import annotations
 
@@ -267,3 +270,90 @@ def udp_listener(port: int | None = None) -> tuple[socket.socket, int]:
 
 def finite(*xs) -> bool:
     return all(math.isfinite(x) for x in xs)
+
+
+class MemoryTransport:
+    """The agent's transport without a socket: what the agent sends is kept in `sent` (bytes)."""
+
+    def __init__(self, sysid: int):
+        from quadswarm.dialect import mavlink
+        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1)
+        self.inbox: list = []
+        self.sent = bytearray()
+        self.bad_packets = 0
+
+    def write(self, data: bytes) -> None:
+        self.sent += data
+
+    def flush(self) -> None:
+        pass
+
+    def poll(self) -> list:
+        msgs, self.inbox = self.inbox, []
+        return msgs
+
+    def wait_readable(self, timeout_ms: int) -> bool:
+        return bool(self.inbox)
+
+    def close(self) -> None:
+        pass
+
+
+class InProcessAgent:
+    """A real `Agent` driven by hand: `send` a message as a ground station (sysid 255), `wake` it,
+    read what it answered with `replies`."""
+
+    def __init__(self, sysid: int = 1, **cfg):
+        from quadswarm.dialect import mavlink
+        from quadswarm.sitl.agent import Agent
+        from quadswarm.sitl.config import AgentConfig
+        self.transport = MemoryTransport(sysid)
+        self.agent = Agent(AgentConfig(sysid=sysid, outs=[], **cfg), transport=self.transport)
+        self.ap = self.agent.ap
+        self._out = bytearray()
+        self.gcs = mavlink.MAVLink(self, srcSystem=255, srcComponent=190)
+        self._uplink, self._downlink = mavlink.MAVLink(None), mavlink.MAVLink(None)
+        self._downlink.robust_parsing = True
+        self.seen: list = []              # every message the agent sent, in order
+
+    def write(self, data: bytes) -> None:     # the ground station's encoder writes here
+        self._out += data
+
+    def send(self, name: str, *args) -> None:
+        """Encode a message as the ground station, parse it as the agent's transport would, queue it."""
+        getattr(self.gcs, name + "_send")(*args)
+        data, self._out = bytes(self._out), bytearray()
+        self.transport.inbox += self._uplink.parse_buffer(data) or []
+
+    def command(self, cmd: int, *params: float, target=(1, 1)):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.send("command_long", target[0], target[1], cmd, 0, *p)
+        return self.handle()
+
+    def handle(self) -> list:
+        """Handle the queued messages now (between wake-ups, as the paced loop does); the replies."""
+        self.agent.receive()
+        return self.replies()
+
+    def wake(self, n: int = 1) -> list:
+        for _ in range(n):
+            self.agent.wake()
+        return self.replies()
+
+    def run_until(self, pred, sim_s: float) -> bool:
+        """Wake until pred(self) holds, for at most sim_s of sim time."""
+        end = self.agent.vehicle.t + sim_s
+        while self.agent.vehicle.t < end:
+            self.wake()
+            if pred(self):
+                return True
+        return False
+
+    def replies(self) -> list:
+        data, self.transport.sent = bytes(self.transport.sent), bytearray()
+        msgs = [m for m in self._downlink.parse_buffer(data) or [] if m.get_type() != "BAD_DATA"]
+        self.seen += msgs
+        return msgs
+
+    def texts(self) -> list[str]:
+        return [m.text for m in self.seen if m.get_type() == "STATUSTEXT"]

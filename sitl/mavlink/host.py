@@ -30,8 +30,7 @@ class Requests:
 
 
 class Host:
-    def __init__(self, sysid: int, mav, state, ap, params, set_param: Callable):
-        self.sysid = sysid
+    def __init__(self, mav, state, ap, params, set_param: Callable):
         self.mav = mav
         self.state = state
         self.vehicle = Requests(ap)

@@ -55,9 +55,6 @@ class Registry:
             raise ValueError(f"command {command} registered twice")
         self.commands[command] = handler
 
-    def handles(self, msg_type: str) -> bool:
-        return msg_type in self._handlers
-
     def dispatch(self, msg) -> bool:
         """Run the handlers this message is for; True if any ran."""
         entries = self._handlers.get(msg.get_type())

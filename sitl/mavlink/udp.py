@@ -10,6 +10,7 @@ messages per datagram), so a wake-up costs one ``sendto`` per destination, not o
 Incoming datagrams are parsed one by one with a fresh parser state, so a truncated
 frame from one peer never glues onto another's; datagrams carrying anything that does
 not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in ``bad_packets``.
+MAVLink signing, when it lands, belongs here: `mav` (outgoing) and the parser (incoming).
 """
 from __future__ import annotations
 
@@ -51,7 +52,6 @@ class UdpTransport:
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         self.sock.setblocking(False)
         self.sock.bind(bind)
-        self.address = self.sock.getsockname()
         self.outs = []
         for host, port in outs:
             self.outs.append((socket.gethostbyname(host), port))
@@ -64,8 +64,6 @@ class UdpTransport:
         self._poller = select.poll()
         self._poller.register(self.sock, select.POLLIN)
         self.bad_packets = 0          # datagrams with anything that did not parse
-        self.rx_messages = 0
-        self.tx_errors = 0
 
     # -- the file-like interface pymavlink's encoder writes to
     def write(self, data: bytes) -> None:
@@ -81,8 +79,8 @@ class UdpTransport:
         for dest in self._dests:
             try:
                 self.sock.sendto(data, dest)
-            except OSError:
-                self.tx_errors += 1
+            except OSError:           # one destination gone (ICMP unreachable) must not silence the others
+                pass
 
     # -- receiving
     def wait_readable(self, timeout_ms: int) -> bool:
@@ -125,7 +123,6 @@ class UdpTransport:
                     out.append(m)
             if bad:
                 self.bad_packets += 1
-        self.rx_messages += len(out)
         return out
 
     def _add_peer(self, addr) -> None:
