@@ -55,7 +55,7 @@ class VehicleState:
         self.failsafe = ap.failsafe
         self.gps_ok = ap.gps_ok()
         self.healthy = ap.healthy()
-        home = tuple(ap.home)
+        home = tuple(ap.home_ned)
         if home != self.home_ned:
             g = ARDUPILOT.to_geodetic(home, self.origin)
             self.home_ned, self.home_lat, self.home_lon, self.home_alt_amsl = home, g.lat, g.lon, g.alt

@@ -42,7 +42,7 @@ class Autopilot:
         self.params = params or Params()
         self.origin = origin                        # the swarm's LOCAL_NED origin
         pos = vehicle.pos_ned
-        self.home = [pos[0], pos[1], vehicle.ground_z]   # launch point, NED (RTL returns above it)
+        self.home_ned = [pos[0], pos[1], vehicle.ground_z]   # launch point, NED (RTL returns above it)
         self.core = PositionControl(self.params, pos, vehicle.euler[2])
         self.mission = Mission()
         self.battery = Battery(self.params["BATT_CAPACITY"])
@@ -54,7 +54,7 @@ class Autopilot:
         self.speed_h_override = 0.0       # m/s from DO_CHANGE_SPEED (0: the mode's limit)
         self._messages: list[tuple[int, str]] = []   # (severity, text) -> STATUSTEXT
         self._touch_t = None              # sim time the vehicle first sat on the ground while coming down
-        self._armed_ground_t = None       # sim time it was last armed on the ground (DISARM_DELAY)
+        self._armed_ground_t = None       # since when it has stood armed on the ground (DISARM_DELAY)
         self._dt = 0.0                    # the last update's dt (post() integrates the battery over it)
         self.sync_to_vehicle()
 
@@ -162,7 +162,7 @@ class Autopilot:
         v.arm()
         self.flying = False
         self._armed_ground_t = self.t
-        self.home = [v.pos_ned[0], v.pos_ned[1], v.ground_z]
+        self.home_ned = [v.pos_ned[0], v.pos_ned[1], v.ground_z]
         self.say("Arming motors")
         mode.on_arm()
         return ACCEPTED

@@ -107,18 +107,18 @@ class Auto(Mode):
         self.leg = None
         ap.forget_touchdown()
         if it.command == NAV_TAKEOFF:
-            alt = takeoff_altitude(it, ap.home[2], ap.origin)
+            alt = takeoff_altitude(it, ap.home_ned[2], ap.origin)
             if not ap.flying:
                 ap.begin_takeoff(alt)
             else:
                 p = core.ref_pos_ned
-                core.hold_at([p[0], p[1], min(p[2], ap.home[2] - alt)])
+                core.hold_at([p[0], p[1], min(p[2], ap.home_ned[2] - alt)])
         elif it.command in (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME):
             pos = self._position(it)
             if pos is None:
                 pos = list(core.ref_pos_ned)
             if not ap.flying:
-                ap.begin_takeoff(max(ap.home[2] - pos[2], 1.0))
+                ap.begin_takeoff(max(ap.home_ned[2] - pos[2], 1.0))
             core.hold_at([pos[0], pos[1], min(pos[2], ap.vehicle.ground_z)])
         elif it.command == NAV_LAND:
             pos = self._position(it)
@@ -141,7 +141,7 @@ class Auto(Mode):
 
     def _position(self, it):
         ap = self.ap
-        return item_position_ned(it, ap.core.ref_pos_ned, ap.home[2], ap.origin)
+        return item_position_ned(it, ap.core.ref_pos_ned, ap.home_ned[2], ap.origin)
 
     # -- per wake-up
     def update(self, dt: float) -> None:

@@ -32,7 +32,7 @@ class ReturnHome:
     def update(self) -> None:
         """One phase change at most per wake-up."""
         ap = self.ap
-        core, home, p = ap.core, ap.home, ap.params
+        core, home, p = ap.core, ap.home_ned, ap.params
         phase = self.phase
         if phase is RtlPhase.START:
             if not ap.flying:
