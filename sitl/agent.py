@@ -55,14 +55,14 @@ class Agent:
                 raise ValueError(f"--params {cfg.params_file}: {e}") from None
         if vehicle is None:
             from .vehicle import Vehicle
-            vehicle = Vehicle(pos_ned=cfg.start, yaw=math.radians(cfg.yaw_deg))
+            vehicle = Vehicle(pos_ned=cfg.start_ned, yaw=math.radians(cfg.yaw_deg))
         self.vehicle = vehicle
         self.dt = round(cfg.wake_ms / 1000.0 / vehicle.dt) * vehicle.dt
         self.ap = Autopilot(vehicle, self.params, cfg.origin)
         self.transport = transport or UdpTransport(cfg.sysid, (cfg.bind, cfg.port),
                                                    [parse_endpoint(o) for o in cfg.outs])
         uid = int.from_bytes(hashlib.blake2b(
-            f"{socket.gethostname()}:{cfg.port}:{cfg.sysid}:{cfg.start}".encode(), digest_size=8).digest(), "little")
+            f"{socket.gethostname()}:{cfg.port}:{cfg.sysid}:{cfg.start_ned}".encode(), digest_size=8).digest(), "little")
         self.state = VehicleState(cfg.sysid, uid, cfg.origin, int(time.time() * 1e6))
         self.pacer = Pacer(cfg.speedup, vehicle.t)
         self._refresh_state()

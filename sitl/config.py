@@ -29,7 +29,7 @@ class AgentConfig:
     base_port: int = DEFAULT_BASE_PORT
     bind: str = "127.0.0.1"
     outs: list = field(default_factory=lambda: [DEFAULT_OUT])
-    start: tuple = (0.0, 0.0, 0.0)       # NED, swarm frame, m; the ground height is start[2]
+    start_ned: tuple = (0.0, 0.0, 0.0)   # swarm frame, m; the ground height is start_ned[2]
     yaw_deg: float = 0.0
     origin: Geodetic = DEFAULT_ORIGIN    # the swarm's LOCAL_NED origin
     speedup: float = 1.0                 # sim s per wall s; inf: never sleep
@@ -41,7 +41,7 @@ class AgentConfig:
         if self.port is None:
             self.port = self.base_port + self.sysid - 1
         self.outs = list(self.outs)
-        self.start = tuple(self.start)
+        self.start_ned = tuple(self.start_ned)
 
 
 # ---------------------------------------------------------------- flags both commands take
@@ -128,8 +128,8 @@ def config_from_args(a) -> AgentConfig:
     if not 1 <= port <= 65535:
         raise ValueError(f"listen port out of range: {port}")
     outs = parse_outs(a.out, resolve=True)
-    start = parse_triple(a.start, "--start")
-    if max(abs(v) for v in start) > POS_LIMIT_M:
+    start_ned = parse_triple(a.start, "--start")
+    if max(abs(v) for v in start_ned) > POS_LIMIT_M:
         raise ValueError("--start out of range")
     origin = parse_origin(a.origin)
     speedup = parse_speedup(a.speedup)
@@ -137,5 +137,5 @@ def config_from_args(a) -> AgentConfig:
         raise ValueError("--yaw must be finite")
     check_time(a)
     bind = "0.0.0.0" if a.listen_all else a.bind
-    return AgentConfig(a.sysid, port, a.base_port, bind, outs, start, a.yaw, origin, speedup, a.params,
+    return AgentConfig(a.sysid, port, a.base_port, bind, outs, start_ned, a.yaw, origin, speedup, a.params,
                        a.wake_ms, a.duration)

@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
         return usage_error(PROG, f"--params-dir {a.params_dir}: not a directory")
     bind = "0.0.0.0" if a.listen_all else a.bind
 
-    configs = [AgentConfig(sysid=k, base_port=a.base_port, bind=bind, outs=outs, start=starts[k - 1],
+    configs = [AgentConfig(sysid=k, base_port=a.base_port, bind=bind, outs=outs, start_ned=starts[k - 1],
                            origin=origin, speedup=speedup,
                            params_file=os.path.join(a.params_dir, f"agent{k}.parm") if a.params_dir else None,
                            wake_ms=a.wake_ms, duration=a.duration)
@@ -233,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
     if not a.quiet:
         print(f"{'sysid':>5}  {'port':>5}  {'pid':>7}  start N,E,D (m)")
         for pid, cfg in children.items():
-            n, e, d = cfg.start
+            n, e, d = cfg.start_ned
             print(f"{cfg.sysid:>5}  {cfg.port:>5}  {pid:>7}  {n:.2f},{e:.2f},{d:.2f}")
         sp = "max" if math.isinf(speedup) else f"{speedup:g}"
         print(f"{PROG}: {len(children)} agents, speedup {sp}, streaming to {', '.join(outs) or 'no --out'}; "

@@ -78,7 +78,7 @@ def test_takeoff_holds_within_tolerance_and_limits_climb():
 def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
     s = Sim()
     s.fly_to(5)
-    assert s.ap.set_guided_target(pos=(20.0, 0.0, -5.0)).ok
+    assert s.ap.set_guided_target(pos_ned=(20.0, 0.0, -5.0)).ok
     s.run(4)
     assert 2.0 < s.v.pos_ned[0] < 18.0                 # still on its way after 4 s
     s.run(16)
@@ -88,7 +88,7 @@ def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
     # overshoot stays small (shaped reference, PSC_VEL_FF)
     s2 = Sim()
     s2.fly_to(5)
-    s2.ap.set_guided_target(pos=(20.0, 0.0, -5.0))
+    s2.ap.set_guided_target(pos_ned=(20.0, 0.0, -5.0))
     far = 0.0
     for _ in range(1000):
         s2.run(DT)
@@ -99,7 +99,7 @@ def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
 def test_descent_speed_limit_and_parameter_takes_effect():
     s = Sim(WPNAV_SPEED_DN=100)
     s.fly_to(10)
-    s.ap.set_guided_target(pos=(0.0, 0.0, -2.0))
+    s.ap.set_guided_target(pos_ned=(0.0, 0.0, -2.0))
     s.run(15)
     assert near(s.v.pos_ned, (0, 0, -2), 0.1)
     assert s.max_down <= 1.0 * 1.1
@@ -119,7 +119,7 @@ def test_land_disarms_on_touchdown():
 def test_rtl_climbs_returns_above_start_and_lands():
     s = Sim(start=(3.0, 4.0, 0.0), RTL_ALT=800, RTL_LOIT_TIME=1000)
     s.fly_to(4)
-    s.ap.set_guided_target(pos=(15.0, 4.0, -4.0))
+    s.ap.set_guided_target(pos_ned=(15.0, 4.0, -4.0))
     s.run(8)
     assert s.ap.set_mode(RTL).ok
     top = 0.0
@@ -136,7 +136,7 @@ def test_rtl_climbs_returns_above_start_and_lands():
 def test_brake_and_loiter_hold():
     s = Sim()
     s.fly_to(5)
-    s.ap.set_guided_target(pos=(30.0, 0.0, -5.0))
+    s.ap.set_guided_target(pos_ned=(30.0, 0.0, -5.0))
     s.run(5)
     x0 = s.v.pos_ned[0]
     assert s.ap.set_mode(BRAKE).ok
@@ -235,17 +235,17 @@ def test_setpoints_velocity_yaw_and_refusals():
     s = Sim()
     s.fly_to(3)
     assert s.p.set("GUID_TIMEOUT", 10).ok
-    assert s.ap.set_guided_target(vel=(0.0, 1.0, 0.0)).ok
+    assert s.ap.set_guided_target(vel_ned=(0.0, 1.0, 0.0)).ok
     s.run(5)
     assert abs(s.v.vel_ned[1] - 1.0) < 0.05
     target_before = (list(s.target.pos_ned), list(s.target.vel_ned))
-    r = s.ap.set_guided_target(pos=(float("nan"), 0.0, -3.0))
+    r = s.ap.set_guided_target(pos_ned=(float("nan"), 0.0, -3.0))
     assert r.result is Result.DENIED and "finite" in r.reason
     assert (s.target.pos_ned, s.target.vel_ned) == target_before and s.target.vel_ned == [0.0, 1.0, 0.0]
-    r = s.ap.set_guided_target(pos=(1e9, 0.0, -3.0))
+    r = s.ap.set_guided_target(pos_ned=(1e9, 0.0, -3.0))
     assert r.result is Result.DENIED and "out of range" in r.reason
     assert (s.target.pos_ned, s.target.vel_ned) == target_before
-    assert s.ap.set_guided_target(pos=(0.0, 5.0, -3.0), yaw=math.pi / 2).ok
+    assert s.ap.set_guided_target(pos_ned=(0.0, 5.0, -3.0), yaw=math.pi / 2).ok
     s.run(0.5)
     # ATC_SLEW_YAW 60 deg/s: after 0.5 s the reference has turned at most 30 deg
     assert abs(s.ap.core.ref_yaw) <= math.radians(31)
@@ -253,17 +253,17 @@ def test_setpoints_velocity_yaw_and_refusals():
     assert abs(s.v.euler[2] - math.pi / 2) < 0.03
     assert near(s.v.pos_ned, (0, 5, -3), 0.1)
     # a target under the ground is clamped to the ground
-    assert s.ap.set_guided_target(pos=(0.0, 5.0, 10.0)).ok
+    assert s.ap.set_guided_target(pos_ned=(0.0, 5.0, 10.0)).ok
     assert s.target.pos_ned[2] == 0.0
 
 
 def test_setpoints_ignored_outside_guided_or_on_the_ground():
     s = Sim()
     assert s.ap.arm().ok
-    r = s.ap.set_guided_target(pos=(5.0, 0.0, -3.0))
+    r = s.ap.set_guided_target(pos_ned=(5.0, 0.0, -3.0))
     assert r.result is Result.TEMPORARILY_REJECTED and "not flying" in r.reason
     s.ap.set_mode(LOITER)
-    r = s.ap.set_guided_target(pos=(5.0, 0.0, -3.0))
+    r = s.ap.set_guided_target(pos_ned=(5.0, 0.0, -3.0))
     assert r.result is Result.TEMPORARILY_REJECTED and "GUIDED" in r.reason
 
 
@@ -329,7 +329,7 @@ def test_snapshot_battery():
 def test_velocity_setpoint_lapses_after_guid_timeout():
     s = Sim()
     s.fly_to(3)
-    assert s.ap.set_guided_target(vel=(1.0, 0.0, 0.0)).ok
+    assert s.ap.set_guided_target(vel_ned=(1.0, 0.0, 0.0)).ok
     s.run(2.9)
     assert abs(s.v.vel_ned[0] - 1.0) < 0.1
     s.run(4.0)
@@ -351,7 +351,7 @@ def test_external_velocity_hook_moves_the_reference():
 def test_flown_onto_the_ground_in_guided_counts_as_landed_then_auto_disarms():
     s = Sim(DISARM_DELAY=2)
     s.fly_to(2)
-    s.ap.set_guided_target(pos=(0.0, 0.0, 0.0))
+    s.ap.set_guided_target(pos_ned=(0.0, 0.0, 0.0))
     assert s.run(20, lambda s: not s.ap.flying)
     assert s.v.armed and s.ap.landed_state == LandedState.ON_GROUND
     assert s.run(2.5, lambda s: not s.v.armed)

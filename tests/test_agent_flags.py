@@ -34,7 +34,7 @@ def test_a_run_file_gives_any_flag_and_the_command_line_wins(tmp_path):
     f = tmp_path / "run.toml"
     f.write_text('sysid = 3\nout = ["none"]\n[vehicle]\nstart = "1,2,0"\n[time]\nspeedup = "max"\nwake-ms = 20\n')
     cfg = config_from_args(parse_args_with_config(build_parser(), ["--config", str(f), "--sysid", "4"]))
-    assert (cfg.sysid, cfg.port, cfg.start, cfg.outs, cfg.wake_ms) == (4, 14563, (1.0, 2.0, 0.0), [], 20.0)
+    assert (cfg.sysid, cfg.port, cfg.start_ned, cfg.outs, cfg.wake_ms) == (4, 14563, (1.0, 2.0, 0.0), [], 20.0)
     assert math.isinf(cfg.speedup)
     f.write_text('count = 5\n[swarm]\nlayout = "circle"\n[network]\nbase-port = 15000\nlisten-all = true\n')
     a = parse_args_with_config(spawn.build_parser(), ["--config", str(f), "--count", "7"])

@@ -72,7 +72,7 @@ def test_a_mode_switch_builds_a_fresh_mode_and_refusals_are_typed():
 
 def test_guided_a_velocity_setpoint_lapses_after_guid_timeout():
     ap = airborne(GUID_TIMEOUT=1)
-    assert ap.set_guided_target(vel=(1.0, 0.0, 0.0)).ok
+    assert ap.set_guided_target(vel_ned=(1.0, 0.0, 0.0)).ok
     assert ap.core.target.vel_only
     step(ap, 0.9)
     assert ap.core.target.vel_ned == [1.0, 0.0, 0.0]
@@ -99,7 +99,7 @@ def test_guided_heading_relative_and_absolute():
 @pytest.mark.parametrize("number, cls", [(LOITER, Loiter), (BRAKE, Brake)])
 def test_loiter_and_brake_stop_from_the_vehicles_own_motion(number, cls):
     ap = airborne()
-    assert ap.set_guided_target(pos=(30.0, 0.0, -4.0)).ok
+    assert ap.set_guided_target(pos_ned=(30.0, 0.0, -4.0)).ok
     step(ap, 5)
     v = ap.vehicle
     speed = v.vel_ned[0]
@@ -123,7 +123,7 @@ def test_land_descends_and_its_touchdown_disarms():
 
 def test_rtl_phases_in_order_then_fresh_on_reentry():
     ap = airborne(4.0, RTL_ALT=600, RTL_LOIT_TIME=500)
-    assert ap.set_guided_target(pos=(8.0, 0.0, -4.0)).ok
+    assert ap.set_guided_target(pos_ned=(8.0, 0.0, -4.0)).ok
     step(ap, 8)
     assert ap.set_mode(RTL).ok and isinstance(ap.mode, Rtl)
     phases = [ap.mode.sequence.phase]
@@ -207,7 +207,7 @@ def test_the_external_velocity_pushes_whatever_target_a_mode_flies():
 def test_a_mode_from_the_template_plugs_in(monkeypatch):
     monkeypatch.setitem(MODE_CLASSES, Template.number, Template)
     ap = airborne(3.0)
-    assert ap.set_guided_target(pos=(5.0, 0.0, -3.0)).ok
+    assert ap.set_guided_target(pos_ned=(5.0, 0.0, -3.0)).ok
     step(ap, 2)
     assert ap.set_mode(Template.number).ok and isinstance(ap.mode, Template)
     assert ap.pop_messages()[-1] == (5, "Mode TEMPLATE")

@@ -91,7 +91,7 @@ class ActionService(Service):
             return Outcome.denied(f"Reposition refused: frame {c.frame} unsupported")
         if not st.flying:
             return Outcome.denied("Reposition refused: not flying")
-        return vehicle.set_guided_target(pos=(n, e, d))
+        return vehicle.set_guided_target(pos_ned=(n, e, d))
 
     def condition_yaw(self, c: Command) -> Outcome:
         """param1 angle (deg), param3 direction (-1 ccw, 1 cw, 0 shortest), param4 1 = relative."""

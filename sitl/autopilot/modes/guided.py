@@ -53,13 +53,14 @@ class Guided(Mode):
         ap.say(f"Takeoff to {alt:.1f} m")
         return ACCEPTED
 
-    def set_target(self, pos=None, vel=None, yaw=None, yaw_rate=None) -> Outcome:
-        """pos: NED (m), an axis given as None keeps the present target's; vel: NED (m/s); yaw rad,
-        yaw_rate rad/s. None: not given. Local NED, swarm frame."""
+    def set_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None) -> Outcome:
+        """pos_ned (m): an axis given as None keeps the present target's; vel_ned (m/s); yaw (rad),
+        yaw_rate (rad/s). None: not given. Local NED, swarm frame."""
         ap = self.ap
         if not ap.flying:
             return Outcome.rejected("setpoint ignored: not flying (take off first)")
         tgt = ap.core.target
+        pos, vel = pos_ned, vel_ned
         if pos is not None:
             tp = tgt.pos_ned
             pos = tuple(tp[i] if pos[i] is None else pos[i] for i in range(3))
