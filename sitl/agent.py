@@ -12,8 +12,9 @@ sleeps until wall time catches up with sim time / speedup (``--speedup max`` nev
 answering datagrams as they come meanwhile. Every timestamp (time_boot_ms, SYSTEM_TIME) and every
 flight timeout (GCS failsafe, disarm delay, waypoint hold) is sim time.
 
-`Agent.services` is the per-wake list: each entry's `tick()` runs after the physics step and the
-snapshot refresh. The MAVLink services are there; a Zenoh neighbour link appends itself.
+`Agent.services` is the per-wake list: each entry's `tick()` runs, in order, after the physics step
+and the snapshot refresh. The MAVLink services with per-wake work are there; a Zenoh neighbour
+link appends itself.
 """
 from __future__ import annotations
 
@@ -68,9 +69,10 @@ class Agent:
         self._refresh_state()
         self.host = Host(self.transport.mav, self.state, self.ap, self.params, self.set_param)
         self.registry = Registry(cfg.sysid, lambda text: self.host.statustext(Severity.ERROR, text))
-        self.services = build_services(self.host, self.registry, self.dt)
-        self.streams = next(s for s in self.services if isinstance(s, StreamService))
-        self._settlers = [s for s in self.services if overrides(s, "settle")]
+        mavlink_services = build_services(self.host, self.registry, self.dt)
+        self.streams = next(s for s in mavlink_services if isinstance(s, StreamService))
+        self.services = [s for s in mavlink_services if overrides(s, "tick")]
+        self._settlers = [s for s in mavlink_services if overrides(s, "settle")]
         self.running = True
         for prob in self.param_problems:
             self.host.statustext(Severity.WARNING, prob)

@@ -69,7 +69,10 @@ class Autopilot:
 
     @property
     def failsafe(self) -> bool:
-        return any(fs.active for fs in self.failsafes)
+        for fs in self.failsafes:
+            if fs.active:
+                return True
+        return False
 
     @property
     def external_vel_ned(self):
