@@ -184,12 +184,12 @@ def test_a_mission_item_refusal_answers_with_its_own_mission_result():
 # ---------------------------------------------------------------- the one narrow interface
 def test_services_see_only_the_autopilots_requests():
     a = InProcessAgent()
-    vehicle = a.agent.host.vehicle
+    requests = a.agent.host.autopilot
     for name in REQUESTS:
-        assert callable(getattr(vehicle, name))
+        assert callable(getattr(requests, name))
     for internal in ("core", "mode", "mission", "params", "vehicle", "_messages"):
         with pytest.raises(AttributeError):
-            getattr(vehicle, internal)
+            getattr(requests, internal)
 
 
 def test_the_service_template_registers_and_answers():

@@ -36,7 +36,7 @@ class ActionService(Service):
 
     def on_set_mode(self, msg) -> None:
         if msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            outcome = self.host.vehicle.set_mode(msg.custom_mode)
+            outcome = self.host.autopilot.set_mode(msg.custom_mode)
         else:
             outcome = Outcome.denied(NO_CUSTOM_MODE)
         send_ack(self.host, M.MAV_CMD_DO_SET_MODE, outcome, msg.get_srcSystem(), msg.get_srcComponent())
@@ -45,23 +45,23 @@ class ActionService(Service):
         arm = c.integer(0, 0, 1, "arm flag")
         magic = c.number(1, what="force code")
         if arm:
-            return self.host.vehicle.arm(force=magic == FORCE_ARM_MAGIC)
-        return self.host.vehicle.disarm(force=magic == FORCE_DISARM_MAGIC)
+            return self.host.autopilot.arm(force=magic == FORCE_ARM_MAGIC)
+        return self.host.autopilot.disarm(force=magic == FORCE_DISARM_MAGIC)
 
     def takeoff(self, c: Command) -> Outcome:
-        return self.host.vehicle.takeoff(c.number(6, 0.0, ALT_LIMIT_M, "altitude"))
+        return self.host.autopilot.takeoff(c.number(6, 0.0, ALT_LIMIT_M, "altitude"))
 
     def land(self, c: Command) -> Outcome:
-        return self.host.vehicle.set_mode(LAND)
+        return self.host.autopilot.set_mode(LAND)
 
     def rtl(self, c: Command) -> Outcome:
-        return self.host.vehicle.set_mode(RTL)
+        return self.host.autopilot.set_mode(RTL)
 
     def do_set_mode(self, c: Command) -> Outcome:
         base = c.integer(0, 0, 255, "base mode")
         if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return Outcome.denied(NO_CUSTOM_MODE)
-        return self.host.vehicle.set_mode(c.integer(1, 0, 2**32 - 1, "custom mode"))
+        return self.host.autopilot.set_mode(c.integer(1, 0, 2**32 - 1, "custom mode"))
 
     def change_speed(self, c: Command) -> Outcome:
         kind = c.integer(0, 0, 3, "speed type")
@@ -69,9 +69,9 @@ class ActionService(Service):
         if kind > 1:
             return Outcome.denied("DO_CHANGE_SPEED: ground or air speed only")
         if speed > 0:
-            return self.host.vehicle.change_speed(speed)
+            return self.host.autopilot.change_speed(speed)
         if speed == -2:                       # -2: back to the default; -1 and 0: no change
-            return self.host.vehicle.change_speed(None)
+            return self.host.autopilot.change_speed(None)
         return Outcome.accepted()
 
     def reposition(self, c: Command) -> Outcome:
@@ -81,21 +81,21 @@ class ActionService(Service):
         lon = c.number(5, -180, 180, "longitude")
         alt = c.number(6, -ALT_LIMIT_M, ALT_LIMIT_M, "altitude")
         flags = c.p[1]
-        vehicle, st = self.host.vehicle, self.host.state
+        autopilot, st = self.host.autopilot, self.host.state
         if st.mode != GUIDED:
             if not (math.isfinite(flags) and int(flags) & M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE):
                 return Outcome.denied("Reposition refused: not in GUIDED")
-            vehicle.set_mode(GUIDED)
+            autopilot.set_mode(GUIDED)
         n, e, d = global_to_local(st, lat, lon, alt, c.frame)
         if d is None:
             return Outcome.denied(f"Reposition refused: frame {c.frame} unsupported")
         if not st.flying:
             return Outcome.denied("Reposition refused: not flying")
-        return vehicle.set_guided_target(pos_ned=(n, e, d))
+        return autopilot.set_guided_target(pos_ned=(n, e, d))
 
     def condition_yaw(self, c: Command) -> Outcome:
         """param1 angle (deg), param3 direction (-1 ccw, 1 cw, 0 shortest), param4 1 = relative."""
         angle = c.number(0, -360, 360, "yaw angle")
         direction = c.number(2, -1, 1, "direction")
         relative = c.number(3, 0, 1, "relative flag") >= 0.5
-        return self.host.vehicle.set_heading(math.radians(angle), relative=relative, clockwise=direction >= 0)
+        return self.host.autopilot.set_heading(math.radians(angle), relative=relative, clockwise=direction >= 0)

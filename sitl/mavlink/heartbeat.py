@@ -18,4 +18,4 @@ class HeartbeatService(Service):
     def on_heartbeat(self, msg) -> None:
         """A ground station: MAV_TYPE_GCS, or the SYSID_MYGCS system."""
         if msg.type == M.MAV_TYPE_GCS or msg.get_srcSystem() == int(self.host.params["SYSID_MYGCS"]):
-            self.host.vehicle.gcs_heartbeat()
+            self.host.autopilot.gcs_heartbeat()

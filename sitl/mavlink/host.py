@@ -1,14 +1,14 @@
 """What a MAVLink service sees of the vehicle: the one narrow interface.
 
     host.state       the VehicleState snapshot (sitl/state.py): read it, never write it
-    host.vehicle     requests to the autopilot; each returns an Outcome (autopilot/results.py)
+    host.autopilot   requests to the autopilot; each returns an Outcome (autopilot/results.py)
     host.params      the parameter table, to read (set through host.set_param)
     host.mav         the pymavlink encoder: host.mav.<message>_send(...) goes to every peer
     host.statustext(severity, text), host.set_param(name, value) -> Outcome,
     host.defer(fn)   run fn after the message being handled is done (a reply after its ACK),
                      when the snapshot's status already shows what the message changed
 
-`host.vehicle` exposes the autopilot's request methods (REQUESTS) and nothing else, so a
+`host.autopilot` exposes the autopilot's request methods (REQUESTS) and nothing else, so a
 service can not reach into the autopilot's internals even by accident.
 """
 from __future__ import annotations
@@ -33,7 +33,7 @@ class Host:
     def __init__(self, mav, state, ap, params, set_param: Callable):
         self.mav = mav
         self.state = state
-        self.vehicle = Requests(ap)
+        self.autopilot = Requests(ap)
         self.params = params
         self.set_param = set_param
         self._deferred: list[Callable[[], None]] = []

@@ -84,7 +84,7 @@ class MissionService(Service):
             return
         if msg.count == 0:
             self._up = None
-            self.host.vehicle.set_mission([])
+            self.host.autopilot.set_mission([])
             self._ack(peer, M.MAV_MISSION_ACCEPTED, mtype)
             return
         if msg.count > MAX_ITEMS:
@@ -115,7 +115,7 @@ class MissionService(Service):
             self._request(len(up.items))
         else:
             self._up = None
-            self.host.vehicle.set_mission(up.items)
+            self.host.autopilot.set_mission(up.items)
             self._ack(up.peer, M.MAV_MISSION_ACCEPTED, MISSION)
             self.host.statustext(Severity.INFO, f"Mission: {len(up.items)} items received")
 
@@ -138,7 +138,7 @@ class MissionService(Service):
 
     def _send_item(self, seq: int, peer, as_int: bool) -> None:
         st, mav = self.host.state, self.host.mav
-        items = self.host.vehicle.mission_items()
+        items = self.host.autopilot.mission_items()
         if not 0 <= seq < len(items):
             self._ack(peer, M.MAV_MISSION_INVALID_SEQUENCE, MISSION)
             return
@@ -158,11 +158,11 @@ class MissionService(Service):
 
     def on_clear_all(self, msg) -> None:
         if _mtype(msg) == MISSION:
-            self.host.vehicle.set_mission([])
+            self.host.autopilot.set_mission([])
         self._ack(_peer(msg), M.MAV_MISSION_ACCEPTED, _mtype(msg))
 
     def on_set_current(self, msg) -> None:
-        done = self.host.vehicle.set_mission_current(msg.seq)
+        done = self.host.autopilot.set_mission_current(msg.seq)
         if not done.ok:
             self.host.statustext(Severity.WARNING, done.reason)
         self.host.defer(self.send_current)
@@ -174,13 +174,13 @@ class MissionService(Service):
     def mission_start(self, c: Command) -> Outcome:
         first = c.p[0]
         if math.isfinite(first) and first >= 1:
-            done = self.host.vehicle.set_mission_current(int(c.number(0, 1, 65535, "first item")))
+            done = self.host.autopilot.set_mission_current(int(c.number(0, 1, 65535, "first item")))
             if not done.ok:
                 return done
-        return self.host.vehicle.set_mode(AUTO)
+        return self.host.autopilot.set_mode(AUTO)
 
     def set_current(self, c: Command) -> Outcome:
-        done = self.host.vehicle.set_mission_current(c.integer(0, 0, 65535, "mission item"))
+        done = self.host.autopilot.set_mission_current(c.integer(0, 0, 65535, "mission item"))
         if done.ok:
             self.host.defer(self.send_current)
         return done
@@ -188,7 +188,7 @@ class MissionService(Service):
     # -- progress and retries
     def tick(self) -> None:
         mav = self.host.mav
-        for kind, seq in self.host.vehicle.pop_mission_events():
+        for kind, seq in self.host.autopilot.pop_mission_events():
             if kind is Progress.REACHED:
                 mav.mission_item_reached_send(seq)
             else:

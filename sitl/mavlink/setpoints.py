@@ -110,7 +110,7 @@ class SetpointService(Service):
             yaw = msg.yaw + (yaw_now if frame == M.MAV_FRAME_BODY_OFFSET_NED and not is_global else 0.0)
         if use_rate:
             rate = msg.yaw_rate
-        done = self.host.vehicle.set_guided_target(pos_ned=pos_ned, vel_ned=vel_ned, yaw=yaw, yaw_rate=rate)
+        done = self.host.autopilot.set_guided_target(pos_ned=pos_ned, vel_ned=vel_ned, yaw=yaw, yaw_rate=rate)
         if done.result is Result.TEMPORARILY_REJECTED:
             self._note(done.reason)
         elif not done.ok:

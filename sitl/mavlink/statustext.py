@@ -6,7 +6,7 @@ from .service import Service
 
 class StatusTextService(Service):
     def tick(self) -> None:
-        for severity, text in self.host.vehicle.pop_messages():
+        for severity, text in self.host.autopilot.pop_messages():
             self.host.statustext(severity, text)
 
     settle = tick

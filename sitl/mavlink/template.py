@@ -5,7 +5,7 @@
 2. Handle a command: `reg.on_command(MAV_CMD_..., handler)`; the handler gets a `Command`
    (its `number`/`integer` read a param or refuse it) and returns an `Outcome` (the ACK's result;
    a reason goes out as a STATUSTEXT). A reply that must follow the ACK goes through `host.defer`.
-3. Read the vehicle only from `self.host.state`; change it only through `self.host.vehicle`.
+3. Read the vehicle only from `self.host.state`; change it only through `self.host.autopilot`.
 4. Add the class to SERVICES in `mavlink/__init__.py` and a fast test (tests/test_agent_services.py
    shows how to run a service without sockets).
 """
