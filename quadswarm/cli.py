@@ -12,7 +12,9 @@ import sys
 
 def _has_default(action) -> bool:
     d = action.default
-    return bool(action.option_strings) and d not in (None, argparse.SUPPRESS, False) and d != []
+    # identity, not equality: a default of 0 is a default to show, False (an off switch) is not
+    return bool(action.option_strings) and d is not None and d is not argparse.SUPPRESS and d is not False \
+        and d != []
 
 
 class _DefaultsFormatter(argparse.HelpFormatter):

@@ -64,9 +64,7 @@ def add_time_flags(g) -> None:
     g.add_argument("--wake-ms", type=float, default=DEFAULT_WAKE_MS,
                    help="sim milliseconds integrated per wake-up, a multiple of 2 (streams run at up to "
                         "1000/MS Hz: 40 gives 25 Hz, 20 gives 50 Hz)")
-    # a zero default is spelled out: quadswarm.cli's formatter takes 0 for "no default"
-    g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds, 0 runs on "
-                                                                "(default: 0)")
+    g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds, 0 runs on")
 
 
 def parse_origin(text: str) -> Geodetic:
@@ -111,7 +109,7 @@ def build_parser(prog: str = "quadswarm agent") -> Parser:
     g = p.add_argument_group("vehicle")
     g.add_argument("--start", default="0,0,0", metavar="N,E,D",
                    help="start position in the swarm frame, m; it stands on the ground there")
-    g.add_argument("--yaw", type=float, default=0.0, help="start heading, degrees (default: 0)")
+    g.add_argument("--yaw", type=float, default=0.0, help="start heading, degrees")
     add_origin_flag(g)
     g.add_argument("--params", metavar="FILE", help="parameter file to load at start and save on every PARAM_SET")
     add_time_flags(p.add_argument_group("time"))
