@@ -38,6 +38,7 @@ from .mavlink.service import overrides
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
+from .zenoh_plane import NeighbourLink, PlaneSettings, ZenohPlane
 
 IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.next_dt)
 
@@ -73,6 +74,11 @@ class Agent:
         self.streams = next(s for s in mavlink_services if isinstance(s, StreamService))
         self.services = [s for s in mavlink_services if overrides(s, "tick")]
         self._settlers = [s for s in mavlink_services if overrides(s, "settle")]
+        self.neighbour_link = None
+        if cfg.zenoh_connect:
+            plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config))
+            self.neighbour_link = NeighbourLink(plane, self.state, self.params, self.ap.set_neighbours)
+            self.services.insert(0, self.neighbour_link)
         self.running = True
         for prob in self.param_problems:
             self.host.statustext(Severity.WARNING, prob)
@@ -113,10 +119,14 @@ class Agent:
 
     def next_dt(self) -> float:
         """Sim seconds the next wake-up integrates: --wake-ms, or while idle up to IDLE_WAKE_S but never
-        longer than the fastest enabled telemetry stream's interval (rates hold on the ground too)."""
+        longer than the fastest enabled telemetry stream's or the Zenoh plane's interval (rates hold on
+        the ground too)."""
         if not self.idle():
             return self.dt
-        n = int(min(IDLE_WAKE_S, self.streams.fastest_interval()) / self.dt + 1e-9)
+        fastest = self.streams.fastest_interval()
+        if self.neighbour_link is not None:     # the plane publishes on the ground too
+            fastest = min(fastest, 1.0 / self.params["ZN_RATE"])
+        n = int(min(IDLE_WAKE_S, fastest) / self.dt + 1e-9)
         return self.dt * max(1, n)
 
     def wake(self, dt: float | None = None, look: bool = True) -> None:
@@ -152,6 +162,8 @@ class Agent:
                 delay = pacer.delay(v.t)
 
     def close(self) -> None:
+        if self.neighbour_link is not None:
+            self.neighbour_link.close()
         self.transport.close()
 
 

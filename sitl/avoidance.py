@@ -2,18 +2,25 @@
 
 Three terms, per neighbour j heard within the sensing range (positions in the swarm frame, NED, m):
 
-1. Repulsion, thesis eqs 6.5-6.8 in gradient form (erratum 5: no factor 2): while r_ij < d,
-   the target moves by k_rep (d - r_ij) u_ij, u_ij the unit vector from j to i. It pushes apart,
-   never pulls, and vanishes continuously at r = d (d = AVD_DIST, k_rep = AVD_K_REP, m per m).
+1. Repulsion, thesis eqs 6.5-6.8 in gradient form (erratum 5: no factor 2): while r_ij < d, a
+   velocity k_rep (d - r_ij) u_ij, u_ij the unit vector from j to i (d = AVD_DIST, k_rep = AVD_K_REP
+   in 1/s). It pushes apart, never pulls, and vanishes continuously at r = d. As a velocity, not a
+   shift of the target: a shift that shrinks as the vehicle backs off moves the target k_rep times
+   faster than the vehicle, which the speed-limited pursuit overshoots (a limit cycle).
 2. Braking, as ArduPilot's AC_Avoid limits velocity toward a fence: the closing speed toward j
    (own wanted velocity minus j's published one, along u_ij) is held to sqrt(2 a (r_ij - d)), the
    speed from which this vehicle alone stops, at deceleration a, before d. Repulsion alone reacts
    only inside d, too late for vehicles that close at metres per second. A neighbour is seen only
    within the sensing range D, so a closing speed v is stopped in time only if D >= d + v^2 / (2a).
 3. Sidestep: the approach speed withheld by the braking term is turned, times `sidestep`, into
-   a velocity to the right of the approach direction. Two vehicles sent head-on at each other
-   both step to their own right, i.e. apart, and pass: a consistent rule (as "keep right" for
-   ORCA-style avoiders), so they neither stall face to face nor dither left and right.
+   a velocity to the right of the approach direction, while the goal lies beyond the neighbour
+   (farther than it, and not within d of it). Two vehicles sent head-on at each other both step to their own right, i.e.
+   apart, and pass: a consistent rule (as "keep right" for ORCA-style avoiders), so they neither
+   stall face to face nor dither left and right. A goal the neighbour sits on is held at d, not
+   circled.
+
+The braking applies to the velocity the vehicle wants for its own goal; the repulsion is added
+after it (braking the sum would let the pursuit cancel the repulsion short of d).
 
 Pure functions of plain tuples: no numpy, no I/O, cheap enough for every wake-up.
 """
@@ -27,11 +34,11 @@ _EPS = 1e-9
 
 @dataclass(frozen=True)
 class AvoidSettings:
-    """dist: d (m); k_rep: m of target shift per m of intrusion; brake_accel: a (m/s^2);
+    """dist: d (m); k_rep: 1/s, m/s of escape per m of intrusion; brake_accel: a (m/s^2);
     sidestep: share of the withheld approach speed flown sideways (0: none)."""
 
     dist: float = 1.0
-    k_rep: float = 5.0
+    k_rep: float = 2.0
     brake_accel: float = 1.0
     sidestep: float = 1.0
 
@@ -46,7 +53,7 @@ def _unit_away(own, other, own_sysid: int, other_sysid: int):
 
 
 def repulsion(own_pos_ned, own_sysid, neighbours, s: AvoidSettings):
-    """Sum of eqs 6.5-6.8 on this vehicle: the target shift (NED, m).
+    """Sum of eqs 6.5-6.8 on this vehicle: a velocity (NED, m/s).
 
     neighbours: iterable of (sysid, pos_ned, vel_ned, range)."""
     ox = oy = oz = 0.0
@@ -60,8 +67,11 @@ def repulsion(own_pos_ned, own_sysid, neighbours, s: AvoidSettings):
     return ox, oy, oz
 
 
-def limit_velocity(own_pos_ned, own_sysid, vel_ned, neighbours, s: AvoidSettings):
+def limit_velocity(own_pos_ned, own_sysid, vel_ned, neighbours, s: AvoidSettings, goal_ned=None):
     """The wanted velocity (NED, m/s) with the braking limit and the sidestep applied.
+
+    goal_ned: where the vehicle is going (None: far away); no sidestep around a neighbour that is
+    at least as far as the goal, or within d of it (the goal is then out of reach: hold, not circle).
 
     The limit is on the closing speed relative to each neighbour (its published velocity), so
     vehicles that fly in formation, side by side at the same velocity, do not brake each other.
@@ -69,6 +79,7 @@ def limit_velocity(own_pos_ned, own_sysid, vel_ned, neighbours, s: AvoidSettings
     neighbour constrains this vehicle."""
     vx, vy, vz = vel_ned
     withheld = 0.0
+    goal_dist = math.inf if goal_ned is None else math.dist(goal_ned, own_pos_ned)
     for sysid, pos, vel, _r in neighbours:
         u, r = _unit_away(own_pos_ned, pos, own_sysid, sysid)
         closing = -((vx - vel[0]) * u[0] + (vy - vel[1]) * u[1] + (vz - vel[2]) * u[2])
@@ -82,7 +93,7 @@ def limit_velocity(own_pos_ned, own_sysid, vel_ned, neighbours, s: AvoidSettings
         vz += excess * u[2]
         # the approach direction is -u; its right in the north-east plane is (u_e, -u_n)
         h = math.hypot(u[0], u[1])
-        if h > _EPS and s.sidestep > 0.0:
+        if h > _EPS and s.sidestep > 0.0 and goal_dist > r and (goal_ned is None or math.dist(goal_ned, pos) > s.dist):
             k = s.sidestep * excess / h
             vx += k * u[1]
             vy -= k * u[0]

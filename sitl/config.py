@@ -15,6 +15,8 @@ from quadswarm.geodesy import DEFAULT_ORIGIN, Geodetic
 
 from .autopilot.control import POS_LIMIT_M
 from .mavlink.udp import parse_endpoint
+from .neighbours import check_swarm_name
+from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 DEFAULT_BASE_PORT = 14560
 DEFAULT_OUT = "udp:127.0.0.1:14550"
@@ -36,12 +38,16 @@ class AgentConfig:
     params_file: str | None = None
     wake_ms: float = DEFAULT_WAKE_MS
     duration: float = 0.0                # sim s; 0: run on
+    swarm: str = "local"                 # the Zenoh key space: quadswarm/<swarm>/...
+    zenoh_connect: tuple = (DEFAULT_ENDPOINT,)   # empty: no Zenoh plane
+    zenoh_config: str | None = None      # JSON5 file of any Zenoh setting
 
     def __post_init__(self):
         if self.port is None:
             self.port = self.base_port + self.sysid - 1
         self.outs = list(self.outs)
         self.start_ned = tuple(self.start_ned)
+        self.zenoh_connect = tuple(self.zenoh_connect)
 
 
 # ---------------------------------------------------------------- flags both commands take
@@ -65,6 +71,36 @@ def add_time_flags(g) -> None:
                    help="sim milliseconds integrated per wake-up, a multiple of 2 (streams run at up to "
                         "1000/MS Hz: 40 gives 25 Hz, 20 gives 50 Hz)")
     g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds, 0 runs on")
+
+
+def add_zenoh_flags(g) -> None:
+    g.add_argument("--swarm", default="local", metavar="NAME",
+                   help="the swarm's name: its Zenoh keys are quadswarm/NAME/...")
+    g.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
+                   help=f"Zenoh router to connect to, repeatable; 'none' for no neighbour plane "
+                        f"(default: {DEFAULT_ENDPOINT})")
+    g.add_argument("--zenoh-config", metavar="FILE",
+                   help="JSON5 file of Zenoh settings (TLS, mTLS, ...); flags above fill what it leaves unset")
+
+
+def parse_zenoh(a) -> tuple[str, tuple, str | None]:
+    """(swarm, connect endpoints, config file) from the Zenoh flags; raises ValueError naming the flag."""
+    try:
+        swarm = check_swarm_name(a.swarm)
+    except ValueError as e:
+        raise ValueError(f"--swarm: {e}") from None
+    given = a.zenoh_connect or [DEFAULT_ENDPOINT]
+    connect = () if any(e.strip().lower() == "none" for e in given) else tuple(given)
+    for e in connect:
+        check_endpoint(e, "--zenoh-connect")
+    cfg = a.zenoh_config
+    if cfg is not None:
+        try:
+            with open(cfg, encoding="utf-8"):
+                pass
+        except OSError as e:
+            raise ValueError(f"--zenoh-config {cfg}: {e.strerror}") from None
+    return swarm, connect, cfg
 
 
 def parse_origin(text: str) -> Geodetic:
@@ -113,6 +149,7 @@ def build_parser(prog: str = "quadswarm agent") -> Parser:
     add_origin_flag(g)
     g.add_argument("--params", metavar="FILE", help="parameter file to load at start and save on every PARAM_SET")
     add_time_flags(p.add_argument_group("time"))
+    add_zenoh_flags(p.add_argument_group("neighbour plane (Zenoh)"))
     return p
 
 
@@ -134,6 +171,7 @@ def config_from_args(a) -> AgentConfig:
     if not math.isfinite(a.yaw):
         raise ValueError("--yaw must be finite")
     check_time(a)
+    swarm, connect, zconf = parse_zenoh(a)
     bind = "0.0.0.0" if a.listen_all else a.bind
     return AgentConfig(a.sysid, port, a.base_port, bind, outs, start_ned, a.yaw, origin, speedup, a.params,
-                       a.wake_ms, a.duration)
+                       a.wake_ms, a.duration, swarm, connect, zconf)

@@ -1,7 +1,10 @@
-"""`quadswarm router`: a Zenoh router, so agents on several hosts share neighbour data.
+"""`quadswarm router`: a Zenoh router, so agents share neighbour data within a host and across hosts.
 
-The eclipse-zenoh wheel runs as a router itself (no zenohd needed). Loopback by default;
-listening on another interface is an explicit --listen.
+The eclipse-zenoh wheel runs as a router itself (no zenohd needed). Agents are Zenoh clients of
+their host's router; routers of several hosts are linked by `--connect` (one router per host, each
+listening on an address the others reach). Loopback by default: listening on any other
+interface is an explicit `--listen`. `--zenoh-config FILE` (JSON5) passes any Zenoh setting through,
+TLS and mTLS included; the flags fill in what the file leaves at Zenoh's defaults.
 """
 from __future__ import annotations
 
@@ -9,44 +12,62 @@ import json
 import signal
 import threading
 
-from quadswarm.cli import Parser
+import zenoh
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from quadswarm.cli import Parser, add_config_flag, parse_args_with_config
+
+from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint, layered_config
 
 
-def router_config(listen: list[str], connect: list[str]):
-    import zenoh
-
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"router"')
-    conf.insert_json5("listen/endpoints", json.dumps(listen))
+def router_config(listen: list[str], connect: list[str], config_file: str | None = None) -> zenoh.Config:
+    """The router's settings: the file first, then the flags where the file left Zenoh's default."""
+    ours = {"mode": '"router"', "listen/endpoints": json.dumps(listen), "scouting/multicast/enabled": "false"}
     if connect:
-        conf.insert_json5("connect/endpoints", json.dumps(connect))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    return conf
+        ours["connect/endpoints"] = json.dumps(connect)
+    return layered_config(config_file, ours)
 
 
-def main(argv: list[str]) -> int:
-    parser = Parser(prog="quadswarm router", description=__doc__)
-    parser.add_argument("--listen", action="append", metavar="ENDPOINT",
-                        help=f"zenoh endpoint to listen on, repeatable (default {DEFAULT_ENDPOINT})")
-    parser.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                        help="another router to peer with, repeatable (multi-host)")
-    args = parser.parse_args(argv)
-    listen = args.listen or [DEFAULT_ENDPOINT]
-    for endpoint in listen + args.connect:
-        if "/" not in endpoint:
-            parser.error(f"endpoint {endpoint!r} is not of the form PROTO/HOST:PORT (e.g. {DEFAULT_ENDPOINT})")
-    import zenoh
-
+def serve(listen: list[str], connect: list[str], config_file: str | None, announce=print) -> int:
+    """Run a router until SIGINT / SIGTERM; returns an exit code (1: it could not start)."""
     try:
-        session = zenoh.open(router_config(listen, args.connect))
+        session = zenoh.open(router_config(listen, connect, config_file))
     except zenoh.ZError as exc:
-        parser.exit(1, f"quadswarm router: cannot start: {exc}\n")
+        announce(f"quadswarm router: cannot start: {str(exc).split(' at ')[0]}")
+        return 1
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    print(f"zenoh router {session.zid()} listening on {', '.join(listen)}", flush=True)
+    announce(f"zenoh router {session.zid()} listening on {', '.join(listen)}"
+             + (f", linked to {', '.join(connect)}" if connect else ""))
     stop.wait()
     session.close()
     return 0
+
+
+def build_parser() -> Parser:
+    p = Parser(prog="quadswarm router", description="A Zenoh router for the swarm's neighbour plane.")
+    add_config_flag(p)
+    p.add_argument("--listen", action="append", metavar="ENDPOINT",
+                   help=f"endpoint to listen on, repeatable (default: {DEFAULT_ENDPOINT})")
+    p.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
+                   help="another host's router to link with, repeatable")
+    p.add_argument("--zenoh-config", metavar="FILE", help="JSON5 file of Zenoh settings (TLS, mTLS, ...)")
+    return p
+
+
+def main(argv: list[str]) -> int:
+    parser = build_parser()
+    args = parse_args_with_config(parser, argv)
+    listen = args.listen or [DEFAULT_ENDPOINT]
+    try:
+        for endpoint in listen:
+            check_endpoint(endpoint, "--listen")
+        for endpoint in args.connect:
+            check_endpoint(endpoint, "--connect")
+        if args.zenoh_config:
+            open(args.zenoh_config, encoding="utf-8").close()
+    except ValueError as e:
+        parser.error(str(e))
+    except OSError as e:
+        parser.error(f"--zenoh-config {args.zenoh_config}: {e.strerror}")
+    return serve(listen, args.connect, args.zenoh_config, lambda text: print(text, flush=True))

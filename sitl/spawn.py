@@ -7,6 +7,11 @@ parent's pages copy-on-write, so N agents cost one import and start in milliseco
 The parent opens no sockets before forking (children inherit nothing but stdio); each child
 binds its own UDP socket.
 
+Before the agents it forks a Zenoh router (`--router`, default tcp/127.0.0.1:7447) for their
+neighbour plane, unless one already listens there (then they join it) or `--zenoh-connect`
+points them elsewhere; a router that dies is started again. The parent never opens a Zenoh
+session itself: Zenoh's threads must not exist when it forks.
+
 The parent prints a table (sysid, port, start), then waits. Ctrl-C / SIGTERM: every agent
 gets SIGTERM, has 5 s to stop, then SIGKILL; exit 0. An agent that dies on its own: the
 parent names it (sysid, pid, exit code or signal), stops the others and exits 1. Children
@@ -15,10 +20,12 @@ ask the kernel for SIGTERM if the parent dies (PR_SET_PDEATHSIG), so none outliv
 """
 from __future__ import annotations
 
+import errno
 import gc
 import math
 import os
 import signal
+import socket
 import stat
 import sys
 import time
@@ -26,8 +33,9 @@ import time
 from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, parse_speedup, parse_triple, usage_error
 
 from .agent import single_threaded_numerics
-from .config import (AgentConfig, add_network_flags, add_origin_flag, add_time_flags, check_time, parse_origin,
-                     parse_outs)
+from .config import (AgentConfig, add_network_flags, add_origin_flag, add_time_flags, add_zenoh_flags, check_time,
+                     parse_origin, parse_outs, parse_zenoh)
+from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 PROG = "quadswarm spawn"
 STOP_GRACE_S = 5.0
@@ -46,8 +54,51 @@ def build_parser() -> Parser:
     add_origin_flag(g)
     g.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
     add_time_flags(p.add_argument_group("time"))
+    g = p.add_argument_group("neighbour plane (Zenoh)")
+    add_zenoh_flags(g)
+    g.add_argument("--router", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
+                   help="start a Zenoh router here for the agents (or join one already listening); "
+                        "'none' for none; not started when the agents are pointed at another router")
     p.add_argument_group("output").add_argument("--quiet", action="store_true", help="no table")
     return p
+
+
+def _listening(endpoint: str) -> bool:
+    """Something already listens on this tcp/HOST:PORT endpoint (taken for a Zenoh router to join)."""
+    proto, _, addr = endpoint.partition("/")
+    host, _, port = addr.rpartition(":")
+    if proto != "tcp":
+        return False
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((host.strip("[]"), int(port)))
+        except OSError as e:
+            return e.errno == errno.EADDRINUSE
+    return False
+
+
+def _router_child(endpoint: str, zenoh_config: str | None, parent_pid: int) -> None:
+    """Runs in a forked child: the swarm's Zenoh router; never returns."""
+    code = 1
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        _close_inherited_sockets()
+        _set_pdeathsig()
+        if os.getppid() != parent_pid:
+            os._exit(1)
+        from .router import serve
+        code = serve([endpoint], [], zenoh_config, lambda text: print(f"{PROG}: {text}", file=sys.stderr, flush=True))
+    finally:
+        os._exit(code)
+
+
+def _fork_router(endpoint: str, zenoh_config: str | None) -> int:
+    sys.stdout.flush()
+    sys.stderr.flush()
+    pid = os.fork()
+    if pid == 0:
+        _router_child(endpoint, zenoh_config, os.getppid())
+    return pid
 
 
 def layout_positions(layout: str, count: int, spacing: float) -> list[tuple[float, float, float]]:
@@ -195,6 +246,10 @@ def main(argv: list[str] | None = None) -> int:
         starts = layout_positions(a.layout, a.count, a.spacing)
         outs = parse_outs(a.out, resolve=False)
         check_time(a)
+        swarm, connect, zenoh_config = parse_zenoh(a)
+        router = None if a.zenoh_connect or a.router.strip().lower() == "none" else check_endpoint(a.router, "--router")
+        if router is not None:
+            connect = (router,)
     except ValueError as e:
         return usage_error(PROG, str(e))
     if a.params_dir and not os.path.isdir(a.params_dir):
@@ -204,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     configs = [AgentConfig(sysid=k, base_port=a.base_port, bind=bind, outs=outs, start_ned=starts[k - 1],
                            origin=origin, speedup=speedup,
                            params_file=os.path.join(a.params_dir, f"agent{k}.parm") if a.params_dir else None,
-                           wake_ms=a.wake_ms, duration=a.duration)
+                           wake_ms=a.wake_ms, duration=a.duration, swarm=swarm, zenoh_connect=connect,
+                           zenoh_config=zenoh_config)
                for k in range(1, a.count + 1)]
 
     warm_up()
@@ -215,6 +271,13 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     signal.signal(signal.SIGTERM, on_signal)
 
+    router_pid = None
+    if router is not None:
+        if _listening(router):
+            print(f"{PROG}: joining the Zenoh router already listening on {router}", file=sys.stderr, flush=True)
+            router = None
+        else:
+            router_pid = _fork_router(router, zenoh_config)
     sys.stdout.flush()
     sys.stderr.flush()
     gc.collect()
@@ -236,8 +299,9 @@ def main(argv: list[str] | None = None) -> int:
             n, e, d = cfg.start_ned
             print(f"{cfg.sysid:>5}  {cfg.port:>5}  {pid:>7}  {n:.2f},{e:.2f},{d:.2f}")
         sp = "max" if math.isinf(speedup) else f"{speedup:g}"
-        print(f"{PROG}: {len(children)} agents, speedup {sp}, streaming to {', '.join(outs) or 'no --out'}; "
-              "Ctrl-C to stop", flush=True)
+        plane = f"swarm '{swarm}' on {', '.join(connect)}" if connect else "no neighbour plane"
+        print(f"{PROG}: {len(children)} agents, speedup {sp}, streaming to {', '.join(outs) or 'no --out'}, "
+              f"{plane}; Ctrl-C to stop", flush=True)
 
     exit_code = 0
     live = dict(children)
@@ -250,6 +314,12 @@ def main(argv: list[str] | None = None) -> int:
             if pid == 0:
                 time.sleep(0.1)
                 continue
+            if pid == router_pid:
+                print(f"{PROG}: error: the Zenoh router (pid {pid}) died: {_describe(status)}; starting it again",
+                      file=sys.stderr, flush=True)
+                time.sleep(0.5)
+                router_pid = _fork_router(router, zenoh_config)
+                continue
             cfg = live.pop(pid, None)
             if cfg is None:
                 continue
@@ -260,6 +330,8 @@ def main(argv: list[str] | None = None) -> int:
             exit_code = 1
             break
     finally:
+        if router_pid is not None:
+            live[router_pid] = None
         _stop_all(live)
     return exit_code
 

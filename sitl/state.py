@@ -33,8 +33,8 @@ class VehicleState:
         "armed", "mode", "flying", "landed_state", "failsafe", "gps_ok", "healthy",
         "home_ned", "home_lat", "home_lon", "home_alt_amsl",
         "mission_seq", "mission_count", "mission_done",
-        # the transport and the loop (the agent writes these)
-        "bad_packets", "load_permille",
+        # the transport, the loop and the Zenoh plane (the agent writes these)
+        "bad_packets", "load_permille", "zn_connected", "zn_neighbours", "zn_heard", "zn_dropped",
         # motion and power: refreshed once per wake-up
         "t", "time_boot_ms", "time_unix_us", "pos_ned", "vel_ned", "euler", "rates_body",
         "lat", "lon", "alt_amsl", "alt_rel",
@@ -46,6 +46,8 @@ class VehicleState:
         self.home_ned = None
         self.bad_packets = 0
         self.load_permille = 0
+        self.zn_connected = False
+        self.zn_neighbours = self.zn_heard = self.zn_dropped = 0
 
     def refresh_status(self, ap) -> None:
         self.armed = ap.armed

@@ -22,9 +22,11 @@ from dataclasses import dataclass
 
 import zenoh
 
-from . import neighbours as nb
+from quadswarm.dialect import COPTER_MODE_NAMES
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from . import neighbours as nb
+from .zenoh_session import DEFAULT_ENDPOINT, layered_config
+
 RETRY_WALL_S = 1.0
 FIFO_DEPTH = 4096
 
@@ -33,7 +35,7 @@ FIFO_DEPTH = 4096
 class PlaneSettings:
     """What the plane needs to know; rate and range follow the ZN_RATE / ZN_RANGE parameters."""
 
-    swarm: str = "default"
+    swarm: str = "local"
     connect: tuple = (DEFAULT_ENDPOINT,)
     config_file: str | None = None     # JSON5, any Zenoh setting (TLS, mTLS, ...); our defaults fill the rest
     rate_hz: float = 20.0              # publish rate, sim Hz
@@ -42,20 +44,13 @@ class PlaneSettings:
     lease_ms: int = 1000
 
 
-def session_config(connect, config_file: str | None, lease_ms: int = 1000, mode: str = "client"):
-    """A zenoh.Config: the file's settings first, then ours wherever the file left the default.
-
-    Ours: the mode, the connect endpoints, multicast scouting off and the lease."""
-    conf = zenoh.Config.from_file(config_file) if config_file else zenoh.Config()
-    plain = zenoh.Config()
-    ours = {"mode": json.dumps(mode), "connect/endpoints": json.dumps(list(connect)),
-            "scouting/multicast/enabled": "false", "transport/link/tx/lease": str(int(lease_ms))}
-    for key, value in ours.items():
-        if key == "connect/endpoints" and not connect:
-            continue
-        if not config_file or conf.get_json(key) == plain.get_json(key):
-            conf.insert_json5(key, value)
-    return conf
+def session_config(connect, config_file: str | None, lease_ms: int = 1000) -> zenoh.Config:
+    """An agent's settings: the file first, then ours (client mode, the endpoints, multicast scouting
+    off, the lease) wherever the file left Zenoh's default."""
+    ours = {"mode": '"client"', "scouting/multicast/enabled": "false", "transport/link/tx/lease": str(int(lease_ms))}
+    if connect:
+        ours["connect/endpoints"] = json.dumps(list(connect))
+    return layered_config(config_file, ours)
 
 
 class ZenohPlane:
@@ -94,7 +89,11 @@ class ZenohPlane:
             return
         self.stats["opens"] += 1
         sw = self.s.swarm
-        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid))
+        # BLOCK, not Zenoh's default DROP: a loaded router must not thin the 20 Hz an observer is promised;
+        # a hung router cannot stall the vehicle, the 1 s lease closes the session long before the
+        # socket buffer fills at this rate
+        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid),
+                                                         congestion_control=zenoh.CongestionControl.BLOCK)
         self._token = self.session.liveliness().declare_token(nb.token_key(sw, self.sysid))
         self._alive = self.session.liveliness().declare_subscriber(
             nb.all_tokens(sw), handler=zenoh.handlers.FifoChannel(FIFO_DEPTH), history=True)
@@ -116,7 +115,8 @@ class ZenohPlane:
         if cell != self._my_cell:
             if self._cell_pub is not None:
                 self._cell_pub.undeclare()
-            self._cell_pub = self.session.declare_publisher(nb.cell_key(sw, cell, self.sysid))
+            self._cell_pub = self.session.declare_publisher(nb.cell_key(sw, cell, self.sysid),
+                                                            congestion_control=zenoh.CongestionControl.BLOCK)
             self._my_cell = cell
         h = 0.25 * d
         if self._sub_at is not None and max(abs(pos_ned[0] - self._sub_at[0]), abs(pos_ned[1] - self._sub_at[1])) <= h:
@@ -181,3 +181,34 @@ class ZenohPlane:
             self._cells.clear()
             self._cell_pub = self._state_pub = self._token = self._alive = None
             self._sub_at = self._my_cell = None
+
+
+class NeighbourLink:
+    """The agent's per-wake service for the plane: it reads the snapshot, hands the autopilot the
+    neighbours within the sensing range and writes the plane's counters back into the snapshot.
+
+    Rate, range and staleness follow the ZN_RATE / ZN_RANGE / ZN_STALE parameters as they change."""
+
+    def __init__(self, plane: ZenohPlane, state, params, set_neighbours):
+        self.plane, self.state, self.params, self.set_neighbours = plane, state, params, set_neighbours
+
+    def _follow_params(self) -> None:
+        s, p = self.plane.s, self.params
+        s.rate_hz = p["ZN_RATE"]
+        self.plane.table.stale_s = s.stale_s = p["ZN_STALE"]
+        if p["ZN_RANGE"] != s.sensing_range:
+            s.sensing_range = p["ZN_RANGE"]
+            self.plane.resubscribe()
+
+    def tick(self) -> None:
+        st, plane = self.state, self.plane
+        self._follow_params()
+        plane.tick(st.t, st.pos_ned, st.vel_ned, st.euler[2], st.armed, COPTER_MODE_NAMES.get(st.mode, str(st.mode)))
+        self.set_neighbours(st.sysid, plane.table.near(st.pos_ned, plane.s.sensing_range, st.t))
+        st.zn_connected = plane.connected
+        st.zn_neighbours = len(plane.table)
+        st.zn_heard = plane.stats["heard"]
+        st.zn_dropped = plane.stats["dropped"]
+
+    def close(self) -> None:
+        self.plane.close()

@@ -232,10 +232,12 @@ class Fleet:
 
 @contextlib.contextmanager
 def start_agents(count: int = 1, base_port: int | None = None, speedup="20", extra_args=(), out=None,
-                 per_agent_args=None):
+                 per_agent_args=None, zenoh: str | None = None, swarm: str = "test"):
     """Start `count` agent processes (sysid 1..count) on free ports; yields a Fleet; stops them all.
 
     out: list of --out targets (default: none). per_agent_args: {sysid: [args]} added per agent.
+    zenoh: the router endpoint the agents join (see `router`), under key space `swarm`; None: no
+    neighbour plane, so parallel tests never hear each other.
     """
     base = base_port or free_port_block(count)
     procs = {}
@@ -243,6 +245,7 @@ def start_agents(count: int = 1, base_port: int | None = None, speedup="20", ext
     outs = []
     for o in (out or ["none"]):
         outs += ["--out", o]
+    outs += ["--zenoh-connect", "none"] if zenoh is None else ["--zenoh-connect", zenoh, "--swarm", swarm]
     try:
         for k in range(1, count + 1):
             args = ["agent", "--sysid", str(k), "--base-port", str(base), "--speedup", str(speedup), *outs,
@@ -259,6 +262,20 @@ def start_agents(count: int = 1, base_port: int | None = None, speedup="20", ext
                 p.send_signal(signal.SIGTERM)
         for p in procs.values():
             stop_process(p)
+
+
+@contextlib.contextmanager
+def router(port: int | None = None):
+    """A `quadswarm router` on a free loopback TCP port; yields its endpoint; stopped on exit."""
+    endpoint = f"tcp/127.0.0.1:{port or free_port_block(1, socket.SOCK_STREAM)}"
+    proc = subprocess.Popen(agent_cmd("router", "--listen", endpoint), cwd=REPO, stdout=subprocess.PIPE, text=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        line = proc.stdout.readline()
+        assert "listening on" in line, line
+        yield endpoint
+    finally:
+        stop_process(proc)
 
 
 def udp_listener(port: int | None = None) -> tuple[socket.socket, int]:
@@ -308,6 +325,7 @@ class InProcessAgent:
         from quadswarm.sitl.agent import Agent
         from quadswarm.sitl.config import AgentConfig
         self.transport = MemoryTransport(sysid)
+        cfg.setdefault("zenoh_connect", ())
         self.agent = Agent(AgentConfig(sysid=sysid, outs=[], **cfg), transport=self.transport)
         self.ap = self.agent.ap
         self._out = bytearray()

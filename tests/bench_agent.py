@@ -85,7 +85,7 @@ class Sink:
 
 def spawn(count: int, speedup: str, sink: Sink, extra=(), with_base=False):
     base = free_port_block(count)
-    p = subprocess.Popen(agent_cmd("spawn", "--count", str(count), "--base-port", str(base), "--speedup",
+    p = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", str(count), "--base-port", str(base), "--speedup",
                                    speedup, "--out", f"udp:127.0.0.1:{sink.port}", "--quiet", *extra),
                          cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     return (p, base) if with_base else p

@@ -339,15 +339,6 @@ def test_velocity_setpoint_lapses_after_guid_timeout():
     assert abs(s.v.pos_ned[0] - x) < 0.05
 
 
-def test_external_velocity_hook_moves_the_reference():
-    s = Sim()
-    s.fly_to(3)
-    s.ap.external_vel_ned = [0.0, 0.5, 0.0]
-    s.run(4)
-    assert s.v.pos_ned[1] > 1.0
-    s.ap.external_vel_ned = [0.0, 0.0, 0.0]
-
-
 def test_flown_onto_the_ground_in_guided_counts_as_landed_then_auto_disarms():
     s = Sim(DISARM_DELAY=2)
     s.fly_to(2)

@@ -189,19 +189,66 @@ def test_auto_without_flyable_items_is_refused():
     assert r.result is Result.DENIED and r.reason == "Mode AUTO refused: no mission"
 
 
-def test_the_external_velocity_pushes_whatever_target_a_mode_flies():
-    for number in (GUIDED, LOITER, BRAKE):
+def test_a_neighbour_inside_avd_dist_is_backed_off_from_in_every_mode():
+    """A still neighbour 0.5 m east at the vehicle's height (AVD_DIST 1 m): each mode backs off to d,
+    and none moves its own target, so the vehicle returns to it once the neighbour is gone."""
+    for number in (GUIDED, LOITER, BRAKE, LAND):
         ap = airborne(3.0)
         assert ap.set_mode(number).ok
-        before = list(ap.core.target.pos_ned)
-        ap.external_vel_ned = (0.0, 0.5, 0.0)
-        step(ap, 2)
-        assert ap.core.target.pos_ned[1] - before[1] == pytest.approx(1.0, abs=1e-6), number
-    ap = airborne(3.0)
-    assert ap.set_mode(LAND).ok
-    ap.external_vel_ned = (0.0, 0.5, 0.0)
+        here = ap.vehicle.pos_ned
+        target_before = list(ap.core.target.pos_ned)
+        for _ in range(int(4.0 / DT)):
+            other = (here[0], here[1] + 0.5, ap.core.ref_pos_ned[2])
+            ap.set_neighbours(1, [(2, other, (0.0, 0.0, 0.0), math.dist(ap.vehicle.pos_ned, other))])
+            step(ap, DT)
+        gap = math.dist(ap.vehicle.pos_ned[:2], other[:2])
+        assert gap > 0.9, (number, gap)
+        assert ap.core.target.pos_ned[1] == pytest.approx(target_before[1], abs=1e-9), number
+        ap.set_neighbours(1, [])
+        if number != LAND:
+            step(ap, 6)
+            assert abs(ap.vehicle.pos_ned[1] - target_before[1]) < 0.05, number
+
+
+def _auto_to(ap, n):
+    items = [MissionItem(0, 0, 16), MissionItem(1, 1, AM.NAV_WAYPOINT, x=n, y=0.0, z=-3.0)]
+    assert ap.set_mission(items).ok
+    return ap.set_mode(AUTO)
+
+
+@pytest.mark.parametrize("how", ["guided", "auto", "rtl"])
+def test_a_hovering_neighbour_on_the_way_is_passed_not_hit(how):
+    """Flying 10 m north with a neighbour hovering half-way on the line: it brakes, steps right (east),
+    passes at no less than AVD_DIST - 10 %, and arrives."""
+    ap = airborne(3.0, RTL_ALT=0)
+    if how == "rtl":                       # fly out first, then come home past the neighbour
+        assert ap.set_guided_target(pos_ned=(10.0, 0.0, -3.0)).ok
+        assert step(ap, 30, lambda ap: math.dist(ap.vehicle.pos_ned, (10.0, 0.0, -3.0)) < 0.05)
+        goal = (0.0, 0.0, -3.0)
+        assert ap.set_mode(RTL).ok
+    else:
+        goal = (10.0, 0.0, -3.0)
+        assert (ap.set_guided_target(pos_ned=goal) if how == "guided" else _auto_to(ap, 10.0)).ok
+    other = (5.0, 0.0, -3.0)
+    closest, east = math.inf, 0.0
+    for _ in range(int(30.0 / DT)):
+        ap.set_neighbours(1, [(2, other, (0.0, 0.0, 0.0), math.dist(ap.vehicle.pos_ned, other))])
+        step(ap, DT)
+        closest = min(closest, math.dist(ap.vehicle.pos_ned, other))
+        east = max(east, ap.vehicle.pos_ned[1]) if how != "rtl" else min(east, ap.vehicle.pos_ned[1])
+        if math.dist(ap.vehicle.pos_ned[:2], goal[:2]) < 0.3:
+            break
+    assert closest >= 0.9, closest
+    assert math.dist(ap.vehicle.pos_ned[:2], goal[:2]) < 0.3, ap.vehicle.pos_ned
+    assert (east > 0.5) if how != "rtl" else (east < -0.5)      # north's right is east, south's is west
+
+
+def test_avoidance_off_leaves_the_flight_untouched():
+    ap = airborne(3.0, AVD_ENABLE=0)
+    here = ap.vehicle.pos_ned
+    ap.set_neighbours(1, [(2, (here[0], here[1] + 0.3, here[2]), (0, 0, 0), 0.3)])
     step(ap, 2)
-    assert abs(ap.core.target.pos_ned[1]) < 1e-6                 # never while landing
+    assert math.dist(ap.vehicle.pos_ned, here) < 0.01
 
 
 def test_a_mode_from_the_template_plugs_in(monkeypatch):

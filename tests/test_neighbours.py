@@ -83,13 +83,13 @@ def test_table_ranges_staleness_and_removal():
     assert t.near((0, 0, 0), 5.0, 1.0) == []
 
 
-S = av.AvoidSettings(dist=1.0, k_rep=5.0, brake_accel=1.0, sidestep=1.0)
+S = av.AvoidSettings(dist=1.0, k_rep=2.0, brake_accel=1.0, sidestep=1.0)
 
 
 def test_repulsion_pushes_apart_and_matches_eqs_6_5_to_6_8():
     nbrs = [(2, (0.6, 0.0, 0.0), (0, 0, 0), 0.6)]
     off = av.repulsion((0.0, 0.0, 0.0), 1, nbrs, S)
-    assert off == pytest.approx((-5.0 * 0.4, 0, 0))                # k_rep (d - r) u, u from j to i
+    assert off == pytest.approx((-2.0 * 0.4, 0, 0))                # k_rep (d - r) u, u from j to i
     assert av.repulsion((0.0, 0.0, 0.0), 1, [(2, (1.2, 0, 0), (0, 0, 0), 1.2)], S) == (0, 0, 0)
     # coincident vehicles split deterministically, in opposite directions
     a = av.repulsion((0, 0, 0), 1, [(2, (0, 0, 0), (0, 0, 0), 0)], S)

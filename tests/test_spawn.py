@@ -39,7 +39,7 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
     sock, out_port = udp_listener()
     base = free_port_block(8)
     leaked, _ = udp_listener()            # an fd the spawn parent inherits: its children must close it
-    proc = subprocess.Popen(agent_cmd("spawn", "--count", "8", "--base-port", str(base), "--layout", "circle",
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "8", "--base-port", str(base), "--layout", "circle",
                                       "--spacing", "3", "--speedup", "20", "--out", f"udp:127.0.0.1:{out_port}"),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, pass_fds=[leaked.fileno()])
@@ -97,7 +97,7 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
 
 def test_spawn_names_the_agent_that_died():
     base = free_port_block(3)
-    proc = subprocess.Popen(agent_cmd("spawn", "--count", "3", "--base-port", str(base), "--out", "none",
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "3", "--base-port", str(base), "--out", "none",
                                       "--speedup", "5", "--quiet"),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -122,12 +122,12 @@ def test_spawn_sigterm_and_port_clash():
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("127.0.0.1", base + 1))                 # sysid 2's port is taken
     try:
-        r = subprocess.run(agent_cmd("spawn", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
+        r = subprocess.run(agent_cmd("spawn", "--router", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
                            cwd=REPO, capture_output=True, text=True, timeout=30)
         assert r.returncode == 1 and "sysid 2" in r.stderr and "Traceback" not in r.stderr
     finally:
         blocker.close()
-    proc = subprocess.Popen(agent_cmd("spawn", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     g = Gcs(base, 1)
     try:
@@ -173,7 +173,7 @@ def test_layouts(tmp_path):
 def test_spawn_params_dir_saves_per_agent(tmp_path):
     base = free_port_block(2)
     (tmp_path / "agent2.parm").write_text("WPNAV_SPEED 420\n")
-    proc = subprocess.Popen(agent_cmd("spawn", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet",
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet",
                                       "--speedup", "10", "--params-dir", str(tmp_path)),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     g = Gcs(base + 1, 2)

@@ -7,8 +7,14 @@ climb and descent speeds and accelerations (WPNAV_* parameters, ArduCopter's cm 
 hands the vehicle that reference with its velocity and acceleration as feed-forward, scaled by
 PSC_VEL_FF (a velocity-only target is flown with the full feed-forward).
 
-`external_vel_ned` is the hook for on-board neighbour avoidance: a horizontal velocity that
-pushes whatever target the mode flies (while flying, not while landing), within the speed limit.
+On-board neighbour avoidance lives here, so it acts on whatever target any mode flies: with
+`neighbours` set (the Zenoh neighbour table, `set_avoidance`) and AVD_ENABLE on, each step the
+velocity the reference wants gets the repulsion of eqs 6.5-6.8 and is braked and sidestepped
+(`sitl.avoidance`), before the speed and acceleration limits. The mode's own target is never
+moved, so the vehicle returns to it when the neighbour has gone. The geometry is the reference's:
+it is what the core steers, and a vehicle trails its reference, so references kept apart keep
+their vehicles at least as far apart while they close. While landing only the horizontal terms
+act (a neighbour never holds a landing vehicle up).
 
 Frames: NED, swarm frame, m, m/s, m/s^2; yaw in rad.
 """
@@ -16,6 +22,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+
+from .. import avoidance
 
 POS_LIMIT_M = 100_000.0       # a target farther than this from the origin is refused
 ALT_LIMIT_M = 10_000.0
@@ -45,7 +53,14 @@ class PositionControl:
         self.ref_vel_ned = [0.0, 0.0, 0.0]
         self.ref_yaw = yaw
         self.target = Target(list(pos_ned), [0.0, 0.0, 0.0], yaw, 0.0)
-        self.external_vel_ned = [0.0, 0.0, 0.0]
+        self.neighbours: list = []          # [(sysid, pos_ned, vel_ned, range)], swarm frame
+        self.sysid = 0
+        self.avoiding = False               # the last step was changed by a neighbour
+
+    def set_avoidance(self, sysid: int, neighbours: list) -> None:
+        """The neighbours to keep clear of, as `NeighbourTable.near` lists them."""
+        self.sysid = sysid
+        self.neighbours = neighbours
 
     def hold_at(self, pos_ned, yaw=None) -> None:
         """A fixed target at pos_ned (and yaw, if given): the reference glides there and stops."""
@@ -97,13 +112,9 @@ class PositionControl:
             # the lag its own acceleration builds is not chased back at a higher speed
             tgt.pos_ned = list(self.ref_pos_ned)
         vel_before = tuple(self.ref_vel_ned)
-        self._shape(dt, speed_h, flying and not landing, landing)
+        self._shape(dt, speed_h, flying, landing)
         # the target moves along its own velocity (target and reference both at t + dt next)
-        ext = self.external_vel_ned
         tp = tgt.pos_ned
-        if (ext[0] or ext[1]) and flying and not landing:
-            tp[0] += ext[0] * dt      # an outside push displaces the target: it stays where pushed
-            tp[1] += ext[1] * dt
         tv = tgt.vel_ned
         if tv[0] or tv[1] or tv[2]:
             tp[0] += tv[0] * dt
@@ -123,7 +134,13 @@ class PositionControl:
             rp[i] += 0.5 * (vel_before[i] + rv[i]) * dt
         return reference
 
-    def _shape(self, dt: float, vh: float, pushed: bool, landing: bool) -> None:
+    def _avoid_settings(self):
+        p = self.p
+        if not self.neighbours or p["AVD_ENABLE"] < 1:
+            return None
+        return avoidance.AvoidSettings(p["AVD_DIST"], p["AVD_K_REP"], p["AVD_BRAKE_ACC"] / 100.0, p["AVD_SIDESTEP"])
+
+    def _shape(self, dt: float, vh: float, flying: bool, landing: bool) -> None:
         """Speed- and acceleration-limited pursuit of the (moving) target by the reference."""
         p = self.p
         a = p["WPNAV_ACCEL"] / 100.0
@@ -132,14 +149,12 @@ class PositionControl:
         dn = p["WPNAV_SPEED_DN"] / 100.0
         tgt = self.target
         tp, tv, rp, rv = tgt.pos_ned, tgt.vel_ned, self.ref_pos_ned, self.ref_vel_ned
+        avd = self._avoid_settings() if flying else None
+        self.avoiding = False
         # horizontal
         ex, ey = tp[0] - rp[0], tp[1] - rp[1]
         d = math.hypot(ex, ey)
         wx, wy = tv[0], tv[1]
-        ext = self.external_vel_ned
-        if (ext[0] or ext[1] or ext[2]) and pushed:
-            wx += ext[0]
-            wy += ext[1]
         if d > 1e-6:
             s = min(vh, math.sqrt(2.0 * a * d), d / dt)
             wx += ex / d * s
@@ -147,12 +162,6 @@ class PositionControl:
         w = math.hypot(wx, wy)
         if w > vh:
             wx, wy = wx * vh / w, wy * vh / w
-        dvx, dvy = wx - rv[0], wy - rv[1]
-        dv = math.hypot(dvx, dvy)
-        if dv > a * dt:
-            dvx, dvy = dvx * a * dt / dv, dvy * a * dt / dv
-        rv[0] += dvx
-        rv[1] += dvy
         # vertical (NED: negative is up)
         ez = tp[2] - rp[2]
         wz = tv[2]
@@ -161,7 +170,26 @@ class PositionControl:
             s = min(lim, math.sqrt(2.0 * az * abs(ez)), abs(ez) / dt)
             wz += math.copysign(s, ez)
         # landing: the target already sinks at the landing speed, the reference must not outrun it
-        wz = max(-up, min(dn if not landing else tv[2], wz))
+        wz_max = dn if not landing else tv[2]
+        wz = max(-up, min(wz_max, wz))
+        if avd is not None:
+            (wx, wy, wz_avd), withheld = avoidance.limit_velocity(
+                rp, self.sysid, (wx, wy, wz), self.neighbours, avd, tp)
+            rep = avoidance.repulsion(rp, self.sysid, self.neighbours, avd)
+            wx, wy, wz_avd = wx + rep[0], wy + rep[1], wz_avd + rep[2]
+            if withheld > 0.0 or rep != (0.0, 0.0, 0.0):
+                self.avoiding = True
+                w = math.hypot(wx, wy)
+                if w > vh:
+                    wx, wy = wx * vh / w, wy * vh / w
+                if not landing:
+                    wz = max(-up, min(wz_max, wz_avd))
+        dvx, dvy = wx - rv[0], wy - rv[1]
+        dv = math.hypot(dvx, dvy)
+        if dv > a * dt:
+            dvx, dvy = dvx * a * dt / dv, dvy * a * dt / dv
+        rv[0] += dvx
+        rv[1] += dvy
         dvz = wz - rv[2]
         if abs(dvz) > az * dt:
             dvz = math.copysign(az * dt, dvz)

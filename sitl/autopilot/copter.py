@@ -7,7 +7,7 @@ Pure logic on sim time: no sockets, no wall clock. The agent calls, once per wak
     ap.post()            # battery, takeoff / touchdown, auto-disarm, the mode's arrivals, failsafes
 
 and, between wake-ups, the requests (arm, disarm, set_mode, takeoff, set_guided_target,
-set_heading, change_speed, set_mission, set_mission_current, gcs_heartbeat). Each request
+set_heading, change_speed, set_mission, set_mission_current, gcs_heartbeat, set_neighbours). Each request
 returns an `Outcome` (results.py); a refusal's reason is the caller's to tell. What the autopilot
 says on its own ("Arming motors", "Mode RTL", failsafes) waits in `pop_messages()`, mission
 progress in `pop_mission_events()`.
@@ -74,14 +74,6 @@ class Autopilot:
                 return True
         return False
 
-    @property
-    def external_vel_ned(self):
-        """The neighbour-avoidance hook (NED m/s, horizontal): see control.py."""
-        return self.core.external_vel_ned
-
-    @external_vel_ned.setter
-    def external_vel_ned(self, vel_ned) -> None:
-        self.core.external_vel_ned = [float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2])]
 
     def gps_ok(self) -> bool:
         return self.params["SIM_GPS_DISABLE"] < 1
@@ -254,6 +246,12 @@ class Autopilot:
     # ------------------------------------------------------------ requests: the ground station
     def gcs_heartbeat(self) -> None:
         self.gcs_failsafe.heartbeat()
+
+    # ------------------------------------------------------------ requests: the neighbour plane
+    def set_neighbours(self, sysid: int, neighbours: list) -> None:
+        """The neighbours heard within the sensing range, [(sysid, pos_ned, vel_ned, range m)]:
+        the position-control core keeps clear of them (AVD_* parameters)."""
+        self.core.set_avoidance(sysid, neighbours)
 
     # ------------------------------------------------------------ the per-wake work
     def update(self, dt: float) -> None:

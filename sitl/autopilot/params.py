@@ -60,11 +60,23 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("BATT_CAPACITY", 20000, 100, 1000000, "f", "battery capacity, mAh (3S pack; the thesis motors draw ~350 W)"),
     ParamDef("BATT_ARM_VOLT", 0, 0, 13, "f", "pre-arm: minimum battery voltage, V"),
     ParamDef("SIM_GPS_DISABLE", 0, 0, 1, "i", "1: simulate a lost GPS (no fix, unhealthy, arming refused)"),
-    ParamDef("AVD_ENABLE", 1, 0, 1, "i", "neighbour repulsion on/off (zenoh neighbour data)"),
-    ParamDef("AVD_DIST", 1.0, 0.1, 50, "f", "repulsion sensing range D, m"),
-    ParamDef("AVD_K_REP", 1.0, 0, 100, "f", "repulsion gain k_rep"),
+    ParamDef("AVD_ENABLE", 1, 0, 1, "i", "on-board neighbour avoidance on/off (neighbours from the Zenoh plane)"),
+    ParamDef("AVD_DIST", 1.0, 0.1, 50, "f", "d, m: repulsion (eqs 6.5-6.8) acts on neighbours closer than this, and "
+             "braking keeps the gap from closing below it"),
+    ParamDef("AVD_K_REP", 2.0, 0, 50, "f", "k_rep, 1/s: m/s of escape per m of intrusion inside AVD_DIST (eqs 6.5-6.8)"),
+    ParamDef("AVD_BRAKE_ACC", 100, 10, 500, "f", "deceleration the braking term plans with, cm/s^2 (below "
+             "WPNAV_ACCEL: the vehicle trails its reference)"),
+    ParamDef("AVD_SIDESTEP", 1.0, 0, 3, "f", "share of the approach speed withheld by braking that is flown to the "
+             "right instead (two vehicles head-on both step right and pass; 0: none)"),
+    ParamDef("ZN_RATE", 20, 1, 100, "f", "Zenoh state publish rate, Hz of sim time"),
+    ParamDef("ZN_RANGE", 15, 1, 200, "f", "sensing range D, m: neighbours within it are kept; a closing speed v is "
+             "braked in time if ZN_RANGE >= AVD_DIST + v^2 / (2 AVD_BRAKE_ACC)"),
+    ParamDef("ZN_STALE", 0.5, 0.05, 10, "f", "a neighbour not heard for this many sim s is dropped"),
     ParamDef("STAT_BADPKT", 0, 0, 2**31 - 1, "i", "malformed MAVLink packets dropped since boot", readonly=True),
     ParamDef("STAT_RUNTIME", 0, 0, 2**31 - 1, "i", "sim seconds since boot", readonly=True),
+    ParamDef("STAT_ZN_NBRS", 0, 0, 250, "i", "neighbours in the table now", readonly=True),
+    ParamDef("STAT_ZN_RX", 0, 0, 2**31 - 1, "i", "neighbour messages heard since boot", readonly=True),
+    ParamDef("STAT_ZN_BAD", 0, 0, 2**31 - 1, "i", "neighbour messages dropped as malformed since boot", readonly=True),
 )
 
 

@@ -34,6 +34,9 @@ class ParamService(Service):
             st = self.host.state
             p.force("STAT_BADPKT", st.bad_packets)
             p.force("STAT_RUNTIME", int(st.t))
+            p.force("STAT_ZN_NBRS", st.zn_neighbours)
+            p.force("STAT_ZN_RX", st.zn_heard)
+            p.force("STAT_ZN_BAD", st.zn_dropped)
         self.host.mav.param_value_send(name.encode(), p.values[name], TYPE_OF[p.defs[name].kind],
                                        len(p.names), p.index[name])
 
