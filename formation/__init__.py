@@ -12,7 +12,7 @@ from .avoidance import avoid, pair_repulsion, repulsion, repulsion_from
 from .geometric import geometric_targets
 from .metrics import leader_distances, pair_distance_table, pair_distances, settle_time
 from .potential import (
-    MODES,
+    FIELD_MODES,
     PotentialParams,
     attractive_force,
     attractive_potential,
@@ -47,7 +47,7 @@ __all__ = [
     "avoid", "pair_repulsion", "repulsion", "repulsion_from",
     "geometric_targets",
     "leader_distances", "pair_distance_table", "pair_distances", "settle_time",
-    "MODES", "PotentialParams", "attractive_force", "attractive_potential", "damping_force",
+    "FIELD_MODES", "PotentialParams", "attractive_force", "attractive_potential", "damping_force",
     "neighbour_pairs", "potential_coordinates", "potential_energy", "potential_force",
     "potential_step", "potential_step_yaw", "potential_velocity", "repulsive_force",
     "repulsive_potential", "slot_potential_step", "slot_potential_velocity",

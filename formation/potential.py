@@ -40,7 +40,8 @@ from scipy.spatial import cKDTree
 
 from ._arrays import points, positive, scatter_add, vector
 
-MODES = ("3d", "2d", "3d_yaw")
+# The potential-field variants: which coordinates the field acts on (not flight modes).
+FIELD_MODES = ("3d", "2d", "3d_yaw")
 
 # Below this distance a direction is undefined; a fixed axis is used so coincident
 # vehicles still separate deterministically.
@@ -102,8 +103,8 @@ class PotentialParams:
             raise ValueError(f"k_rep must be finite and >= 0, got {self.k_rep!r}")
         if not (np.isfinite(self.k_damp) and 0 <= self.k_damp < 1):
             raise ValueError(f"k_damp must be in [0, 1), got {self.k_damp!r}")
-        if self.mode not in MODES:
-            raise ValueError(f"unknown potential mode {self.mode!r}; expected one of {', '.join(MODES)}")
+        if self.mode not in FIELD_MODES:
+            raise ValueError(f"unknown potential mode {self.mode!r}; expected one of {', '.join(FIELD_MODES)}")
 
     @property
     def R(self):
@@ -157,7 +158,7 @@ def potential_coordinates(pos_ned, leader_pos_ned, mode, yaw=None, leader_yaw=0.
             raise ValueError(f"yaw must have shape ({pos.shape[0]},), got {psi.shape}")
         psi = float(leader_yaw) + _wrap(psi - float(leader_yaw))
         return np.column_stack([pos, psi]), np.append(leader, float(leader_yaw))
-    raise ValueError(f"unknown potential mode {mode!r}; expected one of {', '.join(MODES)}")
+    raise ValueError(f"unknown potential mode {mode!r}; expected one of {', '.join(FIELD_MODES)}")
 
 
 def _pk(p, p_leader=None):
@@ -427,7 +428,7 @@ def slot_potential_step(pos_ned, vel_ned, slots_ned, leader_vel_ned, params, dt)
 
 
 __all__ = [
-    "MODES", "PotentialParams", "potential_coordinates", "attractive_potential", "attractive_force",
+    "FIELD_MODES", "PotentialParams", "potential_coordinates", "attractive_potential", "attractive_force",
     "repulsive_potential", "repulsive_force", "damping_force", "neighbour_pairs", "potential_energy",
     "potential_force", "potential_velocity", "potential_step", "potential_step_yaw",
     "slot_potential_velocity", "slot_potential_step",

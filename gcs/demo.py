@@ -1,17 +1,17 @@
 """`quadswarm demo` (= `make demo`): the thesis's section 6.4 experiment, both methods.
 
-For each method it starts a leader and three followers as `quadswarm agent` processes at
-the thesis's initial positions (on the ground under them; each takes off to its own
-altitude), flies the formation service in-process (circle R = 1.5 m; leader path
-(1,0,2) -> (2,0,2) -> ... -> (5,0,2), altitude 2 m, with a dwell at each waypoint) faster
-than real time, then stops the agents. It prints tables 6.1 and 6.2 side by side with the
-thesis's values, both methods' convergence times and the followers' settle times, and
-writes the run CSVs, the plots and the tables into --out-dir.
-
-Positions are the thesis's (x, y, z) with z as altitude; in NED that is (x, y, -z).
+The scenario is a TOML file (default: gcs/scenarios/thesis-6.4.toml, shipped in the package;
+copy it and pass --scenario to change it). For each method it starts a leader and three
+followers as `quadswarm agent` processes on the ground under the thesis's initial positions
+(each takes off to its own altitude), flies the formation service in-process with the
+scenario's `quadswarm gcs` flags (circle R = 1.5 m; leader path (1,0,2) -> ... -> (5,0,2),
+altitude 2 m, with a dwell at each waypoint) faster than real time, then stops the agents.
+It prints tables 6.1 and 6.2 beside the thesis's values, both methods' convergence times and
+the followers' settle times, and writes the run CSVs, the plots and the tables into --out-dir.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import signal
@@ -20,22 +20,103 @@ import sys
 import threading
 import time
 
-import numpy as np
-
 from quadswarm.ports import free_port_block
 
-from . import tables
+from . import flags, tables
 from .service import Config, FormationService
 
-LEADER = (1.0, 0.0, 2.0)
-FOLLOWERS = {
-    "geometric": [(0.4, 1.3, 2.4), (0.4, -1.3, 2.4), (2.3, 0.0, 1.3)],
-    "potential": [(0.5, -1.4, 2.0), (0.1, 1.2, 2.0), (2.5, 0.2, 2.0)],
-}
-# the thesis's 3-D potential-field case (section 5.4.2): followers start at different altitudes
-FOLLOWERS_PF3D = [(2.2, 0.8, 1.8), (-0.3, 0.7, 2.1), (1.0, -1.5, 1.7)]
-PITCH_DEG = {"geometric": -30.0, "potential": 0.0}
-PATH_NED = np.array([(x, 0.0, -2.0) for x in (1, 2, 3, 4, 5)], dtype=float)
+SCENARIO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios", "thesis-6.4.toml")
+
+
+def _point(value, what: str) -> tuple:
+    if not (isinstance(value, list) and len(value) == 3 and all(isinstance(v, (int, float)) for v in value)
+            and all(math.isfinite(v) for v in value)):
+        raise ValueError(f"{what} must be [x, y, altitude], got {value!r}")
+    return tuple(float(v) for v in value)
+
+
+@dataclasses.dataclass(frozen=True)
+class Run:
+    """One run of a scenario: the followers' starts (x, y, altitude) and its own gcs flags."""
+
+    name: str
+    followers_start: tuple
+    gcs: dict
+
+    def gcs_argv(self) -> list:
+        """This run's gcs flags as command-line tokens (they override the scenario's [gcs] tables)."""
+        out = [] if "method" in self.gcs else [f"--method={self.name}"]
+        for key, value in self.gcs.items():
+            if isinstance(value, bool):
+                out += [f"--{key}"] if value else []
+            elif isinstance(value, (int, float, str)):
+                out.append(f"--{key}={value}")
+            else:
+                raise ValueError(f"runs.{self.name}.gcs.{key}: a value must be a number, string or boolean")
+        return out
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """A demo scenario file: [demo] (speedup, dwell-first, leader-start, runs.<name>) and [gcs] flags."""
+
+    path: str
+    speedup: float
+    dwell_first: float
+    leader_start: tuple
+    runs: dict
+
+    @classmethod
+    def load(cls, path: str = SCENARIO) -> "Scenario":
+        """Read and check a scenario; ValueError with a one-line reason."""
+        demo = flags.read_toml(path).get("demo")
+        if not isinstance(demo, dict):
+            raise ValueError(f"{path}: no [demo] table")
+        unknown = set(demo) - {"speedup", "dwell-first", "leader-start", "runs"}
+        if unknown:
+            raise ValueError(f"{path}: unknown [demo] setting {sorted(unknown)[0]!r}")
+        runs = {}
+        for name, r in demo.get("runs", {}).items():
+            if not isinstance(r, dict) or set(r) - {"followers-start", "gcs"} or not isinstance(r.get("gcs", {}), dict):
+                raise ValueError(f"{path}: [demo.runs.{name}] takes followers-start and gcs")
+            starts = r.get("followers-start")
+            if not isinstance(starts, list) or not starts:
+                raise ValueError(f"{path}: demo.runs.{name}.followers-start must list [x, y, altitude] points")
+            runs[name] = Run(name, tuple(_point(p, f"demo.runs.{name}.followers-start") for p in starts),
+                             dict(r.get("gcs", {})))
+        try:
+            speedup, dwell_first = float(demo.get("speedup", 10.0)), float(demo.get("dwell-first", 15.0))
+        except (TypeError, ValueError):
+            raise ValueError(f"{path}: demo.speedup and demo.dwell-first must be numbers") from None
+        return cls(path, speedup, dwell_first, _point(demo.get("leader-start"), "demo.leader-start"), runs)
+
+    def run_for(self, method: str, pf_mode: str = "2d") -> Run:
+        name = "potential-3d" if method == "potential" and pf_mode == "3d" else method
+        if name not in self.runs:
+            raise ValueError(f"{self.path}: no [demo.runs.{name}]")
+        return self.runs[name]
+
+    def starts(self, run: Run) -> list:
+        """Leader then followers, (x, y, altitude) as the thesis gives them."""
+        return [self.leader_start, *run.followers_start]
+
+    def gcs_config(self, run: Run, base_port: int, record: str | None, quiet: bool = True,
+                   speedup: float | None = None, dwell_first: float | None = None,
+                   dwell: float | None = None) -> Config:
+        """The service Config of one run: the [gcs] flags, the run's, then the demo's own.
+
+        ValueError for a bad value; SystemExit(2) after a bad flag (the parser printed one line)."""
+        starts = self.starts(run)
+        argv = ["--config", self.path, f"--count={len(starts)}", f"--base-port={base_port}",
+                "--takeoff-alt=" + ",".join(f"{k}:{p[2]:g}" for k, p in enumerate(starts, 1)),
+                f"--speedup-hint={speedup or self.speedup:g}", *run.gcs_argv()]
+        argv += (["--quiet"] if quiet else []) + ([f"--record={record}"] if record else [])
+        argv += [f"--dwell={dwell:g}"] if dwell is not None else []
+        cfg = flags.config_from_args(flags.parse(argv, "quadswarm demo"))
+        dw = cfg.plan.dwell[-1]
+        n = len(cfg.plan.waypoints) if cfg.plan.waypoints is not None else 1
+        first = self.dwell_first if dwell_first is None else dwell_first
+        return dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, dwell=(first,) + (dw,) * (n - 1)))
 
 
 def start_agents(positions_alt, base_port: int, speedup: float, extra=()):
@@ -60,36 +141,16 @@ def stop_agents(procs):
             p.wait(5)
 
 
-def initial_positions(method: str, pf_mode: str = "2d"):
-    """Leader then followers, (x, y, altitude) as the thesis gives them."""
-    if method == "potential" and pf_mode == "3d":
-        return [LEADER] + FOLLOWERS_PF3D
-    return [LEADER] + FOLLOWERS[method]
-
-
-def scenario_config(method: str, base_port: int, speedup: float, dwell_first: float, dwell: float,
-                    record: str | None, quiet: bool = True, pf_mode: str = "2d", **over) -> Config:
-    pos = initial_positions(method, pf_mode)
-    cfg = Config(count=len(pos), base_port=base_port, method=method, shape="circle", size=1.5,
-                 pitch=math.radians(PITCH_DEG[method]), k_att=5.0, k_rep=30.0, k_damp=0.2,
-                 d_safe=1.0, waypoints=PATH_NED.copy(), dwell=[dwell_first] + [dwell] * (len(PATH_NED) - 1),
-                 max_speed=0.5, max_accel=0.5, max_jerk=1.0,
-                 takeoff_alt={k: p[2] for k, p in enumerate(pos, 1)}, record=record, speedup_hint=speedup,
-                 start_timeout=60.0, quiet=quiet, max_wall=300.0, converge_band=0.01, pf_mode=pf_mode)
-    for k, v in over.items():
-        setattr(cfg, k, v)
-    return cfg
-
-
-def fly(method: str, speedup: float, dwell_first: float, dwell: float, out_dir: str | None, base_port=None,
-        quiet=True, log=print, pf_mode="2d", **over):
-    """Spawn the agents, fly the scenario with `method`, stop them; returns the service Result."""
-    base = base_port or free_port_block(4)
-    pos = initial_positions(method, pf_mode)
-    procs = start_agents(pos, base, speedup)
+def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=None, quiet=True, log=print,
+        pf_mode="2d", speedup=None, dwell_first=None, dwell=None):
+    """Spawn the agents, fly one run of the scenario with `method`, stop them; returns the service Result."""
+    run = scenario.run_for(method, pf_mode)
+    speedup = speedup or scenario.speedup
+    base = base_port or free_port_block(len(scenario.starts(run)))
     rec = os.path.join(out_dir, f"run_{method}.csv") if out_dir else None
+    cfg = scenario.gcs_config(run, base, rec, quiet, speedup, dwell_first, dwell)
+    procs = start_agents(scenario.starts(run), base, speedup)
     try:
-        cfg = scenario_config(method, base, speedup, dwell_first, dwell, rec, quiet, pf_mode, **over)
         t = time.monotonic()
         svc = FormationService(cfg)
         stop = threading.Event()
@@ -99,7 +160,7 @@ def fly(method: str, speedup: float, dwell_first: float, dwell: float, out_dir: 
                 dead = [k for k, p in enumerate(procs, 1) if p.poll() is not None]
                 if dead:
                     svc.log(f"agent {dead[0]} exited with code {procs[dead[0] - 1].returncode}")
-                    svc._stop = True
+                    svc.stop()
                     return
 
         th = threading.Thread(target=watchdog, daemon=True)
@@ -117,20 +178,40 @@ def fly(method: str, speedup: float, dwell_first: float, dwell: float, out_dir: 
     return res
 
 
-def main(argv=None) -> int:
-    from quadswarm.cli import Parser, usage_error
+def _parser(scn: Scenario, gcs_dwell: float):
+    from quadswarm.cli import Parser
     p = Parser(prog="quadswarm demo", description="The thesis's section 6.4 scenario with both formation methods.")
-    p.add_argument("--out-dir", default="out", help="where the CSVs, plots and tables go (default out)")
-    p.add_argument("--speedup", type=float, default=10.0, help="sim speed (default 10x real time)")
-    p.add_argument("--dwell-first", type=float, default=15.0, help="s at the first waypoint (convergence)")
-    p.add_argument("--dwell", type=float, default=12.0, help="s at each later waypoint")
+    p.add_argument("--scenario", default=SCENARIO, help="the scenario file; copy it to change anything")
+    p.add_argument("--out-dir", default="out", help="where the CSVs, plots and tables go")
+    p.add_argument("--speedup", type=float, default=scn.speedup, help="sim seconds per wall second")
+    p.add_argument("--dwell-first", type=float, default=scn.dwell_first, help="s at the first waypoint (convergence)")
+    p.add_argument("--dwell", type=float, default=gcs_dwell, help="s at each later waypoint")
     p.add_argument("--method", choices=["both", "geometric", "potential"], default="both")
     p.add_argument("--pf-mode", choices=["2d", "3d"], default="2d",
                    help="potential field at a common altitude (2d, the thesis's comparison) or in 3-D "
                         "(from the thesis's 3-D initial positions)")
-    p.add_argument("--base-port", type=int, default=None, help="first agent port (default: a free block)")
+    p.add_argument("--base-port", type=int, default=None, help="first agent port (unset: a free block)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="print the service's log")
+    return p
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    from quadswarm.cli import usage_error
+    argv = sys.argv[1:] if argv is None else list(argv)
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--scenario", default=SCENARIO)
+    try:
+        path = pre.parse_known_args(argv)[0].scenario
+        scn = Scenario.load(path)
+        gcs_dwell = flags.parse(["--config", path], "quadswarm demo").dwell
+    except SystemExit as exc:          # the scenario's [gcs] part is wrong; the parser said why
+        return int(exc.code or 2)
+    except ValueError as exc:
+        return usage_error("quadswarm demo", str(exc))
+    p = _parser(scn, gcs_dwell)
     try:
         a = p.parse_args(argv)
     except SystemExit as exc:          # --help (0) or a flag error already printed (2)
@@ -139,17 +220,21 @@ def main(argv=None) -> int:
         return usage_error(p.prog, "--speedup must be in 0.1..100")
     if not (a.dwell_first >= 2 and a.dwell >= 2 and math.isfinite(a.dwell_first + a.dwell)):
         return usage_error(p.prog, "dwell times must be at least 2 s")
-    try:
-        os.makedirs(a.out_dir, exist_ok=True)
-    except OSError as exc:
-        return usage_error(p.prog, f"cannot create {a.out_dir}: {exc}")
-    t_start = time.monotonic()
     methods = ["geometric", "potential"] if a.method == "both" else [a.method]
+    try:
+        for m in methods:
+            scn.gcs_config(scn.run_for(m, a.pf_mode), 14560, None)     # every run's settings, before flying
+        os.makedirs(a.out_dir, exist_ok=True)
+    except SystemExit as exc:
+        return int(exc.code or 2)
+    except (ValueError, OSError) as exc:
+        return usage_error(p.prog, str(exc))
+    t_start = time.monotonic()
     results = {}
     for m in methods:
         try:
-            results[m] = fly(m, a.speedup, a.dwell_first, a.dwell, a.out_dir, a.base_port, quiet=not a.verbose,
-                             pf_mode=a.pf_mode)
+            results[m] = fly(scn, m, a.out_dir, a.base_port, quiet=not a.verbose, pf_mode=a.pf_mode,
+                             speedup=a.speedup, dwell_first=a.dwell_first, dwell=a.dwell)
         except RuntimeError as exc:
             print(f"demo: {exc}", file=sys.stderr)
             return 1
@@ -171,9 +256,8 @@ def main(argv=None) -> int:
     if len(results) == 2:
         g, q = conv["geometric"], conv["potential"]
         if math.isfinite(g) and math.isfinite(q):
-            text.append(f"geometric converges {'faster' if g < q else 'SLOWER'} than the potential field "
-                        f"({g:.2f} s vs {q:.2f} s), as the thesis claims" if g < q else
-                        f"geometric did not converge faster ({g:.2f} s vs {q:.2f} s)")
+            text.append(f"geometric converges faster than the potential field ({g:.2f} s vs {q:.2f} s), "
+                        "as the thesis claims" if g < q else f"geometric did not converge faster ({g:.2f} s vs {q:.2f} s)")
     out = "\n".join(text) + "\n"
     print(out)
     with open(os.path.join(a.out_dir, "tables.txt"), "w", encoding="utf-8") as fh:

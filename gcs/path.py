@@ -7,8 +7,8 @@ stays there for its dwell. The heading is either fixed or follows each leg's dir
 ("follow"); a heading change is flown on arrival at a waypoint with its own limited
 profile, and the dwell starts when the turn ends.
 
-Path.sample(t) gives position (NED m), velocity (NED m/s), yaw (rad) and yaw rate (rad/s)
-at time t (s since the path started); before 0 it holds the first point, after the end
+Path.sample(t) gives position (NED m), velocity (NED m/s), acceleration (NED m/s^2), yaw (rad)
+and yaw rate (rad/s) at time t (s since the path started); before 0 it holds the first point, after the end
 the last. Everything is a pure function of t so the service can evaluate it at sim time.
 """
 from __future__ import annotations
@@ -95,14 +95,19 @@ class SCurve:
         return s * self._scale, v * self._scale, (a + jk * tau) * self._scale
 
 
-@dataclass
+@dataclass(frozen=True)
 class PathSample:
+    """The path at one instant: pos_ned (3,) m, vel_ned (3,) m/s, acc_ned (3,) m/s^2, swarm NED;
+    yaw rad and yaw_rate rad/s; the waypoint dwelt at (-1 on a leg) and the leg flown
+    (from waypoint `leg` to `leg + 1`; -1 while dwelling)."""
+
     pos_ned: np.ndarray
     vel_ned: np.ndarray
+    acc_ned: np.ndarray
     yaw: float
     yaw_rate: float
-    waypoint: int  # index of the waypoint dwelt at, or -1 while moving along a leg
-    leg: int       # index of the leg being flown (from waypoint leg to leg+1), or -1 while dwelling
+    waypoint: int
+    leg: int
 
 
 def _wrap(a: float) -> float:
@@ -181,19 +186,15 @@ class Path:
         _, kind, i = self._starts[idx]
         if kind == "leg":
             t0, a, u, prof = self._legs[i]
-            s, v, _ = prof(t - t0)
+            s, v, acc = prof(t - t0)
             yaw = self._dwells[i][2]
-            return PathSample(a + s * u, v * u, yaw, 0.0, -1, i)
+            return PathSample(a + s * u, v * u, acc * u, yaw, 0.0, -1, i)
         t0, y0, y1, turn = self._dwells[i]
         if turn is None:
-            return PathSample(self.waypoints[i].copy(), np.zeros(3), y1, 0.0, i, -1)
+            return PathSample(self.waypoints[i].copy(), np.zeros(3), np.zeros(3), y1, 0.0, i, -1)
         s, v, _ = turn(t - t0)
         sign = 1.0 if y1 >= y0 else -1.0
-        return PathSample(self.waypoints[i].copy(), np.zeros(3), y0 + sign * s, sign * v, i, -1)
-
-    def waypoint_at(self, t: float) -> int:
-        """Index of the waypoint dwelt at time t, or -1 while on a leg."""
-        return self.sample(t).waypoint
+        return PathSample(self.waypoints[i].copy(), np.zeros(3), np.zeros(3), y0 + sign * s, sign * v, i, -1)
 
 
 def parse_waypoints(text: str) -> np.ndarray:

@@ -1,4 +1,5 @@
-"""In-memory run record and its CSV form (`quadswarm gcs --record run.csv`).
+"""The run record: a `Recorder` observes every pass and keeps one `Tick` per record period;
+its CSV form is `quadswarm gcs --record run.csv`.
 
 One row per record tick (the setpoint rate, sim time). Columns:
 
@@ -22,23 +23,37 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from quadswarm import formation as fm
+
+from .observer import Observer
+
 MAX_PAIR_FOLLOWERS = 12
+# positions are brought to the tick time along their velocity, by at most this much sim time
+MAX_EXTRAPOLATION_S = 0.2
+# a record that fell this many periods behind (a pause) restarts at the present instead of replaying
+MAX_BEHIND_PERIODS = 5
 
 
 @dataclass
 class Tick:
+    """One record row: t s after the start (sim), the plan's waypoint/leg, and, swarm NED m:
+    pos (m, 3) of every vehicle at t (leader first, then `followers`), sp (m, 3) the setpoint
+    last sent to each (nan before the first), and per follower err (its slot error, geometric;
+    shape error, potential), shape_err (R_i and nearest d_ij against the shape's, whichever is
+    worse), R (n,) distances to the leader and d (n, n) between followers."""
+
     t: float
     wp: int
     leg: int
     leader: int
-    sysids: tuple            # every vehicle in the record at this tick (leader first)
-    pos: np.ndarray          # (m, 3)
-    sp: np.ndarray           # (m, 3), nan where no setpoint yet
-    followers: tuple         # follower sysids, ascending
-    err: np.ndarray          # (nf,) slot / shape error per follower
-    shape_err: np.ndarray    # (nf,) shape error per follower
-    R: np.ndarray            # (nf,)
-    d: np.ndarray            # (nf, nf)
+    sysids: tuple
+    pos: np.ndarray
+    sp: np.ndarray
+    followers: tuple
+    err: np.ndarray
+    shape_err: np.ndarray
+    R: np.ndarray
+    d: np.ndarray
 
 
 @dataclass
@@ -111,6 +126,71 @@ class Record:
                 dmin = np.min(k.d[np.triu_indices(nf, 1)]) if nf > 1 else float("nan")
                 row.append(f(float(dmin)))
                 w.writerow(row)
+
+
+class Recorder(Observer):
+    """Observer of every pass: a Tick at each record period (1 / rate s of sim time) from the start."""
+
+    def __init__(self, period: float, slot_errors: bool):
+        self.period = period
+        self.slot_errors = slot_errors      # err = distance to the slot (geometric) or the shape error
+        self.record = Record()
+        self._next = None
+
+    @property
+    def next_tick(self) -> float:
+        """Sim time of the next record tick, s."""
+        return self._next
+
+    def start(self, svc):
+        self._next = svc.t0
+
+    def tick(self, t: float, fleet, svc):
+        while t >= self._next:
+            self._add(self._next if t - self._next < self.period else t, fleet, svc)
+            self._next += self.period
+            if t - self._next > MAX_BEHIND_PERIODS * self.period:
+                self._next = t
+
+    def _add(self, t: float, fleet, svc):
+        lead = fleet.leader
+        if fleet.leader_pos_ned is None:
+            return
+        fol = tuple(s for s in svc.formation.followers if fleet.pos_of(s) is not None)
+        sysids = (lead,) + fol
+        rows = fleet.rows(sysids)
+        # every vehicle's latest sample was taken at its own moment (streams are not in phase):
+        # bring each to the tick time along its velocity, so R_i and d_ij compare simultaneous
+        # positions (at 0.5 m/s a 50 ms skew would read as 2.5 cm)
+        dt = np.clip(t - fleet.t_pos[rows], -MAX_EXTRAPOLATION_S, MAX_EXTRAPOLATION_S)
+        pos = fleet.pos_ned[rows] + fleet.vel_ned[rows] * dt[:, None]
+        sp = np.array([svc.setpoints.sp_pos_ned(s) for s in sysids])
+        lp, fp = pos[0], pos[1:]
+        R = np.linalg.norm(fp - lp, axis=1) if fol else np.zeros(0)
+        d = fm.pair_distances(fp) if fol else np.zeros((0, 0))
+        err = np.full(len(fol), np.nan)
+        shape_err = np.full(len(fol), np.nan)
+        plan = svc.plan.sample(t, fleet)
+        if fol:
+            anchor = plan.pos_ned if plan.steer_leader else lp
+            slots = svc.formation.shape.targets(anchor, plan.yaw)[[svc.formation.slot_of[s] for s in fol]]
+            shape_err = _shape_error(slots, anchor, R, d)
+            err = np.linalg.norm(fp - slots, axis=1) if self.slot_errors else shape_err
+        self.record.add(Tick(t - svc.t0, plan.waypoint, plan.leg, lead, sysids, pos, sp, fol, err, shape_err, R, d))
+
+
+def _shape_error(slots, anchor, R, d):
+    """Per follower: |R_i - the slot's R| or |nearest d_ij - the slot's nearest|, whichever is larger, m."""
+    n = len(slots)
+    Rn = np.linalg.norm(slots - anchor, axis=1)
+    if n > 1:
+        dn = fm.pair_distances(slots)
+        np.fill_diagonal(dn, np.inf)
+        dd = d + np.diag(np.full(n, np.inf))
+        nn = np.abs(dd.min(axis=1) - dn.min(axis=1))
+    else:
+        nn = np.zeros(n)
+    return np.maximum(np.abs(R - Rn), nn)
 
 
 def read_csv(path: str) -> dict:

@@ -20,21 +20,31 @@ import time
 
 import numpy as np
 
+from quadswarm.gcs.bringup import BringupConfig
+from quadswarm.gcs.hub import LinkConfig
+from quadswarm.gcs.law_avoid import AvoidConfig
+from quadswarm.gcs.laws import LawConfig
+from quadswarm.gcs.observer import Observer
+from quadswarm.gcs.plan import PlanConfig
+from quadswarm.gcs.service import Config, FormationService, RunConfig
+from quadswarm.gcs.setpoints import OutputConfig
+from quadswarm.gcs.slots import ShapeConfig
 from quadswarm.ports import free_port_block
-from quadswarm.gcs.service import Config, FormationService
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-class _Timed(FormationService):
-    def _start(self, wall):
-        super()._start(wall)
-        self.cpu0, self.wall0 = _cpu(), time.monotonic()
-        self.ages.clear()
+class _Timer(Observer):
+    """CPU and wall time of the formation flight alone (from the start to the end of the loop)."""
 
-    def _finish(self, wall_elapsed):
+    cpu0 = None
+
+    def start(self, svc):
+        self.cpu0, self.wall0 = _cpu(), time.monotonic()
+        self.ages0 = len(svc.setpoints.ages)
+
+    def finish(self, svc):
         self.cpu1, self.wall1 = _cpu(), time.monotonic()
-        return super()._finish(wall_elapsed)
 
 
 def _cpu():
@@ -59,23 +69,26 @@ def run(count=100, rate=20.0, seconds=30.0, method="geometric", speedup=1.0, rea
     try:
         time.sleep(1.0)
         wps = np.array([[0, 0, -5], [10, 0, -5], [10, 10, -5]], float)
-        cfg = Config(count=count, base_port=base, method=method, shape="grid", size=2.5, d_safe=1.0, rate=rate,
-                     waypoints=wps, dwell=[5.0], max_speed=1.0, duration=seconds, speedup_hint=speedup,
-                     takeoff_alt=5.0, quiet=True, start_timeout=60, max_wall=seconds / speedup + 120)
-        svc = _Timed(cfg)
+        cfg = Config(links=LinkConfig(count=count, base_port=base, speedup_hint=speedup),
+                     bringup=BringupConfig(takeoff_alt=5.0, start_timeout=60), shape=ShapeConfig("grid", size=2.5),
+                     law=LawConfig(method, avoid=AvoidConfig(d_safe=1.0)),
+                     plan=PlanConfig(waypoints=wps, dwell=[5.0], max_speed=1.0), output=OutputConfig(rate),
+                     run=RunConfig(duration=seconds, max_wall=seconds / speedup + 120, quiet=True))
+        timer = _Timer()
+        svc = FormationService(cfg, observers=[timer])
         res = svc.run()
     finally:
         for p in procs:
             p.terminate()
         for p in procs:
             p.wait(10)
-    if not hasattr(svc, "cpu0"):
+    if timer.cpu0 is None:
         raise RuntimeError("the formation never started: " + "; ".join(res.events[-5:]))
-    wall = svc.wall1 - svc.wall0
-    share = (svc.cpu1 - svc.cpu0) / wall
-    ages = np.array(res.setpoint_ages) * 1000.0
-    n_sp = sum(m.v.setpoints_sent for m in svc.members.values())
-    return {"vehicles": len(svc.members), "followers": len(res.followers), "wall_s": wall,
+    wall = timer.wall1 - timer.wall0
+    share = (timer.cpu1 - timer.cpu0) / wall
+    ages = np.array(res.setpoint_ages[timer.ages0:]) * 1000.0
+    n_sp = sum(v.setpoints_sent for v in svc.links.values())
+    return {"vehicles": len(svc.links), "followers": len(res.followers), "wall_s": wall,
             "cpu_share": share, "age_p50_ms": float(np.percentile(ages, 50)), "age_p99_ms": float(np.percentile(ages, 99)),
             "setpoints_per_s": n_sp / max(wall, 1e-9) if wall else 0.0, "msgs_in": svc.hub.msgs_in}
 

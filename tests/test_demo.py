@@ -20,7 +20,9 @@ D = 1.5 * math.sqrt(3)
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("demo"))
-    res = {m: demo.fly(m, SPEEDUP, 15.0, 12.0, out, log=lambda *_: None) for m in ("geometric", "potential")}
+    scenario = demo.Scenario.load()
+    res = {m: demo.fly(scenario, m, out, log=lambda *_: None, speedup=SPEEDUP, dwell_first=15.0, dwell=12.0)
+           for m in ("geometric", "potential")}
     return res, out
 
 
@@ -79,3 +81,32 @@ def test_demo_command_line(tmp_path):
     p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--speedup", "0"], cwd=REPO,
                        capture_output=True, text=True, timeout=60)
     assert p.returncode == 2 and p.stderr.count("\n") == 1
+
+
+@pytest.mark.fast
+def test_the_scenario_file_holds_the_thesis_setup():
+    scn = demo.Scenario.load()
+    assert scn.path.endswith("gcs/scenarios/thesis-6.4.toml") and os.path.exists(scn.path)
+    assert (scn.speedup, scn.dwell_first, scn.leader_start) == (10.0, 15.0, (1.0, 0.0, 2.0))
+    assert scn.starts(scn.run_for("geometric"))[1:] == [(0.4, 1.3, 2.4), (0.4, -1.3, 2.4), (2.3, 0.0, 1.3)]
+    assert scn.starts(scn.run_for("potential", "3d"))[1] == (2.2, 0.8, 1.8)
+    cfg = scn.gcs_config(scn.run_for("geometric"), 15000, None)
+    assert cfg.law.method == "geometric" and cfg.shape.pitch == pytest.approx(math.radians(-30))
+    assert cfg.plan.dwell == (15.0, 12.0, 12.0, 12.0, 12.0) and cfg.bringup.takeoff_alt == {1: 2, 2: 2.4, 3: 2.4, 4: 1.3}
+    cfg = scn.gcs_config(scn.run_for("potential", "3d"), 15000, None)
+    assert (cfg.law.method, cfg.law.potential.mode, cfg.shape.pitch) == ("potential", "3d", 0.0)
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("edit, why", [
+    (("dwell-first = 15.0", "dwell-first = 15.0\nsped = 3"), "unknown [demo] setting 'sped'"),
+    (("[0.4, 1.3, 2.4], ", "[0.4, 1.3], "), "[x, y, altitude]"),
+    (("pitch = -30.0", "pitch = \"steep\""), "--pitch"),
+    (("size = 1.5", "size = -1.5"), "--size must be > 0"),
+])
+def test_a_bad_scenario_is_one_line_and_exit_2(tmp_path, capsys, edit, why):
+    f = tmp_path / "mine.toml"
+    f.write_text(open(demo.SCENARIO, encoding="utf-8").read().replace(*edit))
+    assert demo.main(["--scenario", str(f), "--out-dir", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and why in err, err

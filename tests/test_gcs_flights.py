@@ -3,9 +3,10 @@
 - six followers in a V behind a leader flying a square (shape turning with the heading);
 - vehicles whose LOCAL_NED origins differ, plus a follower that joins late and gets a slot;
 - the leader flying its own uploaded mission in AUTO while the followers keep the shape.
-Assertions are on sim time; agents run faster than real time.
+Assertions are on sim time; agents run faster than real time, and the tests wait on sim time.
 """
 import math
+import queue
 import subprocess
 import threading
 import time
@@ -13,10 +14,17 @@ import time
 import numpy as np
 import pytest
 
+from quadswarm.gcs.bringup import BringupConfig
 from quadswarm.gcs.frames import FrameMap
+from quadswarm.gcs.hub import LinkConfig
+from quadswarm.gcs.law_avoid import AvoidConfig
+from quadswarm.gcs.laws import LawConfig
+from quadswarm.gcs.plan import PlanConfig
+from quadswarm.gcs.service import Config, FormationService, RunConfig
+from quadswarm.gcs.slots import ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, Geodetic
-from quadswarm.gcs.service import Config, FormationService
 from tests.agentproc import REPO, agent_cmd, free_port_block, start_agents, stop_process
+from tests.test_gcs_service import wait_until
 
 
 def _per_agent(starts, origins=None):
@@ -35,27 +43,33 @@ def test_v_of_six_behind_a_leader_flying_a_square():
     side = 4.0
     square = np.array([[0, 0, -3], [side, 0, -3], [side, side, -3], [0, side, -3], [0, 0, -3]], float)
     with start_agents(count=7, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
-        cfg = Config(count=7, base_port=fleet.base_port, method="geometric", shape="wedge", size=1.5,
-                     wedge_angle=math.radians(35), heading_locked=True, waypoints=square, dwell=[8.0],
-                     path_yaw="follow", max_yaw_rate=math.radians(20), max_speed=0.5, d_safe=1.0, takeoff_alt=3.0, speedup_hint=speed,
-                     quiet=True, start_timeout=60, max_wall=200)
-        svc = FormationService(cfg)
-        res = svc.run()
+        cfg = Config(links=LinkConfig(count=7, base_port=fleet.base_port, speedup_hint=speed),
+                     bringup=BringupConfig(takeoff_alt=3.0, start_timeout=60),
+                     shape=ShapeConfig("wedge", size=1.5, wedge_angle=math.radians(35), heading_locked=True),
+                     law=LawConfig("geometric", avoid=AvoidConfig(d_safe=1.0)),
+                     plan=PlanConfig(waypoints=square, dwell=[8.0], path_yaw="follow", max_yaw_rate=math.radians(20),
+                                     max_speed=0.5),
+                     run=RunConfig(quiet=True, max_wall=200))
+        res = FormationService(cfg).run()
     assert len(res.followers) == 6 and len(res.rows) == 5
-    slots = svc.shape.offsets_body
+    slots = res.formation.shape.offsets_body
     for row, wp in zip(res.rows, range(5)):
         # the shape's body offsets, every one behind the leader (x < 0): distances as designed
         want = np.array([np.linalg.norm(slots[res.slots[s]]) for s in res.followers])
         assert np.allclose(row["R"], want, atol=0.01), (wp, row["R"], want)
-    # V behind the leader in its direction of travel at each corner, and nobody too close
-    for n, k in enumerate(res.record.ticks):
+    # V behind the leader in its direction of travel at each corner, and nobody too close;
+    # every corner must have been checked (no tick qualifying would otherwise pass unnoticed)
+    checked = {}
+    for k in res.record.ticks:
         if k.wp >= 1 and k.t > res.path.arrive[k.wp] + 5:
             yaw = res.path.sample(k.t).yaw
             rel = k.pos[1:] - k.pos[0]
             fwd = rel[:, 0] * math.cos(yaw) + rel[:, 1] * math.sin(yaw)
-            assert np.all(fwd < -0.5), (k.t, fwd)
+            assert len(fwd) == 6 and np.all(fwd < -0.5), (k.t, fwd)
+            checked[k.wp] = checked.get(k.wp, 0) + 1
+    assert sorted(checked) == [1, 2, 3, 4] and min(checked.values()) >= 20, checked
     dmin = min(np.min(k.d[np.triu_indices(len(k.followers), 1)]) for k in res.record.ticks if len(k.followers) > 1)
-    assert dmin > 0.8 * cfg.d_safe, dmin
+    assert dmin > 0.8 * cfg.law.avoid.d_safe, dmin
 
 
 def test_different_origins_and_a_late_joiner():
@@ -71,17 +85,16 @@ def test_different_origins_and_a_late_joiner():
                                            str(speed), "--out", "none", *per[k]), cwd=REPO, stdin=subprocess.DEVNULL)
              for k in (1, 2, 3)}
     try:
-        cfg = Config(count=4, base_port=base, method="geometric", shape="circle", size=1.5,
-                     waypoints=np.array([[0, 0, -2], [2, 0, -2]], float), dwell=[8.0, 30.0],
-                     speedup_hint=speed, quiet=True, start_timeout=4.0, d_safe=1.0, max_wall=200)
+        cfg = Config(links=LinkConfig(count=4, base_port=base, speedup_hint=speed),
+                     bringup=BringupConfig(start_timeout=4.0),
+                     plan=PlanConfig(waypoints=np.array([[0, 0, -2], [2, 0, -2]], float), dwell=[8.0, 30.0]),
+                     run=RunConfig(quiet=True, max_wall=200))
         svc = FormationService(cfg)
         out = {}
         th = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
         th.start()
-        t_end = time.monotonic() + 90
-        while not svc.started and time.monotonic() < t_end:
-            time.sleep(0.05)
-        assert svc.started and len(svc.followers) == 2
+        wait_until(lambda: svc.started, time.monotonic() + 90, "the formation to start")
+        assert len(svc.followers) == 2
         procs[4] = subprocess.Popen(agent_cmd("agent", "--sysid", "4", "--base-port", str(base), "--speedup",
                                               str(speed), "--out", "none", *per[4]), cwd=REPO, stdin=subprocess.DEVNULL)
         th.join(150)
@@ -92,7 +105,7 @@ def test_different_origins_and_a_late_joiner():
             stop_process(p)
     # the frames: each vehicle's origin offset in the swarm frame is known exactly
     for k, o in enumerate(origins, 1):
-        fr = svc.members[k].v.frame
+        fr = svc.links[k].frame
         assert np.allclose(fr.to_swarm([0, 0, 0]), FrameMap.between(o, swarm).offset, atol=0.02)
     assert any("joined [4]" in e for e in res.events), res.events
     assert res.followers == (2, 3, 4) and sorted(res.slots.values()) == [0, 1, 2]
@@ -117,11 +130,10 @@ def test_leader_flies_its_mission_in_auto(tmp_path, fmt):
                            f"2\t0\t3\t16\t10\t0\t0\t0\t{b.lat:.8f}\t{b.lon:.8f}\t2.0\t1\n")
     starts = [(0, 0, 0), (-1.0, 1.3, 0), (-1.0, -1.3, 0), (1.5, 0, 0)]
     with start_agents(count=4, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
-        cfg = Config(count=4, base_port=fleet.base_port, method="geometric", shape="circle", size=1.5,
-                     mission=str(mission), dwell=[8.0], speedup_hint=speed, quiet=True, start_timeout=60,
-                     d_safe=1.0, max_wall=150)
-        svc = FormationService(cfg)
-        res = svc.run()
+        cfg = Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=speed),
+                     bringup=BringupConfig(start_timeout=60), plan=PlanConfig(mission=str(mission), dwell=[8.0]),
+                     run=RunConfig(quiet=True, max_wall=150))
+        res = FormationService(cfg).run()
     assert any("uploaded" in e for e in res.events) and any("AUTO" in e for e in res.events)
     assert len(res.rows) >= 1
     lead = res.record.ticks[-1].pos[0]
@@ -148,25 +160,31 @@ def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
                             "--expect", "3", "--shape", "line", "--size", "2", "--path", "0,0,-2;2,0,-2",
                             "--dwell", "4", "--duration", "0", "--speedup-hint", str(speed), "--record", str(rec)],
                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    lines = queue.Queue()
+    reader = threading.Thread(target=lambda: [lines.put(line) for line in gcs.stdout], daemon=True)
+    reader.start()
+    seen = []
     try:
-        t_end = time.monotonic() + 90
-        lines = []
-        while time.monotonic() < t_end:
-            line = gcs.stdout.readline()
-            if not line:
-                break
-            lines.append(line)
-            if "formation started" in line:
-                break
-        time.sleep(4.0)                   # > 13 s of sim: both waypoints flown
+        deadline = time.monotonic() + 90
+        # the service's sim clock passing the path's end (both waypoints flown), not a wall-clock sleep
+        while not any("path flown" in line for line in seen):
+            assert time.monotonic() < deadline, "".join(seen)
+            try:
+                seen.append(lines.get(timeout=0.5))
+            except queue.Empty:
+                assert gcs.poll() is None, gcs.stderr.read()[-2000:]
         gcs.send_signal(signal.SIGINT)
-        out, err = gcs.communicate(timeout=30)
+        gcs.wait(30)
+        reader.join(10)
+        err = gcs.stderr.read()
     finally:
         if gcs.poll() is None:
             gcs.kill()
         for p in procs:
             stop_process(p)
-    text = "".join(lines) + out
+    while not lines.empty():
+        seen.append(lines.get())
+    text = "".join(seen)
     assert gcs.returncode == 0, err[-2000:]
     assert "interrupted" in text and "Table 6.1" in text and "Table 6.2" in text and "settle time" in text, text
     assert rec.exists() and rec.stat().st_size > 1000

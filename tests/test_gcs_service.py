@@ -2,6 +2,7 @@
 
 The stand-in fleet (gcs.fakefleet) speaks MAVLink over real UDP sockets, so the service runs
 the same code path as with real agents, only against point-mass vehicles (fast, cheap).
+Waits are on the service's sim clock, with a wall deadline.
 """
 import math
 import os
@@ -13,11 +14,18 @@ import time
 import numpy as np
 import pytest
 
-from quadswarm.gcs import service, tables
+from quadswarm.gcs import flags, service, tables
 from quadswarm.gcs.fakefleet import FakeFleet
-from quadswarm.geodesy import ARDUPILOT, Geodetic
+from quadswarm.gcs.hub import LinkConfig
+from quadswarm.gcs.law_approach import ApproachConfig
+from quadswarm.gcs.law_avoid import AvoidConfig
+from quadswarm.gcs.laws import LawConfig
+from quadswarm.gcs.plan import PlanConfig
 from quadswarm.gcs.record import read_csv
-from quadswarm.gcs.service import Config, FormationService
+from quadswarm.gcs.report import ReportConfig
+from quadswarm.gcs.service import Config, FormationService, RunConfig
+from quadswarm.gcs.slots import ShapeConfig
+from quadswarm.geodesy import ARDUPILOT, Geodetic
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -25,6 +33,20 @@ REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def _free_base(n):
     from quadswarm.ports import free_port_block
     return free_port_block(n)
+
+
+def wait_until(pred, deadline, what):
+    """Poll `pred` until it holds; fail naming `what` once the wall `deadline` (monotonic s) passes."""
+    while not pred():
+        if time.monotonic() > deadline:
+            pytest.fail(f"timed out waiting for {what}")
+        time.sleep(0.02)
+
+
+def wait_sim(svc, seconds, deadline):
+    """Wait until `seconds` of the service's sim time have passed."""
+    t_end = svc.now() + seconds
+    wait_until(lambda: svc.now() >= t_end, deadline, f"{seconds:g} s of sim time")
 
 
 @pytest.mark.parametrize("argv, needle", [
@@ -40,7 +62,10 @@ def _free_base(n):
     (["--url", "tcp:1.2.3.4"], "bad MAVLink URL"),
     (["--count", "4", "--takeoff-alt", "0"], "--takeoff-alt"),
     (["--count", "4", "--nope"], "unrecognized arguments"),
+    (["--count", "4", "--anchor-slack", "-1"], "--anchor-slack"),
+    (["--count", "4", "--takeoff-alt", "1:x"], "--takeoff-alt"),
 ])
+@pytest.mark.fast
 def test_bad_flags_one_line_exit_2(argv, needle, capsys):
     rc = service.main(argv)
     err = capsys.readouterr().err
@@ -57,6 +82,7 @@ def test_bad_flags_through_dispatcher():
     assert p.returncode == 2 and p.stderr.count("\n") == 1
 
 
+@pytest.mark.fast
 def test_impossible_offsets_file(tmp_path, capsys):
     f = tmp_path / "off.txt"
     f.write_text("1 0 0\n1 0 0\n0 2 0\n")
@@ -64,7 +90,44 @@ def test_impossible_offsets_file(tmp_path, capsys):
     assert "coincide" in capsys.readouterr().err
 
 
-def _run_fake(cfg, fleet_kw, late=None):
+@pytest.mark.fast
+def test_help_shows_every_default_and_groups(capsys):
+    assert service.main(["--help"]) == 0
+    text = capsys.readouterr().out
+    for group in ("vehicles:", "shape:", "formation law:", "potential field", "leader path:", "run and report:"):
+        assert group in text, group
+    for flag, default in (("--count", "0"), ("--rate", "20.0"), ("--pitch", "0"), ("--trim-gain", "0.5"),
+                          ("--path-yaw", "0"), ("--on-exit", "hold")):
+        help_of = text.split(f"\n  {flag} ", 1)[1].split("\n  --", 1)[0]
+        assert f"(default: {default})" in " ".join(help_of.split()), (flag, help_of)
+    assert "default default" not in text and "(default " not in text
+
+
+@pytest.mark.fast
+def test_config_file_and_command_line_override(tmp_path):
+    f = tmp_path / "run.toml"
+    f.write_text('[vehicles]\ncount = 5\n[shape]\nshape = "line"\nsize = 2.0\npitch = -30\n'
+                 '[leader-path]\npath = "0,0,-2; 1,0,-2"\n[run]\nquiet = true\n')
+    cfg = flags.config_from_argv(["--config", str(f), "--size", "3"])
+    assert cfg.links.count == 5 and cfg.shape.shape == "line" and cfg.shape.size == 3.0
+    assert cfg.shape.pitch == pytest.approx(math.radians(-30)) and cfg.run.quiet
+    assert cfg.plan.waypoints.tolist() == [[0, 0, -2], [1, 0, -2]]
+
+
+@pytest.mark.fast
+def test_the_demo_scenario_is_a_gcs_config_file(tmp_path, capsys):
+    from quadswarm.gcs.demo import SCENARIO
+    cfg = flags.config_from_argv(["--config", SCENARIO, "--count", "4"])
+    assert (cfg.shape.shape, cfg.shape.size, cfg.law.potential.k_rep, cfg.run.max_wall) == ("circle", 1.5, 30.0, 300.0)
+    assert cfg.plan.waypoints[:, 0].tolist() == [1, 2, 3, 4, 5] and cfg.plan.dwell == (12.0,)
+    bad = tmp_path / "bad.toml"
+    bad.write_text(open(SCENARIO, encoding="utf-8").read().replace("size = 1.5", "sise = 1.5"))
+    assert service.main(["--config", str(bad), "--count", "4"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and str(bad) in err and "gcs.shape.sise" in err, err
+
+
+def _run_fake(cfg, fleet_kw):
     fleet = FakeFleet(**fleet_kw)
     th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
     th.start()
@@ -76,28 +139,28 @@ def _run_fake(cfg, fleet_kw, late=None):
         th.join(5)
         for s in fleet.socks:
             s.close()
-    svc.fleet = fleet
-    return svc, res
+    return svc, res, fleet
 
 
 def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
     base = _free_base(10)
     starts = [(3.0 * (k % 4), 3.0 * (k // 4), 0.0) for k in range(10)]
     rec = tmp_path / "run.csv"
-    cfg = Config(count=10, base_port=base, method="geometric", shape="grid", size=2.0, d_safe=1.0,
-                 waypoints=np.array([[0, 0, -3], [4, 0, -3]], float), dwell=[10.0], speedup_hint=10,
-                 record=str(rec), quiet=True, start_timeout=20, on_exit="land", approach="step")
-    svc, res = _run_fake(cfg, dict(count=10, base_port=base, speedup=10, starts=starts))
+    cfg = Config(links=LinkConfig(count=10, base_port=base, speedup_hint=10),
+                 shape=ShapeConfig("grid", size=2.0), law=LawConfig(approach=ApproachConfig("step")),
+                 plan=PlanConfig(waypoints=np.array([[0, 0, -3], [4, 0, -3]], float), dwell=[10.0]),
+                 report=ReportConfig(record=str(rec), on_exit="land"), run=RunConfig(quiet=True))
+    svc, res, fleet = _run_fake(cfg, dict(count=10, base_port=base, speedup=10, starts=starts))
     assert len(res.followers) == 9 and len(res.rows) == 2
-    assert list(svc.fleet.mode) == [9] * 10          # --on-exit land
-    want = np.linalg.norm(svc.shape.offsets_body, axis=1)
+    assert list(fleet.mode) == [9] * 10          # --on-exit land
+    want = np.linalg.norm(res.formation.shape.offsets_body, axis=1)
     for row in res.rows:
         got = np.array([row["R"][res.followers.index(s)] for s in res.followers])
         exp = np.array([want[res.slots[s]] for s in res.followers])
         assert np.allclose(got, exp, atol=5e-3)
     cols = read_csv(str(rec))
     assert {"t", "wp", "leg", "v1_n", "v2_sp_d", "R_2", "d_2_3", "d_min"} <= set(cols)
-    assert np.nanmin(cols["d_min"][cols["t"] > 3]) > 0.9 * cfg.d_safe
+    assert np.nanmin(cols["d_min"][cols["t"] > 3]) > 0.9 * cfg.law.avoid.d_safe
     from quadswarm.gcs.plot import plot_run
     files = plot_run(str(rec), str(tmp_path))
     assert len(files) == 4 and all(os.path.getsize(f) > 5000 for f in files)
@@ -113,10 +176,11 @@ def test_fake_fleet_different_origins_swarm_frame():
     want = [(0, 0, 0), (-2, 1, 0), (-2, -1, 0), (1, 3, 0)]
     from quadswarm.gcs.frames import FrameMap
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
-    cfg = Config(count=4, base_port=base, method="geometric", shape="circle", size=1.5,
-                 waypoints=np.array([[0, 0, -2], [2, 1, -2]], float), dwell=[10.0], speedup_hint=10, quiet=True)
-    svc, res = _run_fake(cfg, dict(count=4, base_port=base, speedup=10, starts=starts, origins=origins))
-    off = svc.members[2].v.frame.offset
+    cfg = Config(links=LinkConfig(count=4, base_port=base, speedup_hint=10),
+                 plan=PlanConfig(waypoints=np.array([[0, 0, -2], [2, 1, -2]], float), dwell=[10.0]),
+                 run=RunConfig(quiet=True))
+    svc, res, _ = _run_fake(cfg, dict(count=4, base_port=base, speedup=10, starts=starts, origins=origins))
+    off = svc.links[2].frame.offset
     assert np.allclose(off, [300.0, -200.0, 2.0], atol=0.01)                        # degE7 rounding
     assert np.allclose(off, ARDUPILOT.to_ned(origins[1], swarm), atol=1e-6)          # exactly its origin
     for row in res.rows:
@@ -124,6 +188,7 @@ def test_fake_fleet_different_origins_swarm_frame():
         assert np.allclose(list(row["d"].values()), 1.5 * math.sqrt(3), atol=5e-3)
 
 
+@pytest.mark.fast
 def test_tables_text_and_settle():
     rows = [{"wp": 0, "leader_plan": np.array([1, 0, -2.0]), "leader_pos": np.zeros(3), "followers": (2, 3, 4),
              "R": [1.5, 1.5, 1.5], "d": {(0, 1): 2.5981, (0, 2): 2.5981, (1, 2): 2.5981}, "t": 5.0}]
@@ -140,31 +205,29 @@ def test_fake_fleet_lost_follower_reshapes_and_returns():
     fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=starts)
     th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
     th.start()
-    cfg = Config(count=5, base_port=base, method="geometric", shape="circle", size=2.0, d_safe=1.0,
-                 waypoints=np.array([[0, 0, -2]], float), dwell=[60.0], speedup_hint=10, quiet=True)
+    cfg = Config(links=LinkConfig(count=5, base_port=base, speedup_hint=10), shape=ShapeConfig(size=2.0),
+                 plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[60.0]), run=RunConfig(quiet=True))
     svc = FormationService(cfg)
     out = {}
     run = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
     try:
         run.start()
-        t_end = time.monotonic() + 30
-        while not (svc.started and len(svc.followers) == 4) and time.monotonic() < t_end:
-            time.sleep(0.05)
-        time.sleep(0.5)
+        deadline = time.monotonic() + 40
+        wait_until(lambda: svc.started and len(svc.followers) == 4, deadline, "four followers")
+        wait_sim(svc, 5.0, deadline)
         fleet.silent.add(4)                      # sysid 5
-        while len(svc.followers) != 3 and time.monotonic() < t_end:
-            time.sleep(0.05)
+        wait_until(lambda: len(svc.followers) == 3, deadline, "sysid 5 to leave")
         assert svc.followers == (2, 3, 4)
-        time.sleep(1.5)                          # 15 s of sim: the three re-form
-        R = [np.linalg.norm(svc.members[s].v.pos_ned - svc.members[1].v.pos_ned) for s in (2, 3, 4)]
+        wait_sim(svc, 15.0, deadline)            # the three re-form
+        R = [np.linalg.norm(svc.fleet.pos_of(s) - svc.fleet.pos_of(1)) for s in (2, 3, 4)]
         assert np.allclose(R, 2.0, atol=0.01)
         fleet.silent.clear()
-        while len(svc.followers) != 4 and time.monotonic() < t_end + 10:
-            time.sleep(0.05)
+        wait_until(lambda: len(svc.followers) == 4, deadline + 10, "sysid 5 to rejoin")
         assert svc.followers == (2, 3, 4, 5)
         run.join(30)
+        assert not run.is_alive()
     finally:
-        svc._stop = True
+        svc.stop()
         fleet.stop = True
         th.join(5)
         for s in fleet.socks:

@@ -1,0 +1,206 @@
+"""Bring-up: each vehicle from its first heartbeat to READY for the formation, the ArduCopter way.
+
+    new -> (healthy position) wait-pos -> GUIDED -> arming -> TAKEOFF -> ready
+    any -> lost (no heartbeat for 3.5 s) -> back: new again
+    wait-pos, already flying (armed, above its ground): GUIDED and ready, no takeoff
+
+A vehicle is READY once it hovers at its --takeoff-alt (within 5 cm, below 10 cm/s). The
+swarm frame is fixed here too, before anyone flies: the leader's LOCAL_NED origin unless
+--swarm-origin or --shared-frame says otherwise. Retries and timeouts run on WALL time:
+they wait for acks, which come back at once whatever the swarm's speedup.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadswarm.dialect import COPTER_MODES, mavlink
+from quadswarm.geodesy import Geodetic
+
+from .fleet import LINK_TIMEOUT_S
+
+NEW, WAIT_POS, GUIDED, ARMING, TAKEOFF, READY, LOST = "new", "wait-pos", "guided", "arming", "takeoff", "ready", "lost"
+GUIDED_MODE = COPTER_MODES["GUIDED"]
+# a vehicle this far above the ground it was first seen on is flying already
+FLYING_ABOVE_GROUND_M = 0.3
+# without a named leader, the first heartbeats are waited for this long (wall s) to pick the lowest sysid
+LEADER_SETTLE_S = 3.0
+NO_ORIGIN_S = 5.0
+
+
+@dataclass(frozen=True)
+class BringupConfig:
+    """takeoff_alt : m above ground, one value or {sysid: m} (key 0: the rest)
+    leader : sysid of the leader (None: the lowest);  expect : vehicles to wait for (0: all addressed)
+    start_timeout : wall s to wait for them before starting with those ready
+    swarm_origin : the swarm frame's origin (None: the leader's);  shared_frame : every LOCAL_NED is it"""
+
+    takeoff_alt: object = 2.0
+    leader: int | None = None
+    expect: int = 0
+    start_timeout: float = 20.0
+    swarm_origin: Geodetic | None = None
+    shared_frame: bool = False
+
+    def __post_init__(self):
+        alts = self.takeoff_alt.values() if isinstance(self.takeoff_alt, dict) else [self.takeoff_alt]
+        if not all(math.isfinite(a) and 0.3 <= a <= 100 for a in alts):
+            raise ValueError("--takeoff-alt must be 0.3..100 m")
+        if self.expect < 0 or not (math.isfinite(self.start_timeout) and self.start_timeout >= 0):
+            raise ValueError("--expect and --start-timeout must be >= 0")
+
+    def takeoff_alt_of(self, sysid: int) -> float:
+        ta = self.takeoff_alt
+        if isinstance(ta, dict):
+            return float(ta.get(sysid, ta.get(0, 2.0)))
+        return float(ta)
+
+
+class _Vehicle:
+    """Bring-up state of one vehicle: its phase (since wall time t_phase) and its ground and takeoff heights."""
+
+    def __init__(self, link):
+        self.link = link
+        self.phase = NEW
+        self.t_phase = time.monotonic()
+        self.takeoff_d = None       # swarm NED z it takes off to, m
+        self.ground_d = None        # swarm NED z it stood on, m
+
+
+class Bringup:
+    """Every vehicle's bring-up; `add` is the hub's new-vehicle callback."""
+
+    def __init__(self, cfg: BringupConfig, hub, expected: int, rate: float, mission: bool, log):
+        self.cfg, self.hub, self.expected, self.rate, self.mission, self.log = cfg, hub, expected, rate, mission, log
+        self.vehicles: dict[int, _Vehicle] = {}
+        self.first_seen_wall = None
+        if cfg.swarm_origin is not None or cfg.shared_frame:
+            hub.set_swarm_origin(cfg.swarm_origin, cfg.shared_frame)
+
+    def add(self, link):
+        """A new vehicle: ask for the streams the service needs, at the rates it needs them."""
+        if self.first_seen_wall is None:
+            self.first_seen_wall = time.monotonic()
+        self.vehicles[link.sysid] = _Vehicle(link)
+        self.log(f"vehicle {link.sysid}: heartbeat from {link.writer.addr[0]}:{link.writer.addr[1]}")
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.rate)
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, max(5.0, self.rate / 2))
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0)
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0)
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
+        link.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+        link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        if self.mission:
+            link.set_message_interval(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 5.0)
+
+    def ready(self) -> list:
+        return [s for s, b in self.vehicles.items() if b.phase == READY]
+
+    def phase_of(self, sysid: int) -> str | None:
+        b = self.vehicles.get(sysid)
+        return b.phase if b else None
+
+    def waited(self, wall: float) -> float:
+        """Wall s since the first heartbeat."""
+        return wall - (self.first_seen_wall or wall)
+
+    def leader_known(self, fleet, wall: float) -> bool:
+        """The leader is settled once named and heard, or all expected vehicles (or 3 s of heartbeats) are in."""
+        if self.cfg.leader is not None:
+            return self.cfg.leader in self.vehicles
+        n = self.expected
+        return (n and len(self.vehicles) >= n) or self.waited(wall) > LEADER_SETTLE_S
+
+    def ready_to_start(self, fleet, wall: float) -> bool:
+        """Leader and one follower ready, and every expected vehicle (or the start timeout passed)."""
+        ready, n, waited = self.ready(), self.expected, self.waited(wall)
+        return fleet.leader in ready and len(ready) >= 2 and (
+            (n and len(ready) >= n) or waited > self.cfg.start_timeout or (not n and waited > LEADER_SETTLE_S))
+
+    def step(self, fleet, wall: float):
+        """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows."""
+        for s, b in list(self.vehicles.items()):
+            alive = s in fleet and fleet.alive[fleet.row(s)]
+            if b.phase != READY or not alive:
+                self._advance(b, fleet, wall, alive)
+
+    def _fix_swarm_frame(self, fleet, wall):
+        hub = self.hub
+        if hub.swarm_origin is not None or hub.shared_frame or not self.leader_known(fleet, wall):
+            return
+        lead = hub.vehicles.get(fleet.leader)
+        if lead is not None and lead.origin is not None:
+            hub.set_swarm_origin(lead.origin)
+            o = lead.origin
+            self.log(f"swarm frame: origin of vehicle {fleet.leader} ({o.lat:.7f}, {o.lon:.7f}, {o.alt:.2f} m) "
+                     f"from {lead.origin_source}")
+        elif self.waited(wall) > NO_ORIGIN_S and all(b.link.origin is None for b in self.vehicles.values()):
+            hub.set_swarm_origin(None, shared=True)
+            self.log("swarm frame: no vehicle reports an origin; assuming one shared LOCAL_NED")
+
+    def _advance(self, b: _Vehicle, fleet, wall: float, alive: bool):
+        v = b.link
+        if b.phase == LOST:
+            if alive:
+                self.log(f"vehicle {v.sysid}: back")
+                b.phase = NEW
+            return
+        if b.phase != NEW and not alive:
+            self.log(f"vehicle {v.sysid}: lost (no heartbeat for {LINK_TIMEOUT_S:g} s)")
+            b.phase = LOST
+            return
+        i = fleet.row(v.sysid) if v.sysid in fleet else None
+        pos = fleet.pos_ned[i] if i is not None and fleet.has_pos[i] else None
+        armed = bool(fleet.armed[i]) if i is not None else False
+        if b.phase == NEW:
+            self._fix_swarm_frame(fleet, wall)
+            if pos is not None and v.prearm_ok():
+                b.phase, b.t_phase = WAIT_POS, wall
+        if b.phase == WAIT_POS:
+            ground = b.ground_d if b.ground_d is not None else 0.0
+            if armed and pos[2] < ground - FLYING_ABOVE_GROUND_M:
+                # already flying (a restarted service, a vehicle back after a link loss): GUIDED, no takeoff
+                if fleet.mode[i] == GUIDED_MODE:
+                    b.phase, b.t_phase = READY, wall
+                    self.log(f"vehicle {v.sysid}: already flying in GUIDED")
+                elif wall - b.t_phase > 1.0 or v.acks.get(mavlink.MAV_CMD_DO_SET_MODE) is None:
+                    v.set_mode(GUIDED_MODE)
+                    b.t_phase = wall
+                return
+            b.ground_d = float(pos[2]) if not armed else b.ground_d
+            v.set_mode(GUIDED_MODE)
+            b.phase, b.t_phase = GUIDED, wall
+        elif b.phase == GUIDED:
+            res = v.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
+            if fleet.mode[i] == GUIDED_MODE or res == 0:
+                if not armed:
+                    v.arm(True)
+                b.phase, b.t_phase = ARMING, wall
+            elif res not in (None, 0) or wall - b.t_phase > 3.0:
+                v.set_mode(GUIDED_MODE)
+                b.t_phase = wall
+        elif b.phase == ARMING:
+            res = v.acks.get(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
+            if armed or res == 0:
+                alt = self.cfg.takeoff_alt_of(v.sysid)
+                if b.ground_d is None:
+                    b.ground_d = float(pos[2])
+                b.takeoff_d = b.ground_d - alt
+                v.takeoff(alt)
+                b.phase, b.t_phase = TAKEOFF, wall
+                self.log(f"vehicle {v.sysid}: GUIDED, armed, takeoff to {alt:g} m")
+            elif res not in (None, 0) or wall - b.t_phase > 3.0:
+                v.arm(True)
+                b.t_phase = wall
+        elif b.phase == TAKEOFF:
+            res = v.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF)
+            if res not in (None, 0) and wall - b.t_phase > 1.0:
+                self.log(f"vehicle {v.sysid}: takeoff refused ({res}); retrying")
+                b.phase = WAIT_POS
+                return
+            if pos is not None and abs(pos[2] - b.takeoff_d) < 0.05 and np.linalg.norm(fleet.vel_ned[i]) < 0.1:
+                b.phase, b.t_phase = READY, wall
+                self.log(f"vehicle {v.sysid}: ready at {np.round(pos, 3).tolist()} (sim {fleet.t:.2f} s)")

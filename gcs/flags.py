@@ -1,0 +1,251 @@
+"""`quadswarm gcs` flags, grouped by stage, and their translation into a service `Config`.
+
+`--config RUN.toml` supplies any flag (keys are flag names; tables only group them; the
+command line overrides the file). A demo scenario file (gcs/scenarios/*.toml) is a run file
+too: gcs reads its `[gcs]` table and leaves the `[demo]` table to `quadswarm demo`.
+Degrees and the flags' text forms are turned into radians, arrays and dicts here; each
+stage's config then validates itself, so a mistake is one line and exit code 2.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+import tomllib
+
+from quadswarm import formation as fm
+from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, usage_error
+from quadswarm.geodesy import Geodetic
+
+from .bringup import BringupConfig
+from .hub import LinkConfig
+from .law_approach import ApproachConfig
+from .law_avoid import AvoidConfig
+from .law_potential import PotentialConfig
+from .law_trim import TrimConfig
+from .laws import METHODS, LawConfig
+from .path import parse_waypoints, read_path_file
+from .plan import PlanConfig, read_mission_waypoints
+from .report import ON_EXIT_MODES, ReportConfig
+from .service import Config, RunConfig
+from .setpoints import OutputConfig
+from .slots import ShapeConfig
+
+
+class _Parser(Parser):
+    """The gcs parser; errors about a scenario's [gcs] copy name the scenario file instead."""
+
+    shown: dict = {}
+
+    def error(self, message: str):
+        for copy, name in self.shown.items():
+            message = message.replace(copy, name)
+        super().error(message)
+
+
+def build_parser(prog="quadswarm gcs") -> Parser:
+    # a default of 0 is given as the string "0" (argparse converts it), so that --help shows it:
+    # the shared formatter leaves falsy defaults out
+    p = _Parser(prog=prog, description="Fly N MAVLink vehicles in leader-follower formation.")
+    g = p.add_argument_group("vehicles")
+    g.add_argument("--count", type=int, default="0", help="vehicles on base-port .. base-port+count-1")
+    g.add_argument("--base-port", type=int, default=14560)
+    g.add_argument("--host", default="127.0.0.1")
+    g.add_argument("--url", action="append", default=[], help="udpout:HOST:PORT or udpin:HOST:PORT (repeatable)")
+    g.add_argument("--expect", type=int, default="0", help="vehicles to wait for before starting (0: all addressed)")
+    g.add_argument("--leader", type=int, default=None, help="leader sysid (unset: the lowest)")
+    g.add_argument("--start-timeout", type=float, default=20.0,
+                   help="wall s to wait for all vehicles before starting with those ready")
+    g.add_argument("--swarm-origin", default=None, help="LAT,LON,ALT of the swarm frame (unset: the leader's origin)")
+    g.add_argument("--shared-frame", action="store_true", help="treat every vehicle's LOCAL_NED as the swarm frame")
+    g.add_argument("--takeoff-alt", default="2", help="m above ground; one value or SYSID:ALT,... (SYSID 0: the rest)")
+    g.add_argument("--speedup-hint", type=float, default=1.0, help="expected sim speedup until it is measured")
+    s = p.add_argument_group("shape")
+    s.add_argument("--shape", choices=list(fm.SHAPE_KINDS), default="circle")
+    s.add_argument("--size", type=float, default=1.5, help="circle radius / polygon side / spacing, m")
+    s.add_argument("--offsets", default=None, help="file of body offsets 'x y z' per line (replaces --shape)")
+    s.add_argument("--roll", type=float, default="0", help="shape roll theta_x, degrees")
+    s.add_argument("--pitch", type=float, default="0", help="shape pitch theta_y, degrees")
+    s.add_argument("--yaw", type=float, default="0", help="shape yaw theta_z, degrees")
+    s.add_argument("--heading-locked", action="store_true", help="turn the shape with the leader's heading")
+    s.add_argument("--wedge-angle", type=float, default=30.0, help="V half-angle, degrees")
+    f = p.add_argument_group("formation law")
+    f.add_argument("--method", choices=list(METHODS), default="geometric")
+    f.add_argument("--approach", choices=["smooth", "step"], default="smooth",
+                   help="geometric: a follower glides onto a newly assigned slot along a jerk-limited "
+                        "profile (smooth), or its target steps there (step, the thesis's literal eq 6.2)")
+    f.add_argument("--d-safe", type=float, default=1.0, help="collision avoidance distance, m")
+    f.add_argument("--k-avoid", type=float, default=1.0, help="avoidance gain, m per m of intrusion")
+    f.add_argument("--trim-gain", type=float, default=0.5,
+                   help="1/s, integral on each vehicle's steady position error while at rest (0: off)")
+    f.add_argument("--trim-limit", type=float, default=0.05, help="m, bound of that trim")
+    f.add_argument("--rate", type=float, default=20.0, help="setpoint and record rate, Hz (sim time)")
+    q = p.add_argument_group("potential field (--method potential)")
+    q.add_argument("--k-att", type=float, default=5.0, help="attraction gain, 1/s")
+    q.add_argument("--k-rep", type=float, default=30.0, help="repulsion gain (gradient form), 1/s")
+    q.add_argument("--k-damp", type=float, default=0.2, help="relative-velocity damping, [0,1)")
+    q.add_argument("--pf-mode", choices=list(fm.FIELD_MODES), default="2d",
+                   help="2d (common altitude), 3d, or 3d_yaw (the thesis's 4-D distance)")
+    q.add_argument("--pf-feedback", choices=["reference", "measured"], default="reference",
+                   help="evaluate the field on the generated reference paths or on measured positions")
+    q.add_argument("--pf-max-speed", type=float, default=2.0, help="speed bound, m/s")
+    lp = p.add_argument_group("leader path")
+    lp.add_argument("--path", default=None, help="waypoints N,E,D;N,E,D;... (NED m; D<0 above ground)")
+    lp.add_argument("--path-file", default=None, help="file of 'N E D [DWELL]' lines")
+    lp.add_argument("--dwell", type=float, default=5.0, help="s at each waypoint")
+    lp.add_argument("--max-speed", type=float, default=0.5, help="leader path speed limit, m/s")
+    lp.add_argument("--max-accel", type=float, default=0.5, help="m/s^2")
+    lp.add_argument("--max-jerk", type=float, default=1.0, help="m/s^3 (0: trapezoidal profile)")
+    lp.add_argument("--path-yaw", default="0", help="leader heading: degrees, or 'follow' (along each leg)")
+    lp.add_argument("--max-yaw-rate", type=float, default=30.0, help="leader heading rate limit, deg/s")
+    lp.add_argument("--mission", default=None,
+                    help="upload this mission (QGC WPL or 'N E D [HOLD]' lines) and fly it in AUTO")
+    lp.add_argument("--anchor", choices=["plan", "measured"], default="plan",
+                    help="place the shape around the leader's plan or its measured position")
+    lp.add_argument("--anchor-slack", type=float, default=0.5,
+                    help="m the measured leader may stray from its plan before the anchor follows it")
+    r = p.add_argument_group("run and report")
+    r.add_argument("--duration", type=float, default=None, help="sim s after the start (unset: the path; 0: forever)")
+    r.add_argument("--record", default=None, help="CSV of the run")
+    r.add_argument("--settle-band", type=float, default=0.05, help="settle band around the slot, m")
+    r.add_argument("--converge-band", type=float, default=0.01, help="convergence band on R_i and d_ij, m")
+    r.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+    r.add_argument("--on-exit", choices=list(ON_EXIT_MODES), default="hold",
+                   help="what the vehicles do when the service ends (hold: keep the last setpoint in GUIDED)")
+    r.add_argument("--quiet", action="store_true")
+    add_config_flag(r)
+    return p
+
+
+def _number(text: str, flag: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise ValueError(f"{flag} must be a number, got {text!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{flag} must be finite, got {text!r}")
+    return v
+
+
+def _takeoff_alt(text: str):
+    if ":" not in text:
+        return _number(text, "--takeoff-alt")
+    alts = {}
+    for part in text.split(","):
+        k, _, v = part.partition(":")
+        try:
+            alts[int(k)] = _number(v, "--takeoff-alt")
+        except ValueError:
+            raise ValueError(f"--takeoff-alt must be ALT or SYSID:ALT,..., got {text!r}") from None
+    return alts
+
+
+def _plan(a) -> PlanConfig:
+    if a.path and a.path_file:
+        raise ValueError("give --path or --path-file, not both")
+    waypoints, dwell = None, [a.dwell]
+    if a.path:
+        waypoints = parse_waypoints(a.path)
+    elif a.path_file:
+        waypoints, dws = read_path_file(a.path_file)
+        dwell = [a.dwell if d is None else d for d in dws]
+    if a.mission:
+        read_mission_waypoints(a.mission)
+    follow = a.path_yaw.strip().lower() == "follow"
+    return PlanConfig(waypoints, tuple(dwell), a.max_speed, a.max_accel, a.max_jerk or None,
+                      "follow" if follow else math.radians(_number(a.path_yaw, "--path-yaw")),
+                      math.radians(a.max_yaw_rate), a.mission, a.anchor, a.anchor_slack)
+
+
+def config_from_args(a) -> Config:
+    """Parsed flags -> a Config; raises ValueError with a one-line reason."""
+    potential = PotentialConfig(a.k_att, a.k_rep, a.k_damp, a.pf_mode, a.pf_max_speed, a.pf_feedback)
+    law = LawConfig(a.method, ApproachConfig(a.approach), potential, AvoidConfig(a.d_safe, a.k_avoid),
+                    TrimConfig(a.trim_gain, a.trim_limit))
+    return Config(
+        links=LinkConfig(a.count, a.base_port, a.host, tuple(a.url), a.speedup_hint),
+        bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,
+                              Geodetic.parse(a.swarm_origin) if a.swarm_origin else None, a.shared_frame),
+        shape=ShapeConfig(a.shape, a.size, a.offsets, math.radians(a.roll), math.radians(a.pitch),
+                          math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle)),
+        law=law, plan=_plan(a), output=OutputConfig(a.rate),
+        report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit),
+        run=RunConfig(a.duration, a.max_wall, quiet=a.quiet))
+
+
+# ---- --config FILE, where FILE may be a demo scenario --------------------------------------
+def read_toml(path: str) -> dict:
+    """A TOML file as a dict; ValueError with a one-line reason."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise ValueError(f"{path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: not valid TOML: {exc}") from None
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v) if math.isfinite(v) else ("nan" if v != v else ("inf" if v > 0 else "-inf"))
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise ValueError(f"a setting must be a number, string, boolean or list, got {v!r}")
+
+
+def _toml_text(table: dict, prefix: str = "") -> str:
+    """A table of flag settings (values and sub-tables) as TOML text."""
+    lines, subs = [], []
+    for k, v in table.items():
+        name = prefix + json.dumps(k)
+        if isinstance(v, dict):
+            subs.append(f"\n[{name}]\n" + _toml_text(v, name + "."))
+        else:
+            lines.append(f"{json.dumps(k)} = {_toml_value(v)}")
+    return "\n".join(lines) + "".join(subs) + "\n"
+
+
+def _gcs_part(argv: list, tmpdir: str) -> tuple[list, dict]:
+    """argv with `--config SCENARIO` pointed at a copy of the scenario's [gcs] table; {copy: shown name}."""
+    for i, tok in enumerate(argv):
+        inline = tok.startswith("--config=")
+        path = tok.split("=", 1)[1] if inline else (argv[i + 1] if tok == "--config" and i + 1 < len(argv) else None)
+        if path is None:
+            continue
+        data = read_toml(path)
+        if not isinstance(data.get("gcs"), dict) or not set(data) <= {"gcs", "demo"}:
+            return argv, {}
+        copy = os.path.join(tmpdir, "gcs.toml")
+        with open(copy, "w", encoding="utf-8") as fh:
+            fh.write(_toml_text({"gcs": data["gcs"]}))
+        return argv[:i] + [f"--config={copy}"] + argv[i + (1 if inline else 2):], {copy: f"{path} [gcs]"}
+    return argv, {}
+
+
+def parse(argv, prog="quadswarm gcs"):
+    """Flags (and --config FILE) -> argparse namespace; SystemExit as argparse (2 with one line)."""
+    p = build_parser(prog)
+    with tempfile.TemporaryDirectory() as tmp:
+        try:
+            argv, p.shown = _gcs_part(list(argv), tmp)
+        except ValueError as exc:
+            p.error(f"--config {exc}")
+        return parse_args_with_config(p, argv)
+
+
+def config_from_argv(argv, prog="quadswarm gcs"):
+    """A Config from the command line, or the exit code (0 after --help, 2 after a mistake)."""
+    import sys
+    try:
+        a = parse(sys.argv[1:] if argv is None else argv, prog)
+    except SystemExit as exc:          # --help (0) or a flag error already printed (2)
+        return int(exc.code or 0)
+    try:
+        return config_from_args(a)
+    except (ValueError, OSError) as exc:
+        return usage_error(prog, str(exc))

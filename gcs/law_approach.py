@@ -1,0 +1,76 @@
+"""Approach: a follower given a new slot glides onto it instead of being stepped there.
+
+At the start, on a reassignment and for a late joiner, the target of each follower starts
+where the follower was at the assignment and closes the gap to its moving slot along a
+jerk-limited profile (gcs.path.SCurve); after that it is the slot exactly. Autopilots ring
+less after a smooth command than after a step; --approach step is the thesis's literal eq 6.2.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .law import LawInput, Targets
+from .path import SCurve
+
+# a follower closer than this to its slot is simply on it
+ON_SLOT_M = 1e-3
+
+
+@dataclass(frozen=True)
+class ApproachConfig:
+    """kind : "smooth" (glide) or "step";  speed, accel, jerk : the glide's limits, m/s, m/s^2, m/s^3."""
+
+    kind: str = "smooth"
+    speed: float = 1.0
+    accel: float = 2.0
+    jerk: float = 10.0
+
+    def __post_init__(self):
+        if self.kind not in ("smooth", "step"):
+            raise ValueError(f"--approach must be smooth or step, got {self.kind!r}")
+        for name in ("speed", "accel", "jerk"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"approach {name} must be > 0, got {v:g}")
+
+
+class ApproachLaw:
+    """Correction: targets glide from each follower's position at assignment onto its slot."""
+
+    def __init__(self, cfg: ApproachConfig):
+        self.cfg = cfg
+        self._formation = None
+        self._glides: dict = {}      # sysid -> (initial offset from the slot (3,) m, its length m, profile)
+
+    def _start(self, formation):
+        c = self.cfg
+        self._formation = formation
+        self._glides = {}
+        for s, p, slot in zip(formation.followers, formation.pos_assigned, formation.slots_assigned):
+            e0 = p - slot
+            length = float(np.linalg.norm(e0))
+            if length > ON_SLOT_M:
+                self._glides[s] = (e0, length, SCurve(length, c.speed, c.accel, c.jerk))
+
+    def __call__(self, inp: LawInput, targets: Targets) -> Targets:
+        if inp.formation is not self._formation:
+            self._start(inp.formation)
+        if not self._glides:
+            return targets
+        pos, vel = targets.pos_ned.copy(), targets.vel_ned.copy()
+        t0 = self._formation.t_assigned
+        for i, s in enumerate(targets.sysids):
+            glide = self._glides.get(s)
+            if glide is None:
+                continue
+            e0, length, prof = glide
+            sc, vc, _ = prof(inp.t - t0)
+            if sc >= length:
+                del self._glides[s]
+                continue
+            pos[i] += e0 * (1.0 - sc / length)
+            vel[i] -= e0 * (vc / length)
+        return targets.replace(pos_ned=pos, vel_ned=vel)

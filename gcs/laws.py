@@ -1,0 +1,54 @@
+"""The formation law stage: the chain of laws a run flies, built from its `LawConfig`.
+
+    geometric:  GeometricLaw  -> ApproachLaw (--approach smooth) -> AvoidLaw -> TrimLaw
+    potential:  PotentialReferenceLaw or PotentialMeasuredLaw     -> AvoidLaw -> TrimLaw
+
+(TrimLaw only with --trim-gain > 0.) A new method: a gcs/law_<name>.py from
+gcs/law_template.py, and one line in METHODS.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .law_approach import ApproachConfig, ApproachLaw
+from .law_avoid import AvoidConfig, AvoidLaw
+from .law_geometric import GeometricLaw
+from .law_potential import PotentialConfig, PotentialMeasuredLaw, PotentialReferenceLaw
+from .law_trim import TrimConfig, TrimLaw
+
+
+def _geometric(cfg, dt):
+    return [GeometricLaw()] + ([ApproachLaw(cfg.approach)] if cfg.approach.kind == "smooth" else [])
+
+
+def _potential(cfg, dt):
+    if cfg.potential.feedback == "measured":
+        return [PotentialMeasuredLaw(cfg.potential, dt)]
+    return [PotentialReferenceLaw(cfg.potential)]
+
+
+# --method name -> its laws (before avoidance and trim), from (LawConfig, setpoint period s)
+METHODS = {"geometric": _geometric, "potential": _potential}
+
+
+@dataclass(frozen=True)
+class LawConfig:
+    """method : a key of METHODS, and the settings of each law of the chain."""
+
+    method: str = "geometric"
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
+    potential: PotentialConfig = field(default_factory=PotentialConfig)
+    avoid: AvoidConfig = field(default_factory=AvoidConfig)
+    trim: TrimConfig = field(default_factory=TrimConfig)
+
+    def __post_init__(self):
+        if self.method not in METHODS:
+            raise ValueError(f"--method must be one of {', '.join(METHODS)}, got {self.method!r}")
+
+
+def build_chain(cfg: LawConfig, dt: float) -> list:
+    """The laws of a run, in order; dt is the setpoint period, s."""
+    chain = METHODS[cfg.method](cfg, dt) + [AvoidLaw(cfg.avoid)]
+    if cfg.trim.gain > 0:
+        chain.append(TrimLaw(cfg.trim))
+    return chain

@@ -1,0 +1,103 @@
+"""The end of a run: tables 6.1/6.2, settle and convergence times, the CSV, and the on-exit action.
+
+Read from the run's Record (gcs.record), at the plan's waypoints (gcs.plan.TableWaypoints):
+  - rows: R_i and d_ij, the mean over the last `table_window` s of each waypoint's dwell;
+  - settle: each follower's time into `settle_band` of its slot (geometric) or shape, up to
+    the end of the first dwell; convergence: the slowest follower's time until R_i and the
+    nearest d_ij are within `converge_band` of the shape's;
+  - leg_settle: after each later arrival, each follower's time until the shape is back in the band.
+At the end the vehicles hold their last setpoint in GUIDED, or get --on-exit land|rtl|brake.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from quadswarm.dialect import COPTER_MODES
+
+from . import tables
+
+ON_EXIT_MODES = {"hold": None, "land": "LAND", "rtl": "RTL", "brake": "BRAKE"}
+ACK_WAIT_S = 2.0       # wall
+
+
+@dataclass(frozen=True)
+class ReportConfig:
+    """record : CSV path or None;  settle_band, converge_band : m;  table_window : s;
+    on_exit : one of ON_EXIT_MODES."""
+
+    record: str | None = None
+    settle_band: float = 0.05
+    converge_band: float = 0.01
+    table_window: float = 1.0
+    on_exit: str = "hold"
+
+    def __post_init__(self):
+        for name, v in (("--settle-band", self.settle_band), ("--converge-band", self.converge_band),
+                        ("table window", self.table_window)):
+            if not (math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be > 0, got {v:g}")
+        if self.on_exit not in ON_EXIT_MODES:
+            raise ValueError(f"--on-exit must be one of {', '.join(ON_EXIT_MODES)}, got {self.on_exit!r}")
+
+
+@dataclass
+class Summary:
+    """rows : tables.waypoint_rows;  settle, settle_shape : {sysid: s};  convergence : s (nan: never);
+    leg_settle : per later waypoint {sysid: s after the planned arrival}."""
+
+    rows: list = field(default_factory=list)
+    settle: dict = field(default_factory=dict)
+    settle_shape: dict = field(default_factory=dict)
+    convergence: float = math.nan
+    leg_settle: list = field(default_factory=list)
+
+
+def summarize(cfg: ReportConfig, record, plan) -> Summary:
+    """The tables and settle times of a recorded run flown along `plan`."""
+    if plan is None or not record.ticks:
+        return Summary()
+    wps = plan.table_waypoints(record)
+    rows = tables.waypoint_rows(record, wps.points, wps.depart, cfg.table_window, wp_ids=wps.wp_ids)
+    for r in rows:
+        r["wp"] = wps.labels[r["wp"]]
+    t_to = plan.first_dwell_end(record)
+    settle = tables.settle_times(record, 0.0, t_to, cfg.settle_band, "err")
+    settle_shape = tables.settle_times(record, 0.0, t_to, cfg.converge_band, "shape_err")
+    vals = list(settle_shape.values())
+    conv = max(vals) if vals and all(math.isfinite(v) for v in vals) else math.nan
+    leg_settle = [tables.settle_times(record, a, d, cfg.converge_band, "shape_err") for a, d in plan.later_dwells()]
+    return Summary(rows, settle, settle_shape, conv, leg_settle)
+
+
+def format_summary(cfg: ReportConfig, s: Summary, method: str, slot_errors: bool) -> str:
+    out = [tables.format_tables(s.rows, f" ({method})"),
+           tables.format_settle(s.settle, cfg.settle_band,
+                                "settle time to the slot" if slot_errors else "settle time to the shape"),
+           f"convergence (every R_i and nearest d_ij within {cfg.converge_band * 100:g} cm of the shape): "
+           + ("never" if not math.isfinite(s.convergence) else f"{s.convergence:.2f} s")]
+    for k, st in enumerate(s.leg_settle, 1):
+        out.append(f"  after leg {k}: " + tables.format_settle(st, cfg.converge_band, "shape back"))
+    return "\n".join(out)
+
+
+def format_ages(ages) -> str:
+    a = np.array(ages) * 1000
+    return (f"setpoints: {len(a)} from fresh positions, position age p50 {np.percentile(a, 50):.2f} ms, "
+            f"p99 {np.percentile(a, 99):.2f} ms (wall)")
+
+
+def on_exit(cfg: ReportConfig, hub, sysids, log):
+    """Send the --on-exit mode to `sysids` and wait (wall) for their acks."""
+    mode = ON_EXIT_MODES[cfg.on_exit]
+    if mode is None:
+        return
+    for s in sysids:
+        hub.vehicles[s].set_mode(COPTER_MODES[mode])
+    t_end = time.monotonic() + ACK_WAIT_S
+    while time.monotonic() < t_end and any(v.pending for v in hub.vehicles.values()):
+        hub.poll(0.02)
+    log(f"on exit: {mode} sent to {len(sysids)} vehicles")

@@ -1,0 +1,83 @@
+"""Setpoint output: the targets go out as SET_POSITION_TARGET_LOCAL_NED, each in its vehicle's frame.
+
+Each vehicle gets a setpoint as soon as a new position of it has arrived (so every setpoint
+is computed from a fresh position) and at least every 1.5 setpoint periods (sim time); the
+leader gets its plan when the service steers it (a path, not a mission). The message carries
+position + velocity feed-forward + yaw (type_mask 2496), turned from the swarm frame into the
+vehicle's own LOCAL_NED by its link (gcs.vehicle_link.VehicleLink.setpoint).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+# without a fresh position, a vehicle's setpoint is repeated after this many periods
+STALE_PERIODS = 1.5
+
+
+@dataclass(frozen=True)
+class OutputConfig:
+    """rate : setpoint rate, Hz of sim time (also the record's rate)."""
+
+    rate: float = 20.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.rate) and self.rate > 0):
+            raise ValueError(f"--rate must be > 0, got {self.rate:g}")
+        if self.rate > 200:
+            raise ValueError("--rate above 200 Hz is not supported")
+
+
+class SetpointOutput:
+    """Sends targets to the links of `hub`; remembers what went to whom (`sp_pos_ned`) and how old
+    the position behind each follower's setpoint was (`ages`, wall s from its arrival to the setpoint leaving)."""
+
+    def __init__(self, cfg: OutputConfig, hub):
+        self.hub = hub
+        self.period = 1.0 / cfg.rate
+        self.stale = STALE_PERIODS * self.period
+        self._sent: dict = {}        # sysid -> (pos_ned (3,) m, sim time s) of its last setpoint
+        self.ages: list = []
+        self._last_wall = 0.0
+
+    def sp_pos_ned(self, sysid: int) -> np.ndarray:
+        """The last setpoint sent to a vehicle, swarm NED m (3,); nan before the first."""
+        sent = self._sent.get(sysid)
+        return sent[0] if sent else np.full(3, np.nan)
+
+    def _t_sent(self, sysid):
+        sent = self._sent.get(sysid)
+        return sent[1] if sent else -math.inf
+
+    def due(self, fleet, followers, t: float, wall: float, gap: float) -> bool:
+        """Is a pass of the law due: a fresh position (at most every `gap` wall s), or a stale setpoint?"""
+        watched = [fleet.row(s) for s in followers]
+        if fleet.leader in fleet:
+            watched.append(fleet.row(fleet.leader))
+        if fleet.fresh[watched].any() and wall - self._last_wall >= gap:
+            return True
+        return t - max((self._t_sent(s) for s in followers), default=t) > self.stale
+
+    def _send(self, sysid, pos_ned, vel_ned, yaw, t, fresh, force, wall, timed=True):
+        if fresh or force or t - self._t_sent(sysid) > self.stale:
+            link = self.hub.vehicles[sysid]
+            if fresh and timed:
+                self.ages.append(wall - link.pos_wall)
+            link.setpoint(pos_ned, vel_ned, yaw)
+            self._sent[sysid] = (pos_ned, t)
+
+    def send(self, t: float, fleet, plan, targets, leader_ready: bool, force: bool = False):
+        """Targets to the followers that are due (all with `force`), the plan to the leader if steered."""
+        wall = time.monotonic()      # ages are measured when the setpoints go out
+        fresh = fleet.fresh[fleet.rows(targets.sysids)]
+        for i, s in enumerate(targets.sysids):
+            self._send(s, targets.pos_ned[i], targets.vel_ned[i], float(targets.yaw[i]), t, fresh[i], force, wall)
+        if plan.steer_leader and leader_ready:
+            lead = fleet.leader
+            # the leader's plan does not depend on its position, so its age is not a latency of the law
+            self._send(lead, plan.pos_ned, plan.vel_ned, plan.yaw, t, fleet.fresh[fleet.row(lead)], force, wall,
+                       timed=False)
+        self._last_wall = wall

@@ -1,0 +1,116 @@
+"""Membership: which followers fly, the shape they form, and which slot each one holds.
+
+Slots are assigned by minimum total distance (formation.assign_slots) at the start and
+whenever the follower set changes (a late joiner, a vehicle lost or back); each assignment
+is a new, frozen `Formation`, so a law can tell a fresh assignment by its identity.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadswarm import formation as fm
+
+RING_SHAPES = ("circle", "polygon")
+
+
+@dataclass(frozen=True)
+class ShapeConfig:
+    """The formation's shape.
+
+    shape : one of formation.SHAPE_KINDS;  size : m (circle radius, polygon side, or spacing)
+    offsets_file : body offsets 'x y z' per line, m (replaces shape and size)
+    roll, pitch, yaw : the shape's attitude (thesis theta_x, theta_y, theta_z), rad
+    heading_locked : the shape turns with the leader's heading
+    wedge_angle : V half-angle, rad
+    """
+
+    shape: str = "circle"
+    size: float = 1.5
+    offsets_file: str | None = None
+    roll: float = 0.0
+    pitch: float = 0.0
+    yaw: float = 0.0
+    heading_locked: bool = False
+    wedge_angle: float = math.radians(30)
+
+    def __post_init__(self):
+        if self.shape not in fm.SHAPE_KINDS:
+            raise ValueError(f"--shape must be one of {', '.join(fm.SHAPE_KINDS)}, got {self.shape!r}")
+        if not (math.isfinite(self.size) and self.size > 0):
+            raise ValueError(f"--size must be > 0, got {self.size:g}")
+        for name in ("roll", "pitch", "yaw", "wedge_angle"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"--{name.replace('_', '-')} must be finite")
+
+    @property
+    def ring(self) -> bool:
+        """A ring (circle/polygon): the potential field uses the thesis's ring potential for it."""
+        return self.shape in RING_SHAPES and not self.offsets_file
+
+    def offsets(self, n: int) -> np.ndarray:
+        """Body offsets of n followers, m (n, 3); ValueError if the shape cannot hold them."""
+        if self.offsets_file:
+            off = fm.offsets_from_file(self.offsets_file)
+            if off.shape[0] < n:
+                raise ValueError(f"offsets file has {off.shape[0]} slots for {n} followers")
+            return off[:n]
+        kw = {"angle_rad": self.wedge_angle} if self.shape in ("wedge", "v") else {}
+        return fm.make_shape(self.shape, n, self.size, **kw)
+
+    def spec(self, n: int) -> fm.ShapeSpec:
+        return fm.ShapeSpec(self.offsets(n), self.roll, self.pitch, self.yaw, self.heading_locked)
+
+    def check(self, n: int, d_safe: float):
+        """Raise ValueError if n followers cannot fly the shape (coinciding slots, d_safe above the spacing)."""
+        if self.shape == "polygon" and n < 2 and not self.offsets_file:
+            n = 2
+        off = self.spec(n).offsets_body
+        dists = list(np.linalg.norm(off, axis=1))
+        if n > 1:
+            dd = np.linalg.norm(off[:, None] - off[None], axis=2)
+            dists += list(dd[np.triu_indices(n, 1)])
+        dmin = min(dists)
+        if dmin < 1e-6:
+            raise ValueError("impossible shape: two slots coincide (or a slot is on the leader)")
+        if d_safe > dmin + 1e-9:
+            raise ValueError(f"impossible shape: --d-safe {d_safe:g} m exceeds the closest slot spacing "
+                             f"{dmin:.3f} m, so avoidance would keep the formation from forming")
+
+
+@dataclass(frozen=True, eq=False)
+class Formation:
+    """One slot assignment, made at sim time t_assigned (s).
+
+    followers : sysids, ascending;  shape : formation.ShapeSpec or None (no followers)
+    slot_of : {sysid: slot index};  ring : the shape is a ring (see ShapeConfig.ring)
+    pos_assigned, slots_assigned : (n, 3) swarm NED m — the followers' positions and their
+        slots at the moment of assignment, rows as `followers`
+    """
+
+    followers: tuple
+    shape: fm.ShapeSpec | None
+    slot_of: dict
+    ring: bool
+    t_assigned: float
+    pos_assigned: np.ndarray
+    slots_assigned: np.ndarray
+
+    @classmethod
+    def assign(cls, cfg: ShapeConfig, followers, t: float, fleet, plan) -> "Formation":
+        """Slots for `followers` around plan.anchor_ned by minimum total distance from where they are."""
+        followers = tuple(sorted(followers))
+        if not followers:
+            return cls((), None, {}, cfg.ring, t, np.zeros((0, 3)), np.zeros((0, 3)))
+        shape = cfg.spec(len(followers))
+        slots = shape.targets(plan.anchor_ned, plan.yaw)
+        pos = fleet.pos_ned[fleet.rows(followers)]
+        a = fm.assign_slots(pos, slots)
+        return cls(followers, shape, {s: int(a[i]) for i, s in enumerate(followers)}, cfg.ring, t, pos,
+                   slots[np.asarray(a)])
+
+    def slots_ned(self, sysids, plan) -> np.ndarray:
+        """Slot positions of `sysids` (followers of this formation) around the plan's anchor, m (m, 3)."""
+        return self.shape.targets(plan.anchor_ned, plan.yaw)[[self.slot_of[s] for s in sysids]]

@@ -1,0 +1,203 @@
+"""The formation laws on synthetic fleet snapshots: pure functions of (t, snapshot, plan sample).
+
+No sockets, no processes: a snapshot is built directly (or from real MAVLink messages handed
+to a real VehicleLink), and each law of the chain is checked on its own.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from quadswarm import formation as fm
+from quadswarm.dialect import mavlink
+from quadswarm.gcs.fleet import FleetSnapshot, FleetView
+from quadswarm.gcs.hub import Hub
+from quadswarm.gcs.law import LawInput, Targets, run_chain
+from quadswarm.gcs.law_approach import ApproachConfig, ApproachLaw
+from quadswarm.gcs.law_avoid import AvoidConfig, AvoidLaw
+from quadswarm.gcs.law_geometric import GeometricLaw
+from quadswarm.gcs.law_potential import PotentialConfig, PotentialMeasuredLaw, PotentialReferenceLaw
+from quadswarm.gcs.law_template import TemplateConfig, TemplateLaw
+from quadswarm.gcs.law_trim import TrimConfig, TrimLaw
+from quadswarm.gcs import laws
+from quadswarm.gcs.plan import PlanSample
+from quadswarm.gcs.slots import Formation, ShapeConfig
+from quadswarm.gcs.vehicle_link import VehicleLink
+
+pytestmark = pytest.mark.fast
+
+LEADER = np.array([1.0, 0.0, -2.0])
+
+
+def snapshot(pos, vel=None, t=0.0, fresh=True, leader=1):
+    """Vehicles 1..n at `pos` (n, 3) swarm NED m, all alive and armed in GUIDED."""
+    pos = np.asarray(pos, float)
+    n = len(pos)
+    vel = np.zeros((n, 3)) if vel is None else np.asarray(vel, float)
+    fresh = np.full(n, fresh) if np.isscalar(fresh) else np.asarray(fresh)
+    return FleetSnapshot(t, leader, tuple(range(1, n + 1)), np.ones(n, bool), pos, vel, np.zeros(n),
+                         np.full(n, 4), np.ones(n, bool), np.ones(n, bool), fresh, np.full(n, t))
+
+
+def plan(anchor=LEADER, vel=(0, 0, 0), yaw=0.0, yaw_rate=0.0, at_rest=True):
+    anchor = np.asarray(anchor, float)
+    return PlanSample(anchor, np.asarray(vel, float), np.zeros(3), anchor, yaw, yaw_rate, 0 if at_rest else -1,
+                      -1 if at_rest else 0, at_rest, True)
+
+
+def circle_fleet(err=0.0, shape=ShapeConfig(), t=0.0):
+    """A leader at LEADER and three followers on (or `err` m north of) their circle slots."""
+    slots = shape.spec(3).targets(LEADER, 0.0)
+    return snapshot(np.vstack([LEADER, slots + [err, 0, 0]]), t=t)
+
+
+def law_input(fleet, sample, shape=ShapeConfig(), formation=None):
+    formation = formation or Formation.assign(shape, (2, 3, 4), fleet.t, fleet, sample)
+    return LawInput.build(fleet.t, fleet, sample, formation)
+
+
+def test_snapshot_is_frozen_and_law_input_takes_followers_with_a_position():
+    fleet = circle_fleet()
+    with pytest.raises(ValueError):
+        fleet.pos_ned[0, 0] = 5.0
+    inp = law_input(fleet, plan())
+    assert inp.followers == (2, 3, 4) and inp.leader_pos_ned.tolist() == LEADER.tolist()
+    assert np.allclose(inp.pos_ned, inp.slots_ned)      # the fleet stands on its slots
+    empty = run_chain([GeometricLaw()], law_input(fleet, plan(), formation=Formation.assign(ShapeConfig(), (), 0, fleet, plan())))
+    assert empty.sysids == () and empty.pos_ned.shape == (0, 3)
+
+
+def test_fleet_view_from_real_mavlink_messages():
+    """Links fed real encoded messages: swarm-frame positions, liveness decided at the snapshot's wall time."""
+    hub = Hub(speedup_hint=1.0)
+    enc = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    for sysid, x in ((1, 1.0), (2, -2.0)):
+        link = VehicleLink(hub, sysid, 1, None, ("127.0.0.1", 1))
+        link.set_frame(None, shared=True)
+        hub.vehicles[sysid] = link
+        hb = enc.heartbeat_encode(2, 3, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink.MAV_MODE_FLAG_SAFETY_ARMED,
+                                  4, 4)
+        link.handle(hb, wall=100.0)
+        link.handle(enc.local_position_ned_encode(5000, x, 0.5, -2.0, 0.1, 0.0, 0.0), wall=100.0)
+    fleet = FleetView(hub).snapshot(wall=101.0)
+    assert fleet.sysids == (1, 2) and fleet.leader == 1
+    assert fleet.pos_ned.tolist() == [[1.0, 0.5, -2.0], [-2.0, 0.5, -2.0]] and fleet.armed.all()
+    assert fleet.alive.all() and list(fleet.mode) == [4, 4] and fleet.fresh.all()
+    assert fleet.t_pos[0] == pytest.approx(fleet.t - 1.0)    # a position 1 wall s old at speedup 1
+    assert not FleetView(hub).snapshot(wall=104.0).alive.any()   # no heartbeat for 4 s: lost
+
+
+def test_geometric_targets_are_the_slots_with_the_shape_motion_fed_forward():
+    locked = ShapeConfig(heading_locked=True)
+    fleet = circle_fleet(shape=locked)
+    inp = law_input(fleet, plan(vel=(0.5, 0, 0), yaw_rate=0.2), locked)
+    tg = GeometricLaw()(inp, None)
+    assert np.allclose(tg.pos_ned, inp.slots_ned) and np.allclose(tg.yaw, 0.0)
+    # the feed-forward is the slots' velocity: d/dt of slot(anchor + v t, yaw + r t)
+    spec, h = inp.formation.shape, 1e-6
+    ahead = spec.targets(LEADER + [0.5 * h, 0, 0], 0.2 * h)[[inp.formation.slot_of[s] for s in inp.followers]]
+    assert np.allclose(tg.vel_ned, (ahead - inp.slots_ned) / h, atol=1e-5)
+
+
+def test_approach_glides_from_the_assignment_onto_the_slot():
+    fleet = circle_fleet(err=0.8)
+    sample = plan()
+    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 10.0, fleet, sample)
+    law, geo = ApproachLaw(ApproachConfig()), GeometricLaw()
+    ts = np.arange(10.0, 13.0, 0.01)
+    out = []
+    for t in ts:
+        inp = LawInput.build(t, snapshot(fleet.pos_ned, t=t), sample, formation)
+        out.append(law(inp, geo(inp, None)))
+    pos = np.array([o.pos_ned for o in out])
+    vel = np.array([o.vel_ned for o in out])
+    assert np.allclose(pos[0], fleet.pos_ned[1:]) and np.allclose(pos[-1], inp.slots_ned)
+    assert np.allclose(np.gradient(pos, ts, axis=0)[2:-2], vel[2:-2], atol=0.02)   # feed-forward = d target/dt
+    assert np.abs(vel).max() <= ApproachConfig().speed + 1e-9
+    # a new assignment (a new Formation object) starts new glides
+    moved = Formation.assign(ShapeConfig(), (2, 3, 4), 13.0, snapshot(fleet.pos_ned, t=13.0), sample)
+    inp = LawInput.build(13.0, snapshot(fleet.pos_ned, t=13.0), sample, moved)
+    assert np.allclose(law(inp, geo(inp, None)).pos_ned, fleet.pos_ned[1:])
+
+
+def test_avoidance_pushes_close_pairs_apart_and_leaves_the_rest():
+    fleet = snapshot([LEADER, [0, 0, -2], [0, 0.6, -2], [-5, 0, -2]])
+    inp = law_input(fleet, plan())
+    tg = Targets(inp.followers, inp.pos_ned.copy(), np.zeros((3, 3)), np.zeros(3))
+    out = AvoidLaw(AvoidConfig(d_safe=1.0, k_avoid=1.0))(inp, tg)
+    d = out.pos_ned - inp.pos_ned
+    assert d[0, 1] < -0.3 and d[1, 1] > 0.3            # 0.4 m of intrusion, split between the two
+    assert np.allclose(d[2], 0)
+    # the leader repels (1 m from follower 2 at d_safe 1.5) but is not part of the targets
+    out = AvoidLaw(AvoidConfig(d_safe=1.5))(inp, tg)
+    assert out.pos_ned[0, 0] < inp.pos_ned[0, 0]
+
+
+def test_trim_integrates_a_steady_offset_only_at_rest_and_on_fresh_positions():
+    law = TrimLaw(TrimConfig(gain=0.5, limit=0.05))
+    slots = ShapeConfig().spec(3).targets(LEADER, 0.0)
+    # follower 2 holds 3 cm short of its slot (a hold bias), the others on theirs
+    pos = np.vstack([LEADER, slots + [[0.03, 0, 0], [0, 0, 0], [0, 0, 0]]])
+    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, snapshot(pos), plan())
+    trims = []
+    for k in range(200):                                   # 10 s at 20 Hz
+        t = 0.05 * k
+        inp = LawInput.build(t, snapshot(pos, t=t), plan(), formation)
+        out = law(inp, GeometricLaw()(inp, None))
+        trims.append(out.pos_ned - inp.slots_ned)
+    assert trims[0][0] == pytest.approx([0, 0, 0])
+    assert trims[-1][0][0] == pytest.approx(-0.05)         # pushed against the bias up to the limit
+    assert np.allclose(trims[-1][1:], 0)
+    # not while moving, and not on a position already used
+    law2 = TrimLaw(TrimConfig())
+    for k in range(50):
+        t = 0.05 * k
+        for sample, fresh in ((plan(at_rest=False), True), (plan(), False)):
+            inp = LawInput.build(t, snapshot(pos, t=t, fresh=fresh), sample, formation)
+            assert np.allclose(law2(inp, GeometricLaw()(inp, None)).pos_ned, inp.slots_ned)
+
+
+def test_potential_measured_is_one_period_of_the_field():
+    fleet = circle_fleet(err=0.3)
+    inp = law_input(fleet, plan(vel=(0.2, 0, 0)))
+    out = PotentialMeasuredLaw(PotentialConfig(), dt=0.05)(inp, None)
+    params = fm.PotentialParams(5.0, 30.0, 0.2, 1.5, 2 * 1.5 * math.sin(math.pi / 3), 2.0, mode="2d")
+    v = fm.potential_velocity(inp.pos_ned, inp.vel_ned, LEADER, [0.2, 0, 0], params)
+    assert np.allclose(out.vel_ned, v) and np.allclose(out.pos_ned[:, :2], inp.pos_ned[:, :2] + 0.05 * v[:, :2])
+    assert np.allclose(out.pos_ned[:, 2], LEADER[2])       # 2-D field: the leader's altitude
+
+
+def test_potential_reference_converges_to_the_ring_from_the_thesis_start():
+    """The virtual followers alone (the vehicles do not move here) form the ring of section 6.4."""
+    start = np.array([[0.5, -1.4, -2.0], [0.1, 1.2, -2.0], [2.5, 0.2, -2.0]])
+    fleet0 = snapshot(np.vstack([LEADER, start]))
+    law = PotentialReferenceLaw(PotentialConfig())
+    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, fleet0, plan())
+    for k in range(int(40 / 0.05)):
+        t = 0.05 * k
+        out = law(LawInput.build(t, snapshot(fleet0.pos_ned, t=t), plan(), formation), None)
+    R = np.linalg.norm(out.pos_ned - LEADER, axis=1)
+    d = fm.pair_distances(out.pos_ned)[np.triu_indices(3, 1)]
+    assert np.allclose(R, 1.5, atol=2e-3) and np.allclose(d, 1.5 * math.sqrt(3), atol=2e-3), (R, d)
+    assert np.allclose(out.vel_ned, 0, atol=1e-2)
+
+
+def test_a_new_method_from_the_template_is_one_entry_in_the_chain(monkeypatch):
+    monkeypatch.setitem(laws.METHODS, "template", lambda cfg, dt: [TemplateLaw(TemplateConfig(gain=2.0), dt)])
+    chain = laws.build_chain(laws.LawConfig(method="template"), 0.05)
+    assert [type(law).__name__ for law in chain] == ["TemplateLaw", "AvoidLaw", "TrimLaw"]
+    fleet = circle_fleet(err=0.2)
+    out = run_chain(chain, law_input(fleet, plan(at_rest=False)))
+    assert np.allclose(out.vel_ned[:, 0], -0.4) and np.allclose(out.pos_ned[:, 0], fleet.pos_ned[1:, 0] - 0.02)
+    with pytest.raises(ValueError, match="--template-gain"):
+        TemplateConfig(gain=0)
+
+
+def test_the_chains_of_both_methods():
+    names = lambda cfg: [type(law).__name__ for law in laws.build_chain(cfg, 0.05)]  # noqa: E731
+    assert names(laws.LawConfig()) == ["GeometricLaw", "ApproachLaw", "AvoidLaw", "TrimLaw"]
+    assert names(laws.LawConfig(approach=ApproachConfig("step"), trim=TrimConfig(gain=0))) == ["GeometricLaw", "AvoidLaw"]
+    assert names(laws.LawConfig("potential")) == ["PotentialReferenceLaw", "AvoidLaw", "TrimLaw"]
+    assert names(laws.LawConfig("potential", potential=PotentialConfig(feedback="measured")))[0] == "PotentialMeasuredLaw"
+    with pytest.raises(ValueError, match="--method"):
+        laws.LawConfig("sideways")
