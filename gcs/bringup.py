@@ -122,10 +122,10 @@ class Bringup:
 
     def step(self, fleet, wall: float):
         """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows."""
+        alive = dict(zip(fleet.sysids, fleet.alive.tolist()))
         for s, b in list(self.vehicles.items()):
-            alive = s in fleet and fleet.alive[fleet.row(s)]
-            if b.phase != READY or not alive:
-                self._advance(b, fleet, wall, alive)
+            if b.phase != READY or not alive.get(s, False):
+                self._advance(b, fleet, wall, alive.get(s, False))
 
     def _fix_swarm_frame(self, fleet, wall):
         hub = self.hub

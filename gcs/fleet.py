@@ -13,6 +13,27 @@ import numpy as np
 
 # QGroundControl declares a link lost after 3.5 s without a heartbeat; so does the service
 LINK_TIMEOUT_S = 3.5
+_NO_POS = np.full(3, np.nan)
+
+
+class FleetIndex:
+    """Row numbers of an ascending set of sysids, shared by every snapshot while the set is unchanged
+    (row arrays of the sysid tuples asked for are kept, so a pass does not rebuild them)."""
+
+    def __init__(self, sysids):
+        self.sysids = tuple(sysids)
+        self.row = {s: i for i, s in enumerate(self.sysids)}
+        self._rows: dict = {}
+
+    def rows(self, sysids) -> np.ndarray:
+        key = tuple(sysids)
+        r = self._rows.get(key)
+        if r is None:
+            r = np.fromiter((self.row[s] for s in key), dtype=np.intp, count=len(key))
+            r.setflags(write=False)
+            if len(self._rows) < 64:
+                self._rows[key] = r
+        return r
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,7 +46,8 @@ class FleetSnapshot:
         Swarm sim time of the snapshot, s.
     leader : int or None
         The leader's sysid (the one named, else the lowest known); None while none is known.
-    sysids : tuple of int, (n,)
+    index : FleetIndex (a tuple of sysids is turned into one)
+        The vehicles, `sysids` (n,), and their rows.
     has_pos : (n,) bool
         The vehicle reported a position and its frame is known.
     pos_ned, vel_ned : (n, 3) float
@@ -45,7 +67,7 @@ class FleetSnapshot:
 
     t: float
     leader: int | None
-    sysids: tuple
+    index: FleetIndex
     has_pos: np.ndarray
     pos_ned: np.ndarray
     vel_ned: np.ndarray
@@ -57,27 +79,40 @@ class FleetSnapshot:
     t_pos: np.ndarray
 
     def __post_init__(self):
+        # the snapshot owns its arrays: they are made read-only (not copied)
         for name in ("has_pos", "pos_ned", "vel_ned", "yaw", "mode", "armed", "alive", "fresh", "t_pos"):
-            a = np.array(getattr(self, name))      # a copy: nobody else can write to it either
+            a = np.asarray(getattr(self, name))
             a.setflags(write=False)
             object.__setattr__(self, name, a)
-        object.__setattr__(self, "sysids", tuple(self.sysids))
-        object.__setattr__(self, "_row", {s: i for i, s in enumerate(self.sysids)})
+        if not isinstance(self.index, FleetIndex):
+            object.__setattr__(self, "index", FleetIndex(self.index))
+
+    @property
+    def sysids(self) -> tuple:
+        return self.index.sysids
 
     def __contains__(self, sysid) -> bool:
-        return sysid in self._row
+        return sysid in self.index.row
 
     def row(self, sysid: int) -> int:
         """Row index of a vehicle (KeyError if unknown)."""
-        return self._row[sysid]
+        return self.index.row[sysid]
 
     def rows(self, sysids) -> np.ndarray:
-        """Row indices of several vehicles, int (m,)."""
-        return np.fromiter((self._row[s] for s in sysids), dtype=np.intp, count=len(sysids))
+        """Row indices of several vehicles, int (m,) (KeyError if one is unknown)."""
+        return self.index.rows(sysids)
+
+    def with_pos(self, sysids) -> tuple:
+        """Those of `sysids` that are known and have a position, in the same order."""
+        sysids = tuple(sysids)
+        row = self.index.row
+        if all(s in row for s in sysids) and self.has_pos[self.index.rows(sysids)].all():
+            return sysids
+        return tuple(s for s in sysids if s in row and self.has_pos[row[s]])
 
     def pos_of(self, sysid: int) -> np.ndarray | None:
         """Position of one vehicle, swarm NED m (3,), or None if unknown or without a position."""
-        i = self._row.get(sysid)
+        i = self.index.row.get(sysid)
         return None if i is None or not self.has_pos[i] else self.pos_ned[i]
 
     @property
@@ -92,31 +127,28 @@ class FleetView:
     def __init__(self, hub, leader: int | None = None):
         self.hub = hub
         self.leader = leader
+        self._index = FleetIndex(())
+        self._links: list = []
 
     def snapshot(self, wall: float) -> FleetSnapshot:
         """The fleet at wall time `wall` (monotonic s): sim time, states and liveness."""
-        links = self.hub.vehicles
         clock = self.hub.clock
         t = clock.now(wall)
-        sysids = tuple(sorted(links))
-        n = len(sysids)
-        pos = np.full((n, 3), np.nan)
-        vel = np.zeros((n, 3))
-        has_pos = np.zeros(n, bool)
-        yaw, t_pos = np.zeros(n), np.zeros(n)
-        mode, armed, alive, fresh = np.zeros(n, int), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, bool)
-        for i, s in enumerate(sysids):
-            v = links[s]
-            if v.pos_ned is not None:
-                has_pos[i] = True
-                pos[i] = v.pos_ned
-                vel[i] = v.vel_ned
-            yaw[i] = v.yaw
-            mode[i] = v.custom_mode
-            armed[i] = v.armed
-            alive[i] = v.alive(wall, LINK_TIMEOUT_S)
-            fresh[i] = v.fresh
-            # the swarm clock's reading when the sample arrived: its age in sim seconds back from t
-            t_pos[i] = t - (wall - v.pos_wall) * clock.rate
-        leader = self.leader if self.leader is not None else (sysids[0] if sysids else None)
-        return FleetSnapshot(t, leader, sysids, has_pos, pos, vel, yaw, mode, armed, alive, fresh, t_pos)
+        if len(self.hub.vehicles) != len(self._links):        # links are added, never removed
+            self._index = FleetIndex(sorted(self.hub.vehicles))
+            self._links = [self.hub.vehicles[s] for s in self._index.sysids]
+        n = len(self._links)
+        cols = list(zip(*[(v.pos_ned is not None, _NO_POS if v.pos_ned is None else v.pos_ned, v.vel_ned, v.yaw,
+                           v.custom_mode, v.armed, v.last_heartbeat, v.fresh, v.pos_wall) for v in self._links]))
+        if not n:
+            cols = [()] * 9
+        has_pos = np.array(cols[0], dtype=bool)
+        vel = np.array(cols[2], dtype=float).reshape(-1, 3)
+        vel[~has_pos] = 0.0
+        # the swarm clock's reading when each sample arrived: its age in sim seconds back from t
+        t_pos = t - (wall - np.array(cols[8], dtype=float)) * clock.rate
+        leader = self.leader if self.leader is not None else (self._index.sysids[0] if n else None)
+        return FleetSnapshot(t, leader, self._index, has_pos, np.array(cols[1], dtype=float).reshape(-1, 3), vel,
+                             np.array(cols[3], dtype=float), np.array(cols[4], dtype=int),
+                             np.array(cols[5], dtype=bool), wall - np.array(cols[6], dtype=float) < LINK_TIMEOUT_S,
+                             np.array(cols[7], dtype=bool), t_pos)

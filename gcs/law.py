@@ -43,7 +43,7 @@ class LawInput:
 
     @classmethod
     def build(cls, t, fleet, plan, formation) -> "LawInput":
-        fol = tuple(s for s in formation.followers if fleet.pos_of(s) is not None)
+        fol = fleet.with_pos(formation.followers)
         rows = fleet.rows(fol)
         slots = formation.slots_ned(fol, plan) if fol else np.zeros((0, 3))
         return cls(t, fleet, plan, formation, fol, fleet.pos_ned[rows], fleet.vel_ned[rows], slots,

@@ -20,6 +20,7 @@ from .law import LawInput, Targets
 
 # a gap this long between two positions (a pause, a lost link) is not integrated over
 MAX_GAP_S = 0.5
+_ZERO = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -45,9 +46,11 @@ class TrimLaw:
         self.cfg = cfg
         self._trim: dict = {}      # sysid -> trim (3,) m
         self._t: dict = {}         # sysid -> sim time of its last integration, s
+        self._rows_of = None       # the trims as rows of the last targets' sysids (rebuilt when they change)
+        self._rows = np.zeros((0, 3))
 
     def trim_of(self, sysid: int) -> np.ndarray:
-        return self._trim.get(sysid, np.zeros(3))
+        return self._trim.get(sysid, _ZERO)
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         c, fleet, lead = self.cfg, inp.fleet, inp.leader_pos_ned
@@ -55,16 +58,16 @@ class TrimLaw:
             return targets
         lead_err = inp.plan.pos_ned - lead
         lead_vel = fleet.vel_ned[fleet.row(fleet.leader)]
-        pos = targets.pos_ned.copy()
-        fresh = fleet.fresh[fleet.rows(targets.sysids)]
-        for i, s in enumerate(targets.sysids):
-            if fresh[i]:
-                dt = inp.t - self._t[s] if s in self._t else 0.0
-                self._t[s] = inp.t
-                rel = (targets.pos_ned[i] - inp.pos_ned[i]) - lead_err
-                rel_speed = float(np.linalg.norm(inp.vel_ned[i] - lead_vel))
-                if (inp.plan.at_rest and 0 < dt < MAX_GAP_S and float(np.linalg.norm(rel)) < c.window
-                        and rel_speed < c.rel_speed):
-                    self._trim[s] = np.clip(self.trim_of(s) + c.gain * dt * rel, -c.limit, c.limit)
-            pos[i] += self.trim_of(s)
-        return targets.replace(pos_ned=pos)
+        sysids = targets.sysids
+        if sysids != self._rows_of:
+            self._rows_of, self._rows = sysids, np.array([self.trim_of(s) for s in sysids]).reshape(-1, 3)
+        for i in np.flatnonzero(fleet.fresh[fleet.rows(sysids)]):
+            s = sysids[i]
+            dt = inp.t - self._t[s] if s in self._t else 0.0
+            self._t[s] = inp.t
+            rel = (targets.pos_ned[i] - inp.pos_ned[i]) - lead_err
+            rel_speed = float(np.linalg.norm(inp.vel_ned[i] - lead_vel))
+            if (inp.plan.at_rest and 0 < dt < MAX_GAP_S and float(np.linalg.norm(rel)) < c.window
+                    and rel_speed < c.rel_speed):
+                self._trim[s] = self._rows[i] = np.clip(self.trim_of(s) + c.gain * dt * rel, -c.limit, c.limit)
+        return targets.replace(pos_ned=targets.pos_ned + self._rows)

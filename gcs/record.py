@@ -156,7 +156,7 @@ class Recorder(Observer):
         lead = fleet.leader
         if fleet.leader_pos_ned is None:
             return
-        fol = tuple(s for s in svc.formation.followers if fleet.pos_of(s) is not None)
+        fol = fleet.with_pos(svc.formation.followers)
         sysids = (lead,) + fol
         rows = fleet.rows(sysids)
         # every vehicle's latest sample was taken at its own moment (streams are not in phase):

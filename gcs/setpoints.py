@@ -61,23 +61,26 @@ class SetpointOutput:
             return True
         return t - max((self._t_sent(s) for s in followers), default=t) > self.stale
 
-    def _send(self, sysid, pos_ned, vel_ned, yaw, t, fresh, force, wall, timed=True):
-        if fresh or force or t - self._t_sent(sysid) > self.stale:
-            link = self.hub.vehicles[sysid]
-            if fresh and timed:
-                self.ages.append(wall - link.pos_wall)
-            link.setpoint(pos_ned, vel_ned, yaw)
-            self._sent[sysid] = (pos_ned, t)
+    def _send(self, sysid, pos_ned, vel_ned, yaw, t, timed, wall):
+        link = self.hub.vehicles[sysid]
+        if timed:
+            self.ages.append(wall - link.pos_wall)
+        link.setpoint(pos_ned, vel_ned, yaw)
+        self._sent[sysid] = (pos_ned, t)
 
     def send(self, t: float, fleet, plan, targets, leader_ready: bool, force: bool = False):
         """Targets to the followers that are due (all with `force`), the plan to the leader if steered."""
         wall = time.monotonic()      # ages are measured when the setpoints go out
         fresh = fleet.fresh[fleet.rows(targets.sysids)]
-        for i, s in enumerate(targets.sysids):
-            self._send(s, targets.pos_ned[i], targets.vel_ned[i], float(targets.yaw[i]), t, fresh[i], force, wall)
+        t_sent = np.array([self._t_sent(s) for s in targets.sysids])
+        due = fresh | force | (t - t_sent > self.stale)
+        for i in np.flatnonzero(due):
+            self._send(targets.sysids[i], targets.pos_ned[i], targets.vel_ned[i], float(targets.yaw[i]), t,
+                       bool(fresh[i]), wall)
+        lead = fleet.leader
         if plan.steer_leader and leader_ready:
-            lead = fleet.leader
-            # the leader's plan does not depend on its position, so its age is not a latency of the law
-            self._send(lead, plan.pos_ned, plan.vel_ned, plan.yaw, t, fleet.fresh[fleet.row(lead)], force, wall,
-                       timed=False)
+            lead_fresh = bool(fleet.fresh[fleet.row(lead)])
+            if lead_fresh or force or t - self._t_sent(lead) > self.stale:
+                # the leader's plan does not depend on its position: its age is no latency of the law
+                self._send(lead, plan.pos_ned, plan.vel_ned, plan.yaw, t, False, wall)
         self._last_wall = wall

@@ -113,4 +113,9 @@ class Formation:
 
     def slots_ned(self, sysids, plan) -> np.ndarray:
         """Slot positions of `sysids` (followers of this formation) around the plan's anchor, m (m, 3)."""
-        return self.shape.targets(plan.anchor_ned, plan.yaw)[[self.slot_of[s] for s in sysids]]
+        sysids = tuple(sysids)
+        idx = self._slot_index if sysids == self.followers else [self.slot_of[s] for s in sysids]
+        return self.shape.targets(plan.anchor_ned, plan.yaw)[idx]
+
+    def __post_init__(self):
+        object.__setattr__(self, "_slot_index", np.array([self.slot_of[s] for s in self.followers], dtype=np.intp))
