@@ -1,14 +1,26 @@
 """quadswarm.gcs: the ground-station formation service (`quadswarm gcs`, `demo`, `plot`).
 
 It knows vehicles only through MAVLink, so it flies any autopilot with an ArduCopter
-personality, not only quadswarm's agents; it never imports `sitl`.
+personality, not only quadswarm's agents; it never imports `sitl`. The service is a
+pipeline of stages on sim time (service.py wires them; its docstring draws the loop):
 
-    link      UDP MAVLink hub: per-vehicle telemetry, commands, missions, the sim clock
-    frames    WGS-84 geodetic <-> tangent-plane NED; each vehicle's LOCAL_NED -> swarm frame
-    path      the leader's path: waypoints, dwell, jerk-limited legs, heading
-    service   bring-up, the setpoint loop (geometric / potential field + avoidance), tables
-    record    the run record and its CSV;  plot: the thesis's figures from it
-    tables    tables 6.1 / 6.2, settle and convergence times
-    demo      the thesis's section 6.4 experiment with both methods
-    fakefleet point-mass MAVLink vehicles for tests and the 100-vehicle benchmark
+    hub           UDP sockets and parsers; routes messages to each vehicle's link; GCS heartbeat
+    vehicle_link  VehicleLink: one vehicle's telemetry, commands, setpoints and mission upload
+    sim_clock     SimClock: the swarm's sim time from the vehicles' time_boot_ms
+    frames        a vehicle's LOCAL_NED placed in the swarm NED frame
+    fleet         FleetSnapshot: what the links know, frozen once per pass (liveness decided here)
+    bringup       per vehicle: healthy position -> GUIDED -> arm -> TAKEOFF -> ready; lost / back
+    slots         ShapeConfig and Formation: the shape, and which follower holds which slot
+    plan          the leader plan and its PlanSample; PathPlan along --path (path: the trajectory)
+    mission       MissionPlan: the leader flies its own uploaded mission in AUTO
+    law           the one interface of a formation law: LawInput -> Targets
+    law_*         geometric, approach, potential (reference, measured), avoid, trim; template
+    laws          LawConfig and the chain of laws a run flies (METHODS)
+    setpoints     SET_POSITION_TARGET_LOCAL_NED to each vehicle, in its own frame
+    observer      what watches each pass; record: the Recorder and the run record (CSV)
+    report        tables 6.1 / 6.2, settle and convergence, the on-exit action (tables: their text)
+    flags         the command line and --config RUN.toml -> a service Config
+    demo          the thesis's section 6.4 experiment, from scenarios/thesis-6.4.toml
+    fakefleet     point-mass MAVLink vehicles for tests and the 100-vehicle benchmark
+    plot          the thesis's figures from a --record CSV
 """

@@ -2,7 +2,7 @@
 
 `--config RUN.toml` supplies any flag (keys are flag names; tables only group them; the
 command line overrides the file). A demo scenario file (gcs/scenarios/*.toml) is a run file
-too: gcs reads its `[gcs]` table and leaves the `[demo]` table to `quadswarm demo`.
+too: gcs reads its `[gcs]` tables and leaves the `[demo]` table to `quadswarm demo`.
 Degrees and the flags' text forms are turned into radians, arrays and dicts here; each
 stage's config then validates itself, so a mistake is one line and exit code 2.
 """
@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import sys
 import tempfile
 import tomllib
 
@@ -34,7 +35,7 @@ from .slots import ShapeConfig
 
 
 class _Parser(Parser):
-    """The gcs parser; errors about a scenario's [gcs] copy name the scenario file instead."""
+    """The gcs parser; its errors about the copy of a scenario file name the file itself."""
 
     shown: dict = {}
 
@@ -210,20 +211,20 @@ def _toml_text(table: dict, prefix: str = "") -> str:
     return "\n".join(lines) + "".join(subs) + "\n"
 
 
-def _gcs_part(argv: list, tmpdir: str) -> tuple[list, dict]:
-    """argv with `--config SCENARIO` pointed at a copy of the scenario's [gcs] table; {copy: shown name}."""
+def _without_demo(argv: list, tmpdir: str) -> tuple[list, dict]:
+    """argv with a `--config FILE` that has a [demo] table pointed at a copy without it; {copy: FILE}."""
     for i, tok in enumerate(argv):
         inline = tok.startswith("--config=")
         path = tok.split("=", 1)[1] if inline else (argv[i + 1] if tok == "--config" and i + 1 < len(argv) else None)
         if path is None:
             continue
         data = read_toml(path)
-        if not isinstance(data.get("gcs"), dict) or not set(data) <= {"gcs", "demo"}:
+        if "demo" not in data:
             return argv, {}
-        copy = os.path.join(tmpdir, "gcs.toml")
+        copy = os.path.join(tmpdir, "run.toml")
         with open(copy, "w", encoding="utf-8") as fh:
-            fh.write(_toml_text({"gcs": data["gcs"]}))
-        return argv[:i] + [f"--config={copy}"] + argv[i + (1 if inline else 2):], {copy: f"{path} [gcs]"}
+            fh.write(_toml_text({k: v for k, v in data.items() if k != "demo"}))
+        return argv[:i] + [f"--config={copy}"] + argv[i + (1 if inline else 2):], {copy: path}
     return argv, {}
 
 
@@ -232,7 +233,7 @@ def parse(argv, prog="quadswarm gcs"):
     p = build_parser(prog)
     with tempfile.TemporaryDirectory() as tmp:
         try:
-            argv, p.shown = _gcs_part(list(argv), tmp)
+            argv, p.shown = _without_demo(list(argv), tmp)
         except ValueError as exc:
             p.error(f"--config {exc}")
         return parse_args_with_config(p, argv)
@@ -240,7 +241,6 @@ def parse(argv, prog="quadswarm gcs"):
 
 def config_from_argv(argv, prog="quadswarm gcs"):
     """A Config from the command line, or the exit code (0 after --help, 2 after a mistake)."""
-    import sys
     try:
         a = parse(sys.argv[1:] if argv is None else argv, prog)
     except SystemExit as exc:          # --help (0) or a flag error already printed (2)

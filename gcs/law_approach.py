@@ -60,17 +60,25 @@ class ApproachLaw:
             self._start(inp.formation)
         if not self._glides:
             return targets
-        pos, vel = targets.pos_ned.copy(), targets.vel_ned.copy()
-        t0 = self._formation.t_assigned
+        tau = inp.t - self._formation.t_assigned
+        rows, e0, left, rate = [], [], [], []     # per gliding follower: the share of e0 still to go, and its rate
         for i, s in enumerate(targets.sysids):
             glide = self._glides.get(s)
             if glide is None:
                 continue
-            e0, length, prof = glide
-            sc, vc, _ = prof(inp.t - t0)
+            offset, length, prof = glide
+            sc, vc, _ = prof(tau)
             if sc >= length:
                 del self._glides[s]
                 continue
-            pos[i] += e0 * (1.0 - sc / length)
-            vel[i] -= e0 * (vc / length)
+            rows.append(i)
+            e0.append(offset)
+            left.append(1.0 - sc / length)
+            rate.append(vc / length)
+        if not rows:
+            return targets
+        e0 = np.array(e0)
+        pos, vel = targets.pos_ned.copy(), targets.vel_ned.copy()
+        pos[rows] += e0 * np.array(left)[:, None]
+        vel[rows] -= e0 * np.array(rate)[:, None]
         return targets.replace(pos_ned=pos, vel_ned=vel)

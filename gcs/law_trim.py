@@ -20,7 +20,6 @@ from .law import LawInput, Targets
 
 # a gap this long between two positions (a pause, a lost link) is not integrated over
 MAX_GAP_S = 0.5
-_ZERO = np.zeros(3)
 
 
 @dataclass(frozen=True)
@@ -44,30 +43,40 @@ class TrimLaw:
 
     def __init__(self, cfg: TrimConfig):
         self.cfg = cfg
-        self._trim: dict = {}      # sysid -> trim (3,) m
-        self._t: dict = {}         # sysid -> sim time of its last integration, s
-        self._rows_of = None       # the trims as rows of the last targets' sysids (rebuilt when they change)
-        self._rows = np.zeros((0, 3))
+        # per sysid: trim (3,) m and the sim time of its last integration (s), kept while it is away;
+        # the current followers' are rows of arrays, rows as the last targets' sysids
+        self._trim: dict = {}
+        self._t: dict = {}
+        self._sysids = ()
+        self._rows, self._t_rows = np.zeros((0, 3)), np.zeros(0)
 
     def trim_of(self, sysid: int) -> np.ndarray:
-        return self._trim.get(sysid, _ZERO)
+        if sysid in self._sysids:
+            return self._rows[self._sysids.index(sysid)].copy()
+        return self._trim.get(sysid, np.zeros(3))
+
+    def _rows_for(self, sysids):
+        if sysids != self._sysids:
+            for i, s in enumerate(self._sysids):
+                self._trim[s], self._t[s] = self._rows[i].copy(), self._t_rows[i]
+            self._sysids = sysids
+            self._rows = np.array([self._trim.get(s, np.zeros(3)) for s in sysids]).reshape(-1, 3)
+            self._t_rows = np.array([self._t.get(s, np.nan) for s in sysids], dtype=float)
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         c, fleet, lead = self.cfg, inp.fleet, inp.leader_pos_ned
         if lead is None:
             return targets
-        lead_err = inp.plan.pos_ned - lead
-        lead_vel = fleet.vel_ned[fleet.row(fleet.leader)]
-        sysids = targets.sysids
-        if sysids != self._rows_of:
-            self._rows_of, self._rows = sysids, np.array([self.trim_of(s) for s in sysids]).reshape(-1, 3)
-        for i in np.flatnonzero(fleet.fresh[fleet.rows(sysids)]):
-            s = sysids[i]
-            dt = inp.t - self._t[s] if s in self._t else 0.0
-            self._t[s] = inp.t
-            rel = (targets.pos_ned[i] - inp.pos_ned[i]) - lead_err
-            rel_speed = float(np.linalg.norm(inp.vel_ned[i] - lead_vel))
-            if (inp.plan.at_rest and 0 < dt < MAX_GAP_S and float(np.linalg.norm(rel)) < c.window
-                    and rel_speed < c.rel_speed):
-                self._trim[s] = self._rows[i] = np.clip(self.trim_of(s) + c.gain * dt * rel, -c.limit, c.limit)
+        self._rows_for(targets.sysids)
+        f = np.flatnonzero(fleet.fresh[fleet.rows(targets.sysids)])
+        if f.size:
+            t_last = self._t_rows[f]
+            dt = np.where(np.isnan(t_last), 0.0, inp.t - t_last)
+            self._t_rows[f] = inp.t
+            rel = (targets.pos_ned[f] - inp.pos_ned[f]) - (inp.plan.pos_ned - lead)
+            rel_speed = np.linalg.norm(inp.vel_ned[f] - fleet.vel_ned[fleet.row(fleet.leader)], axis=1)
+            ok = (dt > 0) & (dt < MAX_GAP_S) & (np.linalg.norm(rel, axis=1) < c.window) & (rel_speed < c.rel_speed)
+            if inp.plan.at_rest and ok.any():
+                g = f[ok]
+                self._rows[g] = np.clip(self._rows[g] + c.gain * dt[ok, None] * rel[ok], -c.limit, c.limit)
         return targets.replace(pos_ned=targets.pos_ned + self._rows)

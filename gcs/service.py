@@ -295,5 +295,9 @@ def main(argv=None) -> int:
     cfg = config_from_argv(argv)
     if isinstance(cfg, int):
         return cfg
-    res = FormationService(cfg).run()
+    try:
+        res = FormationService(cfg).run()
+    except RuntimeError as exc:        # the vehicles refused (a mission upload): one line, not a traceback
+        print(f"quadswarm gcs: {exc}", file=sys.stderr)
+        return 1
     return 0 if res.record.ticks else 1

@@ -54,10 +54,8 @@ class SetpointOutput:
 
     def due(self, fleet, followers, t: float, wall: float, gap: float) -> bool:
         """Is a pass of the law due: a fresh position (at most every `gap` wall s), or a stale setpoint?"""
-        watched = [fleet.row(s) for s in followers]
-        if fleet.leader in fleet:
-            watched.append(fleet.row(fleet.leader))
-        if fleet.fresh[watched].any() and wall - self._last_wall >= gap:
+        fresh = fleet.fresh[fleet.rows(followers)].any() or (fleet.leader in fleet and fleet.fresh[fleet.row(fleet.leader)])
+        if fresh and wall - self._last_wall >= gap:
             return True
         return t - max((self._t_sent(s) for s in followers), default=t) > self.stale
 

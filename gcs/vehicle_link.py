@@ -106,10 +106,6 @@ class VehicleLink:
         """How this vehicle converts lat/lon to its LOCAL_NED (ArduPilot's sphere, or WGS-84 for PX4)."""
         return for_autopilot(self.autopilot)
 
-    def alive(self, wall: float, timeout: float) -> bool:
-        """Has a heartbeat arrived within `timeout` wall seconds of `wall`?"""
-        return wall - self.last_heartbeat < timeout
-
     def prearm_ok(self) -> bool:
         """PREARM_CHECK bit healthy when SYS_STATUS reports it (True if not reported)."""
         bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK

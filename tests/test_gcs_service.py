@@ -124,7 +124,7 @@ def test_the_demo_scenario_is_a_gcs_config_file(tmp_path, capsys):
     bad.write_text(open(SCENARIO, encoding="utf-8").read().replace("size = 1.5", "sise = 1.5"))
     assert service.main(["--config", str(bad), "--count", "4"]) == 2
     err = capsys.readouterr().err
-    assert err.count("\n") == 1 and str(bad) in err and "gcs.shape.sise" in err, err
+    assert err.count("\n") == 1 and f"--config {bad}: unknown setting 'gcs.shape.sise'" in err, err
 
 
 def _run_fake(cfg, fleet_kw):
