@@ -27,7 +27,8 @@ from .law_potential import PotentialConfig
 from .law_trim import TrimConfig
 from .laws import METHODS, LawConfig
 from .path import parse_waypoints, read_path_file
-from .plan import PlanConfig, read_mission_waypoints
+from .mission import check_mission_file
+from .plan import PlanConfig
 from .report import ON_EXIT_MODES, ReportConfig
 from .service import Config, RunConfig
 from .setpoints import OutputConfig
@@ -152,7 +153,7 @@ def _plan(a) -> PlanConfig:
         waypoints, dws = read_path_file(a.path_file)
         dwell = [a.dwell if d is None else d for d in dws]
     if a.mission:
-        read_mission_waypoints(a.mission)
+        check_mission_file(a.mission)
     follow = a.path_yaw.strip().lower() == "follow"
     return PlanConfig(waypoints, tuple(dwell), a.max_speed, a.max_accel, a.max_jerk or None,
                       "follow" if follow else math.radians(_number(a.path_yaw, "--path-yaw")),

@@ -13,7 +13,6 @@ import numpy as np
 
 # QGroundControl declares a link lost after 3.5 s without a heartbeat; so does the service
 LINK_TIMEOUT_S = 3.5
-_NO_POS = np.full(3, np.nan)
 
 
 class FleetIndex:
@@ -38,7 +37,7 @@ class FleetIndex:
 
 @dataclass(frozen=True, eq=False)
 class FleetSnapshot:
-    """Every known vehicle at one instant, rows in ascending sysid order.
+    """Every known vehicle at one instant, rows in the order the vehicles were first heard.
 
     Attributes
     ----------
@@ -121,34 +120,62 @@ class FleetSnapshot:
         return None if self.leader is None else self.pos_of(self.leader)
 
 
+class FleetTable:
+    """What the links know, one row per vehicle in the order they were first heard.
+
+    Each VehicleLink writes its row as its messages arrive (gcs.vehicle_link), so a snapshot
+    is a copy of a few arrays, whatever the number of vehicles. Columns as FleetSnapshot's,
+    plus the wall times (monotonic s) of each vehicle's last heartbeat and position.
+    """
+
+    def __init__(self, capacity: int = 16):
+        self.n = 0
+        self.sysids: list = []
+        self._grow(capacity)
+
+    def _grow(self, capacity):
+        def column(shape, fill, dtype=float):
+            a = np.full((capacity,) + shape, fill, dtype=dtype)
+            old = getattr(self, name, None)
+            if old is not None:
+                a[:self.n] = old[:self.n]
+            return a
+        for name, shape, fill, dtype in (("has_pos", (), False, bool), ("pos_ned", (3,), np.nan, float),
+                                         ("vel_ned", (3,), 0.0, float), ("yaw", (), 0.0, float),
+                                         ("mode", (), -1, int), ("armed", (), False, bool),
+                                         ("last_heartbeat", (), 0.0, float), ("fresh", (), False, bool),
+                                         ("pos_wall", (), 0.0, float)):
+            setattr(self, name, column(shape, fill, dtype))
+        self.capacity = capacity
+
+    def add(self, sysid: int) -> int:
+        """A new vehicle's row."""
+        if self.n == self.capacity:
+            self._grow(2 * self.capacity)
+        self.sysids.append(sysid)
+        self.n += 1
+        return self.n - 1
+
+
 class FleetView:
-    """Takes snapshots of a hub's links; `leader` is the sysid named on the command line, if any."""
+    """Takes snapshots of a hub's table; `leader` is the sysid named on the command line, if any."""
 
     def __init__(self, hub, leader: int | None = None):
         self.hub = hub
         self.leader = leader
         self._index = FleetIndex(())
-        self._links: list = []
 
     def snapshot(self, wall: float) -> FleetSnapshot:
         """The fleet at wall time `wall` (monotonic s): sim time, states and liveness."""
-        clock = self.hub.clock
+        tb, clock = self.hub.table, self.hub.clock
         t = clock.now(wall)
-        if len(self.hub.vehicles) != len(self._links):        # links are added, never removed
-            self._index = FleetIndex(sorted(self.hub.vehicles))
-            self._links = [self.hub.vehicles[s] for s in self._index.sysids]
-        n = len(self._links)
-        cols = list(zip(*[(v.pos_ned is not None, _NO_POS if v.pos_ned is None else v.pos_ned, v.vel_ned, v.yaw,
-                           v.custom_mode, v.armed, v.last_heartbeat, v.fresh, v.pos_wall) for v in self._links]))
-        if not n:
-            cols = [()] * 9
-        has_pos = np.array(cols[0], dtype=bool)
-        vel = np.array(cols[2], dtype=float).reshape(-1, 3)
-        vel[~has_pos] = 0.0
+        n = tb.n
+        if n != len(self._index.sysids):          # vehicles are added, never removed
+            self._index = FleetIndex(tb.sysids[:n])
+        sysids = self._index.sysids
+        leader = self.leader if self.leader is not None else (min(sysids) if n else None)
         # the swarm clock's reading when each sample arrived: its age in sim seconds back from t
-        t_pos = t - (wall - np.array(cols[8], dtype=float)) * clock.rate
-        leader = self.leader if self.leader is not None else (self._index.sysids[0] if n else None)
-        return FleetSnapshot(t, leader, self._index, has_pos, np.array(cols[1], dtype=float).reshape(-1, 3), vel,
-                             np.array(cols[3], dtype=float), np.array(cols[4], dtype=int),
-                             np.array(cols[5], dtype=bool), wall - np.array(cols[6], dtype=float) < LINK_TIMEOUT_S,
-                             np.array(cols[7], dtype=bool), t_pos)
+        t_pos = t - (wall - tb.pos_wall[:n]) * clock.rate
+        return FleetSnapshot(t, leader, self._index, tb.has_pos[:n].copy(), tb.pos_ned[:n].copy(),
+                             tb.vel_ned[:n].copy(), tb.yaw[:n].copy(), tb.mode[:n].copy(), tb.armed[:n].copy(),
+                             wall - tb.last_heartbeat[:n] < LINK_TIMEOUT_S, tb.fresh[:n].copy(), t_pos)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from quadswarm.dialect import mavlink
 from quadswarm.geodesy import Geodetic
 
+from .fleet import FleetTable
 from .sim_clock import SimClock
 from .vehicle_link import GCS_COMPID, GCS_SYSID, VehicleLink
 
@@ -84,6 +85,7 @@ class Hub:
         self._out_targets: list[tuple[socket.socket, tuple]] = []  # where to send GCS heartbeats
         self._parsers: dict = {}
         self.vehicles: dict[int, VehicleLink] = {}
+        self.table = FleetTable()           # the links' telemetry, for the fleet view
         self.clock = SimClock(speedup_hint)
         # sim time follows the first vehicle that reports a position, so it never jumps
         # when vehicles come and go (SimClock stays continuous if the source changes)

@@ -70,6 +70,17 @@ def mission_items(path: str, link, origin, default_hold: float):
     return items, waypoints
 
 
+def check_mission_file(path: str):
+    """Check a mission file before flying: a QGC WPL file is read at upload, an 'N E D [HOLD]' file now."""
+    try:
+        with open(path, encoding="utf-8") as fh:
+            first = fh.readline()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ValueError(f"cannot read mission file {path}: {exc}") from None
+    if not first.startswith("QGC WPL"):
+        read_path_file(path)
+
+
 class MissionPlan(Observer):
     """The leader's own mission, uploaded at sim time t0 (s); an observer of every tick (its progress)."""
 
@@ -99,6 +110,7 @@ class MissionPlan(Observer):
         return "leader mission in AUTO"
 
     def sample(self, t: float, fleet) -> PlanSample:
+        """The leader as `fleet` shows it (the plan of a mission is not known to the service)."""
         lead = fleet.leader_pos_ned
         known = fleet.leader in fleet
         i = fleet.row(fleet.leader) if known else None
@@ -111,6 +123,7 @@ class MissionPlan(Observer):
                           known and float(np.linalg.norm(fleet.vel_ned[i])) < AT_REST_MPS, False)
 
     def tick(self, t: float, fleet, svc):
+        """Follow MISSION_CURRENT: when the leader leaves a waypoint, and when the mission is done."""
         cur = self.link.mission_current
         if cur != self.current:
             if self.current >= 1:

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .observer import Observer
-from .path import Path, read_path_file
+from .path import Path
 
 # a leader this far from the first waypoint flies to it first, as an extra leg
 FIRST_LEG_M = 0.3
@@ -138,6 +138,7 @@ class PathPlan(Observer):
         return f"path {self.path.duration:.1f} s"
 
     def sample(self, t: float, fleet) -> PlanSample:
+        """The plan at sim time t (s), anchored as --anchor says against the leader in `fleet`."""
         s = self.path.sample(t - self.t0)
         anchor = s.pos_ned.copy()
         lead = fleet.leader_pos_ned
@@ -153,6 +154,7 @@ class PathPlan(Observer):
                           s.leg < 0 and s.yaw_rate == 0.0, True)
 
     def end_time(self) -> float:
+        """Sim time the path ends, s."""
         return self.t0 + self.path.duration
 
     def table_waypoints(self, record) -> TableWaypoints:
@@ -169,13 +171,3 @@ class PathPlan(Observer):
         return [(self.path.arrive[k], self.path.depart[k]) for k in range(self.first_waypoint + 1,
                                                                            len(self.path.depart))]
 
-
-def read_mission_waypoints(path: str):
-    """Check a mission file before flying: a QGC WPL file is read at upload, an 'N E D [HOLD]' file now."""
-    try:
-        with open(path, encoding="utf-8") as fh:
-            first = fh.readline()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ValueError(f"cannot read mission file {path}: {exc}") from None
-    if not first.startswith("QGC WPL"):
-        read_path_file(path)

@@ -61,6 +61,7 @@ class VehicleLink:
     in the swarm NED frame (None / zeros until both a position and the frame are known);
     `yaw` in the swarm frame, rad. Times: `t_boot` is the vehicle's time_boot of the last
     position (s), `pos_wall` and `last_heartbeat` the wall times (monotonic s) they arrived.
+    What the fleet view reads (those, mode, armed, fresh) is kept in the hub's FleetTable.
     """
 
     def __init__(self, hub, sysid: int, compid: int, sock, addr):
@@ -70,18 +71,12 @@ class VehicleLink:
         self.mav = mavlink.MAVLink(self.writer, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.mav.robust_parsing = True
         self.first_seen = time.monotonic()
-        self.last_heartbeat = 0.0
-        self.custom_mode = -1
-        self.armed = False
+        # what the fleet view reads lives in the hub's FleetTable, this vehicle's row
+        self._table, self._row = hub.table, hub.table.add(sysid)
         self.autopilot = None
         self.pos_local = None
         self.vel_local = np.zeros(3)
-        self.pos_ned = None
-        self.vel_ned = np.zeros(3)
         self.t_boot = 0.0
-        self.pos_wall = 0.0
-        self.fresh = False          # a position arrived since the last setpoint went out
-        self.yaw = 0.0
         self.origin: Geodetic | None = None
         self.origin_source = None
         self.home: Geodetic | None = None
@@ -99,6 +94,46 @@ class VehicleLink:
         self.mission_current = -1
         self.mission_reached = -1
         self.setpoints_sent = 0
+
+    # ---- the fleet table's row ---------------------------------------------------
+    @property
+    def pos_ned(self) -> np.ndarray | None:
+        return self._table.pos_ned[self._row].copy() if self._table.has_pos[self._row] else None
+
+    @property
+    def vel_ned(self) -> np.ndarray:
+        return self._table.vel_ned[self._row].copy()
+
+    @property
+    def yaw(self) -> float:
+        return float(self._table.yaw[self._row])
+
+    @property
+    def custom_mode(self) -> int:
+        return int(self._table.mode[self._row])
+
+    @property
+    def armed(self) -> bool:
+        return bool(self._table.armed[self._row])
+
+    @property
+    def last_heartbeat(self) -> float:
+        return float(self._table.last_heartbeat[self._row])
+
+    @property
+    def pos_wall(self) -> float:
+        return float(self._table.pos_wall[self._row])
+
+    @property
+    def fresh(self) -> bool:
+        """A position arrived since the last setpoint went out."""
+        return bool(self._table.fresh[self._row])
+
+    def _set_ned(self):
+        tb, r, fr = self._table, self._row, self.frame
+        tb.pos_ned[r] = fr.to_swarm(self.pos_local)
+        tb.vel_ned[r] = fr.vec_to_swarm(self.vel_local)
+        tb.has_pos[r] = True
 
     # ---- derived -----------------------------------------------------------------
     @property
@@ -120,8 +155,7 @@ class VehicleLink:
         elif swarm_origin is not None and self.origin is not None:
             self.frame = FrameMap.between(self.origin, swarm_origin, self.geodesy)
         if self.frame is not None and self.pos_local is not None:
-            self.pos_ned = self.frame.to_swarm(self.pos_local)
-            self.vel_ned = self.frame.vec_to_swarm(self.vel_local)
+            self._set_ned()
 
     # ---- sending -----------------------------------------------------------------
     def command(self, cmd: int, *params, interval: float = 0.5, max_tries: int = 10):
@@ -174,7 +208,7 @@ class VehicleLink:
             TYPE_MASK_POS_VEL_YAW, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2]),
             0.0, 0.0, 0.0, float(y), 0.0)
         self.setpoints_sent += 1
-        self.fresh = False
+        self._table.fresh[self._row] = False
 
     def upload_mission(self, items: list):
         """Start a mission upload: items are MAVLink_mission_item_int_message objects (seq 0..n-1)."""
@@ -190,24 +224,23 @@ class VehicleLink:
     # ---- receiving ---------------------------------------------------------------
     def handle(self, m, wall: float):
         mid = m.get_msgId()
+        tb, r = self._table, self._row
         if mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
             self.pos_local = np.array((m.x, m.y, m.z))
             self.vel_local = np.array((m.vx, m.vy, m.vz))
-            fr = self.frame
-            if fr is not None:
-                self.pos_ned = fr.to_swarm(self.pos_local)
-                self.vel_ned = fr.vec_to_swarm(self.vel_local)
+            if self.frame is not None:
+                self._set_ned()
             self.t_boot = m.time_boot_ms * 1e-3
-            self.pos_wall = wall
-            self.fresh = True
+            tb.pos_wall[r] = wall
+            tb.fresh[r] = True
             self.hub.on_time(self, self.t_boot, wall)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
-            self.last_heartbeat = wall
-            self.custom_mode = m.custom_mode
-            self.armed = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            tb.last_heartbeat[r] = wall
+            tb.mode[r] = m.custom_mode
+            tb.armed[r] = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.autopilot = m.autopilot
         elif mid == mavlink.MAVLINK_MSG_ID_ATTITUDE:
-            self.yaw = self.frame.yaw_to_swarm(m.yaw) if self.frame else m.yaw
+            tb.yaw[r] = self.frame.yaw_to_swarm(m.yaw) if self.frame else m.yaw
         elif mid == mavlink.MAVLINK_MSG_ID_COMMAND_ACK:
             self.acks[m.command] = m.result
             c = self.pending.get(m.command)

@@ -18,7 +18,6 @@ from quadswarm.gcs import flags, service, tables
 from quadswarm.gcs.fakefleet import FakeFleet
 from quadswarm.gcs.hub import LinkConfig
 from quadswarm.gcs.law_approach import ApproachConfig
-from quadswarm.gcs.law_avoid import AvoidConfig
 from quadswarm.gcs.laws import LawConfig
 from quadswarm.gcs.plan import PlanConfig
 from quadswarm.gcs.record import read_csv
