@@ -1,4 +1,5 @@
-"""Per-cycle cost of the formation computation, both methods, with collision avoidance.
+"""Per-cycle cost of the formation computation, both methods, with collision avoidance; and of the
+ground station's whole law chain on a synthetic fleet snapshot (the stage the service runs per pass).
 
 Run: python -m tests.bench_formation
 """
@@ -54,6 +55,39 @@ def _cases(n, rng):
             "potential(slots)+avoid": potential_slots}
 
 
+def _chains(n):
+    """The service's law chains (gcs.laws) for n followers standing near their grid slots, 20 Hz."""
+    from quadswarm.gcs import laws
+    from quadswarm.gcs.fleet import FleetSnapshot
+    from quadswarm.gcs.law import LawInput, run_chain
+    from quadswarm.gcs.law_potential import PotentialConfig
+    from quadswarm.gcs.plan import PlanSample
+    from quadswarm.gcs.slots import Formation, ShapeConfig
+
+    rng = np.random.default_rng(1)
+    shape = ShapeConfig("grid", size=SPACING)
+    leader = np.array([10.0, -3.0, -20.0])
+    plan = PlanSample(leader, np.array([1.0, 0.5, 0.0]), np.zeros(3), leader, 0.2, 0.0, -1, 0, False, True)
+    pos = np.vstack([leader, shape.spec(n).targets(leader, 0.2) + rng.normal(scale=0.3, size=(n, 3))])
+    m = n + 1
+
+    def fleet(t):
+        return FleetSnapshot(t, 1, tuple(range(1, m + 1)), np.ones(m, bool), pos, np.zeros((m, 3)), np.zeros(m),
+                             np.full(m, 4), np.ones(m, bool), np.ones(m, bool), rng.random(m) < 0.4, np.full(m, t))
+
+    formation = Formation.assign(shape, tuple(range(2, m + 1)), 0.0, fleet(0.0), plan)
+    out = {}
+    for name, cfg in (("geometric chain", laws.LawConfig()),
+                      ("potential chain", laws.LawConfig("potential", potential=PotentialConfig(mode="3d")))):
+        chain, clock = laws.build_chain(cfg, 0.05), [0.0]
+
+        def tick(chain=chain, clock=clock):
+            clock[0] += 0.05
+            return run_chain(chain, LawInput.build(clock[0], fleet(clock[0]), plan, formation))
+        out[name] = tick
+    return out
+
+
 def main():
     rng = np.random.default_rng(0)
     print(f"formation cycle cost, median per call (d_safe={D_SAFE} m, spacing={SPACING} m)")
@@ -63,6 +97,13 @@ def main():
             ms = _median_ms(fn)
             print(f"{n:>9}  {name:<24} {ms:>9.3f} {1e3 * ms / n:>12.2f}")
     print("target: < 2 ms per cycle at 250 followers")
+    print()
+    print("gcs law chain per tick (LawInput + laws; geometric: approach (glides end in the first ticks), "
+          "avoidance, trim; potential: reference form, slot potential)")
+    for n in SIZES[:3]:
+        for name, fn in _chains(n).items():
+            ms = _median_ms(fn)
+            print(f"{n:>9}  {name:<24} {ms:>9.3f} {1e3 * ms / n:>12.2f}")
 
 
 if __name__ == "__main__":
