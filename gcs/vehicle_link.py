@@ -54,6 +54,11 @@ class Command:
         self.interval, self.max_tries = interval, max_tries
 
 
+def _column(name: str, convert, doc: str | None = None):
+    """A read-only attribute that is this link's row of FleetTable column `name`."""
+    return property(lambda self: convert(getattr(self._table, name)[self._row]), doc=doc)
+
+
 class VehicleLink:
     """Telemetry state of one vehicle and the commands the GCS sends it.
 
@@ -100,34 +105,13 @@ class VehicleLink:
     def pos_ned(self) -> np.ndarray | None:
         return self._table.pos_ned[self._row].copy() if self._table.has_pos[self._row] else None
 
-    @property
-    def vel_ned(self) -> np.ndarray:
-        return self._table.vel_ned[self._row].copy()
-
-    @property
-    def yaw(self) -> float:
-        return float(self._table.yaw[self._row])
-
-    @property
-    def custom_mode(self) -> int:
-        return int(self._table.mode[self._row])
-
-    @property
-    def armed(self) -> bool:
-        return bool(self._table.armed[self._row])
-
-    @property
-    def last_heartbeat(self) -> float:
-        return float(self._table.last_heartbeat[self._row])
-
-    @property
-    def pos_wall(self) -> float:
-        return float(self._table.pos_wall[self._row])
-
-    @property
-    def fresh(self) -> bool:
-        """A position arrived since the last setpoint went out."""
-        return bool(self._table.fresh[self._row])
+    vel_ned = _column("vel_ned", np.copy)
+    yaw = _column("yaw", float)
+    custom_mode = _column("mode", int)
+    armed = _column("armed", bool)
+    last_heartbeat = _column("last_heartbeat", float)
+    pos_wall = _column("pos_wall", float)
+    fresh = _column("fresh", bool, "A position arrived since the last setpoint went out.")
 
     def _set_ned(self):
         tb, r, fr = self._table, self._row, self.frame
