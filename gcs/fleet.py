@@ -1,0 +1,181 @@
+"""The fleet view: what the links know, frozen once per pass of the service loop.
+
+Every other stage reads vehicles only through a `FleetSnapshot`, so one pass works on one
+consistent picture, and the laws never touch a socket or the wall clock. Liveness is a
+wall-clock matter of the link (a heartbeat within LINK_TIMEOUT_S wall seconds, as
+QGroundControl judges it), so it is decided here, once, when the snapshot is taken.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# QGroundControl declares a link lost after 3.5 s without a heartbeat; so does the service
+LINK_TIMEOUT_S = 3.5
+
+
+class FleetIndex:
+    """Row numbers of an ascending set of sysids, shared by every snapshot while the set is unchanged
+    (row arrays of the sysid tuples asked for are kept, so a pass does not rebuild them)."""
+
+    def __init__(self, sysids):
+        self.sysids = tuple(sysids)
+        self.row = {s: i for i, s in enumerate(self.sysids)}
+        self._rows: dict = {}
+
+    def rows(self, sysids) -> np.ndarray:
+        key = tuple(sysids)
+        r = self._rows.get(key)
+        if r is None:
+            r = np.fromiter((self.row[s] for s in key), dtype=np.intp, count=len(key))
+            r.setflags(write=False)
+            if len(self._rows) < 64:
+                self._rows[key] = r
+        return r
+
+
+@dataclass(frozen=True, eq=False)
+class FleetSnapshot:
+    """Every known vehicle at one instant, rows in the order the vehicles were first heard.
+
+    Attributes
+    ----------
+    t : float
+        Swarm sim time of the snapshot, s.
+    leader : int or None
+        The leader's sysid (the one named, else the lowest known); None while none is known.
+    index : FleetIndex (a tuple of sysids is turned into one)
+        The vehicles, `sysids` (n,), and their rows.
+    has_pos : (n,) bool
+        The vehicle reported a position and its frame is known.
+    pos_ned, vel_ned : (n, 3) float
+        Last position (m) and velocity (m/s), swarm NED frame; nan / 0 where not has_pos.
+    yaw : (n,) float
+        Heading, swarm frame, rad.
+    mode : (n,) int
+        HEARTBEAT custom_mode (ArduCopter numbering; -1 before the first heartbeat).
+    armed, alive : (n,) bool
+        Armed, and heard from within LINK_TIMEOUT_S wall seconds.
+    fresh : (n,) bool
+        A position arrived since the last setpoint went to this vehicle.
+    t_pos : (n,) float
+        Swarm sim time at which each last position arrived, s (positions of different
+        vehicles are sampled at different instants).
+    """
+
+    t: float
+    leader: int | None
+    index: FleetIndex
+    has_pos: np.ndarray
+    pos_ned: np.ndarray
+    vel_ned: np.ndarray
+    yaw: np.ndarray
+    mode: np.ndarray
+    armed: np.ndarray
+    alive: np.ndarray
+    fresh: np.ndarray
+    t_pos: np.ndarray
+
+    def __post_init__(self):
+        # the snapshot owns its arrays: they are made read-only (not copied)
+        for name in ("has_pos", "pos_ned", "vel_ned", "yaw", "mode", "armed", "alive", "fresh", "t_pos"):
+            a = np.asarray(getattr(self, name))
+            a.setflags(write=False)
+            object.__setattr__(self, name, a)
+        if not isinstance(self.index, FleetIndex):
+            object.__setattr__(self, "index", FleetIndex(self.index))
+
+    @property
+    def sysids(self) -> tuple:
+        return self.index.sysids
+
+    def __contains__(self, sysid) -> bool:
+        return sysid in self.index.row
+
+    def row(self, sysid: int) -> int:
+        """Row index of a vehicle (KeyError if unknown)."""
+        return self.index.row[sysid]
+
+    def rows(self, sysids) -> np.ndarray:
+        """Row indices of several vehicles, int (m,) (KeyError if one is unknown)."""
+        return self.index.rows(sysids)
+
+    def with_pos(self, sysids) -> tuple:
+        """Those of `sysids` that are known and have a position, in the same order."""
+        sysids = tuple(sysids)
+        row = self.index.row
+        if all(s in row for s in sysids) and self.has_pos[self.index.rows(sysids)].all():
+            return sysids
+        return tuple(s for s in sysids if s in row and self.has_pos[row[s]])
+
+    def pos_of(self, sysid: int) -> np.ndarray | None:
+        """Position of one vehicle, swarm NED m (3,), or None if unknown or without a position."""
+        i = self.index.row.get(sysid)
+        return None if i is None or not self.has_pos[i] else self.pos_ned[i]
+
+    @property
+    def leader_pos_ned(self) -> np.ndarray | None:
+        """The leader's position, swarm NED m (3,), or None."""
+        return None if self.leader is None else self.pos_of(self.leader)
+
+
+class FleetTable:
+    """What the links know, one row per vehicle in the order they were first heard.
+
+    Each VehicleLink writes its row as its messages arrive (gcs.vehicle_link), so a snapshot
+    is a copy of a few arrays, whatever the number of vehicles. Columns as FleetSnapshot's,
+    plus the wall times (monotonic s) of each vehicle's last heartbeat and position.
+    """
+
+    def __init__(self, capacity: int = 16):
+        self.n = 0
+        self.sysids: list = []
+        self._grow(capacity)
+
+    def _grow(self, capacity):
+        def column(shape, fill, dtype=float):
+            a = np.full((capacity,) + shape, fill, dtype=dtype)
+            old = getattr(self, name, None)
+            if old is not None:
+                a[:self.n] = old[:self.n]
+            return a
+        for name, shape, fill, dtype in (("has_pos", (), False, bool), ("pos_ned", (3,), np.nan, float),
+                                         ("vel_ned", (3,), 0.0, float), ("yaw", (), 0.0, float),
+                                         ("mode", (), -1, int), ("armed", (), False, bool),
+                                         ("last_heartbeat", (), 0.0, float), ("fresh", (), False, bool),
+                                         ("pos_wall", (), 0.0, float)):
+            setattr(self, name, column(shape, fill, dtype))
+        self.capacity = capacity
+
+    def add(self, sysid: int) -> int:
+        """A new vehicle's row."""
+        if self.n == self.capacity:
+            self._grow(2 * self.capacity)
+        self.sysids.append(sysid)
+        self.n += 1
+        return self.n - 1
+
+
+class FleetView:
+    """Takes snapshots of a hub's table; `leader` is the sysid named on the command line, if any."""
+
+    def __init__(self, hub, leader: int | None = None):
+        self.hub = hub
+        self.leader = leader
+        self._index = FleetIndex(())
+
+    def snapshot(self, wall: float) -> FleetSnapshot:
+        """The fleet at wall time `wall` (monotonic s): sim time, states and liveness."""
+        tb, clock = self.hub.table, self.hub.clock
+        t = clock.now(wall)
+        n = tb.n
+        if n != len(self._index.sysids):          # vehicles are added, never removed
+            self._index = FleetIndex(tb.sysids[:n])
+        sysids = self._index.sysids
+        leader = self.leader if self.leader is not None else (min(sysids) if n else None)
+        # the swarm clock's reading when each sample arrived: its age in sim seconds back from t
+        t_pos = t - (wall - tb.pos_wall[:n]) * clock.rate
+        return FleetSnapshot(t, leader, self._index, tb.has_pos[:n].copy(), tb.pos_ned[:n].copy(),
+                             tb.vel_ned[:n].copy(), tb.yaw[:n].copy(), tb.mode[:n].copy(), tb.armed[:n].copy(),
+                             wall - tb.last_heartbeat[:n] < LINK_TIMEOUT_S, tb.fresh[:n].copy(), t_pos)
