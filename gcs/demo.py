@@ -14,9 +14,12 @@ from __future__ import annotations
 import dataclasses
 import math
 import os
+import shutil
 import signal
+import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 
@@ -119,26 +122,28 @@ class Scenario:
         return dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, dwell=(first,) + (dw,) * (n - 1)))
 
 
-def start_agents(positions_alt, base_port: int, speedup: float, extra=()):
-    """One `quadswarm agent` per position (x, y, altitude): sysid 1.. on base_port..; on the ground."""
-    procs = []
-    for k, (x, y, _alt) in enumerate(positions_alt, 1):
-        cmd = [sys.executable, "-m", "quadswarm", "agent", "--sysid", str(k), "--base-port", str(base_port),
-               f"--start={x},{y},0", "--speedup", f"{speedup:g}", "--out", "none", *extra]
-        procs.append(subprocess.Popen(cmd, stdin=subprocess.DEVNULL))
-    return procs
+def start_swarm(positions_alt, base_port: int, speedup: float, layout_dir: str, extra=()) -> subprocess.Popen:
+    """`quadswarm spawn` of one agent per position (x, y, altitude), on the ground under it: sysid 1.. on
+    base_port.., with its own Zenoh router on a free loopback port (the demo's agents avoid each other on
+    board, as any swarm does, and never join another swarm's key space)."""
+    layout = os.path.join(layout_dir, "layout.txt")
+    with open(layout, "w", encoding="utf-8") as f:
+        f.writelines(f"{x},{y},0\n" for x, y, _alt in positions_alt)
+    router = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
+    cmd = [sys.executable, "-m", "quadswarm", "spawn", "--count", str(len(positions_alt)), "--layout", layout,
+           "--base-port", str(base_port), "--speedup", f"{speedup:g}", "--out", "none", "--router", router,
+           "--swarm", f"demo{os.getpid()}", "--quiet", *extra]
+    return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
 
 
-def stop_agents(procs):
-    for p in procs:
-        if p.poll() is None:
-            p.send_signal(signal.SIGTERM)
-    for p in procs:
-        try:
-            p.wait(10)
-        except subprocess.TimeoutExpired:
-            p.kill()
-            p.wait(5)
+def stop_swarm(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGTERM)
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait(5)
 
 
 def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=None, quiet=True, log=print,
@@ -149,17 +154,17 @@ def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=N
     base = base_port or free_port_block(len(scenario.starts(run)))
     rec = os.path.join(out_dir, f"run_{method}.csv") if out_dir else None
     cfg = scenario.gcs_config(run, base, rec, quiet, speedup, dwell_first, dwell)
-    procs = start_agents(scenario.starts(run), base, speedup)
+    tmp = tempfile.mkdtemp(prefix="quadswarm-demo-")
+    swarm = start_swarm(scenario.starts(run), base, speedup, tmp)
     try:
         t = time.monotonic()
         svc = FormationService(cfg)
         stop = threading.Event()
 
-        def watchdog():   # an agent that dies ends the run at once (instead of waiting for it)
+        def watchdog():   # a swarm that dies ends the run at once (instead of waiting for it)
             while not stop.wait(0.2):
-                dead = [k for k, p in enumerate(procs, 1) if p.poll() is not None]
-                if dead:
-                    svc.log(f"agent {dead[0]} exited with code {procs[dead[0] - 1].returncode}")
+                if swarm.poll() is not None:
+                    svc.log(f"the swarm exited with code {swarm.returncode}")
                     svc.stop()
                     return
 
@@ -169,12 +174,13 @@ def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=N
             res = svc.run()
         finally:
             stop.set()
-        if any(p.poll() is not None for p in procs):
+        if swarm.poll() is not None:
             raise RuntimeError(f"[{method}] an agent process died: " + "; ".join(res.events[-3:]))
         log(f"[{method}] flew {res.record.times()[-1] if res.record.ticks else 0:.1f} s of sim time in "
             f"{time.monotonic() - t:.1f} s wall (speedup {speedup:g})")
     finally:
-        stop_agents(procs)
+        stop_swarm(swarm)
+        shutil.rmtree(tmp, ignore_errors=True)
     return res
 
 

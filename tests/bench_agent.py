@@ -169,7 +169,7 @@ def bench_flat_out(sim_seconds: float):
     try:
         def run(dur):
             t0 = time.monotonic()
-            subprocess.run(agent_cmd("agent", "--speedup", "max", "--duration", str(dur), "--base-port", str(base),
+            subprocess.run(agent_cmd("agent", "--zenoh-connect", "none", "--speedup", "max", "--duration", str(dur), "--base-port", str(base),
                                      "--out", f"udp:127.0.0.1:{sink.port}"), cwd=REPO, check=True)
             return time.monotonic() - t0
         startup = min(run(0.02) for _ in range(2))

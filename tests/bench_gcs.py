@@ -57,7 +57,7 @@ def _start_fleet(count, base, speedup, real):
         return [subprocess.Popen([sys.executable, "-m", "quadswarm.gcs.fakefleet", "--count", str(count), "--base-port",
                                   str(base), "--speedup", str(speedup), "--grid", "2.5"], cwd=REPO)]
     side = int(np.ceil(np.sqrt(count)))
-    return [subprocess.Popen([sys.executable, "-m", "quadswarm", "agent", "--sysid", str(k), "--base-port", str(base),
+    return [subprocess.Popen([sys.executable, "-m", "quadswarm", "agent", "--zenoh-connect", "none", "--sysid", str(k), "--base-port", str(base),
                               "--speedup", str(speedup), "--out", "none",
                               f"--start={2.5 * ((k - 1) // side)},{2.5 * ((k - 1) % side)},0"],
                              cwd=REPO, stdin=subprocess.DEVNULL) for k in range(1, count + 1)]

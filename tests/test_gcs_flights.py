@@ -81,7 +81,7 @@ def test_different_origins_and_a_late_joiner():
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     base = free_port_block(4)
     per = _per_agent(starts, origins)
-    procs = {k: subprocess.Popen(agent_cmd("agent", "--sysid", str(k), "--base-port", str(base), "--speedup",
+    procs = {k: subprocess.Popen(agent_cmd("agent", "--zenoh-connect", "none", "--sysid", str(k), "--base-port", str(base), "--speedup",
                                            str(speed), "--out", "none", *per[k]), cwd=REPO, stdin=subprocess.DEVNULL)
              for k in (1, 2, 3)}
     try:
@@ -95,7 +95,7 @@ def test_different_origins_and_a_late_joiner():
         th.start()
         wait_until(lambda: svc.started, time.monotonic() + 90, "the formation to start")
         assert len(svc.followers) == 2
-        procs[4] = subprocess.Popen(agent_cmd("agent", "--sysid", "4", "--base-port", str(base), "--speedup",
+        procs[4] = subprocess.Popen(agent_cmd("agent", "--zenoh-connect", "none", "--sysid", "4", "--base-port", str(base), "--speedup",
                                               str(speed), "--out", "none", *per[4]), cwd=REPO, stdin=subprocess.DEVNULL)
         th.join(150)
         assert not th.is_alive()
@@ -152,7 +152,7 @@ def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
     listen = free_port_block(1)
     base = free_port_block(3)
     starts = {1: "0,0,0", 2: "-1,1,0", 3: "-1,-1,0"}
-    procs = [subprocess.Popen(agent_cmd("agent", "--sysid", str(k), "--base-port", str(base), "--speedup", str(speed),
+    procs = [subprocess.Popen(agent_cmd("agent", "--zenoh-connect", "none", "--sysid", str(k), "--base-port", str(base), "--speedup", str(speed),
                                         "--out", f"udp:127.0.0.1:{listen}", f"--start={starts[k]}"),
                               cwd=REPO, stdin=subprocess.DEVNULL) for k in (1, 2, 3)]
     rec = tmp_path / "run.csv"
