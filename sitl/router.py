@@ -27,10 +27,20 @@ def router_config(listen: list[str], connect: list[str], config_file: str | None
     return layered_config(config_file, ours)
 
 
+def endpoints_in_force(conf: zenoh.Config, key: str) -> list[str]:
+    """The endpoints a router config holds at `key` (listen/endpoints, connect/endpoints): a list, or
+    Zenoh's per-mode form {"router": [...], ...}."""
+    value = json.loads(conf.get_json(key))
+    return list(value.get("router", [])) if isinstance(value, dict) else list(value or [])
+
+
 def serve(listen: list[str], connect: list[str], config_file: str | None, announce=print) -> int:
     """Run a router until SIGINT / SIGTERM; returns an exit code (1: it could not start)."""
+    conf = router_config(listen, connect, config_file)
+    # what it says is what is in force: a --zenoh-config file's endpoints win over the flags' defaults
+    listen, connect = endpoints_in_force(conf, "listen/endpoints"), endpoints_in_force(conf, "connect/endpoints")
     try:
-        session = zenoh.open(router_config(listen, connect, config_file))
+        session = zenoh.open(conf)
     except zenoh.ZError as exc:
         announce(f"quadswarm router: cannot start: {str(exc).split(' at ')[0]}")
         return 1
