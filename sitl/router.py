@@ -65,19 +65,27 @@ def build_parser() -> Parser:
     return p
 
 
+def check_args(a) -> list[str]:
+    """The endpoints to listen on, from parsed flags, without starting anything (the docker test checks
+    compose.yaml's command lines with it). Raises ValueError naming the flag."""
+    listen = a.listen or [DEFAULT_ENDPOINT]
+    for endpoint in listen:
+        check_endpoint(endpoint, "--listen")
+    for endpoint in a.connect:
+        check_endpoint(endpoint, "--connect")
+    if a.zenoh_config:
+        try:
+            open(a.zenoh_config, encoding="utf-8").close()
+        except OSError as e:
+            raise ValueError(f"--zenoh-config {a.zenoh_config}: {e.strerror}") from None
+    return listen
+
+
 def main(argv: list[str]) -> int:
     parser = build_parser()
     args = parse_args_with_config(parser, argv)
-    listen = args.listen or [DEFAULT_ENDPOINT]
     try:
-        for endpoint in listen:
-            check_endpoint(endpoint, "--listen")
-        for endpoint in args.connect:
-            check_endpoint(endpoint, "--connect")
-        if args.zenoh_config:
-            open(args.zenoh_config, encoding="utf-8").close()
+        listen = check_args(args)
     except ValueError as e:
         parser.error(str(e))
-    except OSError as e:
-        parser.error(f"--zenoh-config {args.zenoh_config}: {e.strerror}")
     return serve(listen, args.connect, args.zenoh_config, lambda text: print(text, flush=True))

@@ -230,38 +230,47 @@ def _describe(status: int) -> str:
     return f"exit code {os.waitstatus_to_exitcode(status)}"
 
 
-def main(argv: list[str] | None = None) -> int:
-    single_threaded_numerics()
-    parser = build_parser()
-    a = parse_args_with_config(parser, argv)
+def configs_from_args(a) -> tuple[list[AgentConfig], str | None]:
+    """Every agent's config and the router endpoint to start (None: none) from parsed flags, without
+    starting anything (the docker test checks compose.yaml's command lines with it). Raises ValueError."""
     if not 1 <= a.count <= 250:
-        return usage_error(PROG, f"--count must be 1..250, got {a.count}")
+        raise ValueError(f"--count must be 1..250, got {a.count}")
     if not 1 <= a.base_port <= 65535 - a.count + 1:
-        return usage_error(PROG, f"--base-port {a.base_port}: ports base..base+{a.count - 1} must be 1..65535")
+        raise ValueError(f"--base-port {a.base_port}: ports base..base+{a.count - 1} must be 1..65535")
     if not (math.isfinite(a.spacing) and 0.1 <= a.spacing <= 1000):
-        return usage_error(PROG, f"--spacing must be 0.1..1000 m, got {a.spacing}")
-    try:
-        speedup = parse_speedup(a.speedup)
-        origin = parse_origin(a.origin)
-        starts = layout_positions(a.layout, a.count, a.spacing)
-        outs = parse_outs(a.out, resolve=False)
-        check_time(a)
-        swarm, connect, zenoh_config = parse_zenoh(a)
-        router = None if a.zenoh_connect or a.router.strip().lower() == "none" else check_endpoint(a.router, "--router")
-        if router is not None:
-            connect = (router,)
-    except ValueError as e:
-        return usage_error(PROG, str(e))
+        raise ValueError(f"--spacing must be 0.1..1000 m, got {a.spacing}")
+    speedup = parse_speedup(a.speedup)
+    origin = parse_origin(a.origin)
+    starts = layout_positions(a.layout, a.count, a.spacing)
+    outs = parse_outs(a.out, resolve=False)
+    check_time(a)
+    swarm, connect, zenoh_config = parse_zenoh(a)
+    router = None if a.zenoh_connect or a.router.strip().lower() == "none" else check_endpoint(a.router, "--router")
+    if router is not None:
+        connect = (router,)
     if a.params_dir and not os.path.isdir(a.params_dir):
-        return usage_error(PROG, f"--params-dir {a.params_dir}: not a directory")
+        raise ValueError(f"--params-dir {a.params_dir}: not a directory")
     bind = "0.0.0.0" if a.listen_all else a.bind
-
     configs = [AgentConfig(sysid=k, base_port=a.base_port, bind=bind, outs=outs, start_ned=starts[k - 1],
                            origin=origin, speedup=speedup,
                            params_file=os.path.join(a.params_dir, f"agent{k}.parm") if a.params_dir else None,
                            wake_ms=a.wake_ms, duration=a.duration, swarm=swarm, zenoh_connect=connect,
                            zenoh_config=zenoh_config)
                for k in range(1, a.count + 1)]
+    return configs, router
+
+
+def main(argv: list[str] | None = None) -> int:
+    single_threaded_numerics()
+    parser = build_parser()
+    a = parse_args_with_config(parser, argv)
+    try:
+        configs, router = configs_from_args(a)
+    except ValueError as e:
+        return usage_error(PROG, str(e))
+    first = configs[0]
+    speedup, outs, swarm, connect, zenoh_config = (first.speedup, first.outs, first.swarm, first.zenoh_connect,
+                                                   first.zenoh_config)
 
     warm_up()
     stop_requested = []
