@@ -1,0 +1,327 @@
+"""Zenoh neighbour plane benchmark (issue 8): `python -m tests.bench_zenoh [--quick] [--counts 50,200]`.
+
+Agents hover at 3 m at real time (`spawn --count N --speedup 1 --layout grid --spacing 3`, default telemetry
+to a sink), every one with ZN_RANGE 5 m from a parameter file (`--params-dir`), publishing at 20 Hz through
+one `quadswarm router` (on a free loopback port). Each N runs twice: with the plane and without it
+(`--zenoh-connect none`), same flight, same telemetry.
+
+1. CPU per agent (median over the agents of psutil's user+system time over the window, % of one core) with
+   and without the plane; target: the plane adds <= 0.3 % of a core per agent. Also per sim second
+   (CPU % / real-time factor), which is what the plane costs where the machine keeps up.
+2. Neighbour messages heard per agent per sim second (STAT_ZN_RX deltas read over MAVLink, sim time from
+   the agent's own time_boot_ms) on the agents with the fullest neighbourhood nearest the grid's centre,
+   against what the cell scheme predicts (every agent whose cell meets the subscription square of half-width
+   D + D/4); target: independent of N (ratio N=200 / N=50 = 1).
+3. Publish-to-neighbour latency (after the CPU window, so it does not count in 1 and 2): a probe publisher
+   and a probe subscriber in this process, two Zenoh client
+   sessions of the same router placed in one cell near the grid's centre (3 m below the hovering agents,
+   so no agent avoids it), 50 Hz of packed cell messages whose t field is CLOCK_MONOTONIC at the put.
+   "transport" is put -> the subscriber's callback (router hop included, this process's GIL included);
+   "as an agent sees it" drains a FIFO every 40 ms, as an agent's wake-up does, which adds up to one wake
+   period of age that the transport does not. Target: transport p99 < 10 ms.
+The router's CPU and the real-time factor (SYSTEM_TIME time_boot_ms against wall time, as bench_agent
+measures it) are printed for every run. Nothing is faked: a machine that cannot hold N agents at real time
+shows it in the real-time factor.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+import uuid
+
+import psutil
+import zenoh
+
+from quadswarm.sitl import neighbours as nb
+from quadswarm.sitl.spawn import layout_positions
+from tests.agentproc import REPO, Gcs, agent_cmd, free_port_block
+from tests.bench_agent import Sink, children, spawn, stop, take_off_all, wait_heartbeats
+
+SPACING = 3.0
+RANGE_M = 5.0
+RATE_HZ = 20.0
+PROBE_SYSID = 250
+PROBE_HZ = 50.0
+AGENT_WAKE_S = 0.040
+
+
+def client(endpoint: str) -> zenoh.Session:
+    conf = zenoh.Config()
+    conf.insert_json5("mode", '"client"')
+    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    return zenoh.open(conf)
+
+
+def pct(values, q):
+    v = sorted(values)
+    return v[min(len(v) - 1, int(round(q / 100.0 * (len(v) - 1))))] if v else math.nan
+
+
+def expected_heard(starts, k) -> int:
+    """Agents (other than k) whose cell meets agent k's subscription square: what it hears at 20 Hz each."""
+    size = nb.cell_size(RANGE_M)
+    cells = nb.cells_around(starts[k - 1], RANGE_M + 0.25 * RANGE_M, size)
+    return sum(1 for j, p in enumerate(starts, 1) if j != k and nb.cell_of(p, size) in cells)
+
+
+def sample_agents(starts, n=4) -> list[int]:
+    """The n agents with the fullest neighbourhood nearest the grid's centre."""
+    cn = statistics.fmean(p[0] for p in starts)
+    ce = statistics.fmean(p[1] for p in starts)
+    exp = {k: expected_heard(starts, k) for k in range(1, len(starts) + 1)}
+    best = max(exp.values())
+    full = [k for k in exp if exp[k] == best]
+    full.sort(key=lambda k: math.dist(starts[k - 1][:2], (cn, ce)))
+    return full[:n]
+
+
+class Probe:
+    """Probe publisher + subscriber (two sessions) in one cell; latencies in seconds."""
+
+    def __init__(self, endpoint: str, swarm: str, pos_ned):
+        self.cell = nb.cell_of(pos_ned, nb.cell_size(RANGE_M))
+        self.pos = pos_ned
+        self.pub_s, self.sub_s = client(endpoint), client(endpoint)
+        self.transport, self.as_agent = [], []
+        self.sent = 0
+        self.recording = False
+        key = nb.cell_key(swarm, self.cell, PROBE_SYSID)
+        self.pub = self.pub_s.declare_publisher(key, congestion_control=zenoh.CongestionControl.BLOCK)
+        expr = nb.cell_expr(swarm, self.cell)
+        suffix = f"/{PROBE_SYSID}"
+        self.sub = self.sub_s.declare_subscriber(expr, lambda s: self._on(s, suffix))
+        self.fifo = self.sub_s.declare_subscriber(expr, handler=zenoh.handlers.FifoChannel(4096))
+        self._stop = threading.Event()
+        self._threads = [threading.Thread(target=self._publish, daemon=True),
+                         threading.Thread(target=self._drain, daemon=True)]
+        for t in self._threads:
+            t.start()
+
+    def _on(self, sample, suffix):
+        now = time.clock_gettime(time.CLOCK_MONOTONIC)
+        if self.recording and str(sample.key_expr).endswith(suffix):
+            self.transport.append(now - nb.CELL_FORMAT.unpack(sample.payload.to_bytes())[3])
+
+    def _publish(self):
+        period, nxt = 1.0 / PROBE_HZ, time.monotonic()
+        while not self._stop.is_set():
+            t = time.clock_gettime(time.CLOCK_MONOTONIC)
+            self.pub.put(nb.pack_cell(PROBE_SYSID, t, self.pos, (0.0, 0.0, 0.0), 0.0, False))
+            self.sent += 1
+            nxt += period
+            self._stop.wait(max(0.0, nxt - time.monotonic()))
+
+    def _drain(self):
+        suffix = f"/{PROBE_SYSID}"
+        while not self._stop.wait(AGENT_WAKE_S):
+            now = time.clock_gettime(time.CLOCK_MONOTONIC)
+            while (s := self.fifo.try_recv()) is not None:
+                if self.recording and str(s.key_expr).endswith(suffix):
+                    self.as_agent.append(now - nb.CELL_FORMAT.unpack(s.payload.to_bytes())[3])
+
+    def close(self):
+        self._stop.set()
+        for t in self._threads:
+            t.join(2)
+        self.pub_s.close()
+        self.sub_s.close()
+
+
+def zenoh_thread_cpu(procs) -> float:
+    """CPU seconds of every thread but the main one (the agent's own work is on its main thread;
+    the others are Zenoh's runtime)."""
+    total = 0.0
+    for p in procs:
+        try:
+            total += sum(t.user_time + t.system_time for t in p.threads() if t.id != p.pid)
+        except psutil.NoSuchProcess:
+            pass
+    return total
+
+
+def read_rx(gs) -> dict[int, tuple[float, float]]:
+    """{sysid: (STAT_ZN_RX, the agent's sim time then)}."""
+    out = {}
+    for g in gs:
+        g.drain(0.3)
+        m = g.param_get("STAT_ZN_RX", timeout=10)
+        if m is not None:
+            g.recv(0.2)
+            out[g.target] = (m.param_value, g.sim_time)
+    return out
+
+
+def run(count: int, plane: bool, window: float, settle: float, params_dir: str, latency: float) -> dict:
+    """One spawn of `count` agents, hovering; CPU, real-time factor and message rates over `window` wall s,
+    then (with the plane) `latency` wall s of probe messages."""
+    starts = layout_positions("grid", count, SPACING)
+    swarm = f"bench{uuid.uuid4().hex[:6]}"
+    sink = Sink()
+    router = None
+    extra = ["--layout", "grid", "--spacing", str(SPACING), "--params-dir", params_dir, "--swarm", swarm]
+    if plane:
+        endpoint = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
+        router = subprocess.Popen(agent_cmd("router", "--listen", endpoint), cwd=REPO, stdout=subprocess.PIPE,
+                                  text=True, stdin=subprocess.DEVNULL)
+        assert "listening on" in router.stdout.readline()
+        extra += ["--zenoh-connect", endpoint]
+    else:
+        extra += ["--zenoh-connect", "none"]
+    proc, base = spawn(count, "1", sink, extra=extra, with_base=True)
+    gs, probe, res = [], None, {"count": count, "plane": plane}
+    try:
+        if wait_heartbeats(sink, count, 90) is None:
+            raise RuntimeError(f"{count} agents did not all start")
+        take_off_all(base, count)
+        time.sleep(settle)
+        kids = children(proc)
+        sampled = sample_agents(starts) if plane else []
+        gs = [Gcs(base + k - 1, k, heartbeat_hz=0) for k in sampled]
+        rx0 = read_rx(gs)
+        rproc = psutil.Process(router.pid) if router else None
+        c0 = {p.pid: sum(p.cpu_times()[:2]) for p in kids}
+        z0 = zenoh_thread_cpu(kids)
+        r0 = sum(rproc.cpu_times()[:2]) if rproc else 0.0
+        psutil.cpu_percent(None)
+        t0 = time.monotonic()
+        time.sleep(window)
+        t1 = time.monotonic()
+        machine = psutil.cpu_percent(None)
+        c1 = {p.pid: sum(p.cpu_times()[:2]) for p in kids}
+        z1 = zenoh_thread_cpu(kids)
+        r1 = sum(rproc.cpu_times()[:2]) if rproc else 0.0
+        rx1 = read_rx(gs)
+        per_agent = [100.0 * (c1[p] - c0[p]) / (t1 - t0) for p in c0 if p in c1]
+        rtf = sink.rtf(t0, t1)
+        res.update(cpu_median=statistics.median(per_agent),
+                   zenoh_threads=100.0 * (z1 - z0) / (t1 - t0) / max(1, len(per_agent)), cpu_max=max(per_agent), agents=len(per_agent),
+                   router_cpu=100.0 * (r1 - r0) / (t1 - t0) if rproc else None, machine=machine,
+                   rtf_median=statistics.median(rtf.values()) if rtf else math.nan,
+                   rtf_min=min(rtf.values()) if rtf else math.nan,
+                   rtf_good=sum(1 for v in rtf.values() if v >= 0.99))
+        rates = {}
+        for k in sampled:
+            if k in rx0 and k in rx1 and rx1[k][1] > rx0[k][1]:
+                rates[k] = (rx1[k][0] - rx0[k][0]) / (rx1[k][1] - rx0[k][1])
+        res["rx"] = rates
+        res["rx_expected"] = {k: RATE_HZ * expected_heard(starts, k) for k in sampled}
+        if latency and plane:                    # after the CPU and message-rate window, so they do not count it
+            cn = statistics.fmean(p[0] for p in starts)
+            ce = statistics.fmean(p[1] for p in starts)
+            size = nb.cell_size(RANGE_M)
+            probe = Probe(endpoint, swarm, ((math.floor(cn / size) + 0.1) * size, (math.floor(ce / size) + 0.1) * size,
+                                            0.0))
+            time.sleep(1.0)                      # the subscriptions reach the router
+            probe.recording = True
+            time.sleep(latency)
+            probe.recording = False
+            res["lat_transport"] = list(probe.transport)
+            res["lat_agent"] = list(probe.as_agent)
+            res["probe_sent"] = probe.sent
+        return res
+    finally:
+        for g in gs:
+            g.close()
+        if probe:
+            probe.close()
+        stop(proc)
+        if router is not None:
+            stop(router)
+        sink.close()
+
+
+def ratio(value, target, lower_is_better=True) -> str:
+    if value is None or not math.isfinite(value) or value <= 0:
+        return "-"
+    r = target / value if lower_is_better else value / target
+    return f"{r:.2f}x " + ("better" if r >= 1 else "over")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m tests.bench_zenoh")
+    ap.add_argument("--quick", action="store_true", help="8 s windows, and only the largest N without the plane")
+    ap.add_argument("--counts", default="50,200", help="swarm sizes (the first and last are compared)")
+    ap.add_argument("--window", type=float, default=None, help="measurement window, wall s (default 25, quick 8)")
+    a = ap.parse_args(argv)
+    window = a.window or (8.0 if a.quick else 25.0)
+    settle = 3.0 if a.quick else 5.0
+    counts = [int(c) for c in a.counts.split(",") if c]
+    print(f"quadswarm Zenoh plane bench on {os.cpu_count()} cores ({'quick' if a.quick else 'full'}): "
+          f"N = {counts}, grid spacing {SPACING:g} m, ZN_RANGE {RANGE_M:g} m, {RATE_HZ:g} Hz, hovering at "
+          f"--speedup 1, {window:g} s windows", flush=True)
+    results = {}
+    with tempfile.TemporaryDirectory(prefix="qs-bench-zenoh-") as params_dir:
+        for k in range(1, max(counts) + 1):
+            with open(os.path.join(params_dir, f"agent{k}.parm"), "w", encoding="utf-8") as f:
+                f.write(f"ZN_RANGE {RANGE_M:g}\n")
+        for n in counts:
+            for plane in (False, True):
+                if a.quick and not plane and n != max(counts):
+                    continue
+                try:
+                    r = run(n, plane, window, settle, params_dir, latency=max(8.0, window / 2))
+                except (RuntimeError, AssertionError) as e:
+                    print(f"N={n} plane={'on' if plane else 'off'}: {e}", flush=True)
+                    continue
+                results[(n, plane)] = r
+                print(f"N={n:>3} plane {'on ' if plane else 'off'}: CPU/agent median {r['cpu_median']:.2f} % "
+                      f"(max {r['cpu_max']:.2f}), RTF median {r['rtf_median']:.3f} min {r['rtf_min']:.3f} "
+                      f"({r['rtf_good']}/{n} >= 0.99), machine {r['machine']:.0f} %"
+                      + (f", router {r['router_cpu']:.1f} % of a core" if plane else "")
+                      + (f", heard/s {', '.join(f'{k}: {v:.0f}' for k, v in r['rx'].items())}" if plane else ""),
+                      flush=True)
+
+    rows = []
+    for n in counts:
+        on, off = results.get((n, True)), results.get((n, False))
+        if on and off:
+            added = on["cpu_median"] - off["cpu_median"]
+            rows.append((f"CPU the plane adds per agent, N={n} (median {on['cpu_median']:.2f} vs {off['cpu_median']:.2f} %)",
+                         f"{added:+.2f} % of a core", "<= 0.3 %", ratio(added, 0.3)))
+            per_sim = on["cpu_median"] / on["rtf_median"] - off["cpu_median"] / off["rtf_median"]
+            rows.append((f"  of which Zenoh's own threads (mean per agent)", f"{on['zenoh_threads']:.2f} % of a core",
+                         "-", "-"))
+            rows.append((f"  the same per sim second (CPU / RTF; RTF {on['rtf_median']:.3f} on, {off['rtf_median']:.3f} off)",
+                         f"{per_sim:+.2f} % of a core", "<= 0.3 %", ratio(per_sim, 0.3)))
+        if on:
+            rows.append((f"router CPU, N={n}", f"{on['router_cpu']:.1f} % of a core", "-", "-"))
+            rows.append((f"real-time factor with the plane, N={n}", f"median {on['rtf_median']:.3f}, min "
+                         f"{on['rtf_min']:.3f}, {on['rtf_good']}/{n} >= 0.99 (machine {on['machine']:.0f} %)", ">= 0.99", "-"))
+            if on["rx"]:
+                got = statistics.fmean(on["rx"].values())
+                want = statistics.fmean(on["rx_expected"].values())
+                rows.append((f"heard per agent per sim s, N={n} (agents {sorted(on['rx'])})",
+                             f"{got:.0f} msg/s (cell scheme predicts {want:.0f})", "-", f"{got / want:.2f}x predicted"))
+            for name, key in (("transport", "lat_transport"), ("as an agent sees it (40 ms wake)", "lat_agent")):
+                lat = on.get(key) or []
+                if lat:
+                    p50, p99 = 1e3 * pct(lat, 50), 1e3 * pct(lat, 99)
+                    rows.append((f"probe latency {name}, N={n} ({len(lat)} samples)",
+                                 f"p50 {p50:.2f} ms, p99 {p99:.2f} ms, max {1e3 * max(lat):.1f} ms",
+                                 "p99 < 10 ms" if key == "lat_transport" else "-",
+                                 ratio(p99, 10.0) if key == "lat_transport" else "-"))
+    lo, hi = results.get((counts[0], True)), results.get((counts[-1], True))
+    if lo and hi and lo is not hi and lo["rx"] and hi["rx"]:
+        a_, b_ = statistics.fmean(lo["rx"].values()), statistics.fmean(hi["rx"].values())
+        rows.append((f"heard per agent, N={counts[-1]} / N={counts[0]}", f"{b_:.0f} / {a_:.0f} msg/s",
+                     "independent of N", f"{b_ / a_:.2f} (1.00 = independent)"))
+    print()
+    w = max(len(r[0]) for r in rows) if rows else 10
+    print(f"{'measure':<{w}}  {'result':<58}  {'target':<17}  ratio")
+    for r in rows:
+        print(f"{r[0]:<{w}}  {r[1]:<58}  {r[2]:<17}  {r[3]}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
