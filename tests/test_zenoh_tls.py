@@ -137,3 +137,46 @@ def test_agent_over_mtls_seen_by_a_certified_observer_and_by_no_client_without_a
         if agent is not None:
             stop_process(agent)
         stop_process(router)
+
+
+def test_spawn_with_its_own_tls_router_and_a_router_linked_to_it_over_mtls(pki):
+    """One file with both halves (listen_* and connect_*): spawn hands it to the router it forks on
+    --router tls/... and to its agents; a second router links to that one over mTLS with it. A plain
+    observer on the second router sees the spawn's agents only through that link."""
+    d = pki
+    (d / "both.json5").write_text(f"""{{
+  transport: {{ link: {{ tls: {{
+    root_ca_certificate: "{d}/ca.pem",
+    listen_certificate: "{d}/router.pem",
+    listen_private_key: "{d}/router.key",
+    connect_certificate: "{d}/router.pem",
+    connect_private_key: "{d}/router.key",
+    verify_name_on_connect: true,
+    enable_mtls: true,
+  }} }} }},
+}}
+""")
+    tls_port, tcp_port = free_port_block(1, socket.SOCK_STREAM), free_port_block(1, socket.SOCK_STREAM)
+    tls_ep, tcp_ep = f"tls/127.0.0.1:{tls_port}", f"tcp/127.0.0.1:{tcp_port}"
+    swarm = f"t{uuid.uuid4().hex[:8]}"
+    spawn = subprocess.Popen(agent_cmd("spawn", "--count", "2", "--speedup", "10", "--out", "none", "--quiet",
+                                       "--base-port", str(free_port_block(2)), "--swarm", swarm,
+                                       "--router", tls_ep, "--zenoh-config", str(d / "both.json5")),
+                             cwd=REPO, stdin=subprocess.DEVNULL)
+    link = subprocess.Popen(agent_cmd("router", "--listen", tcp_ep, "--connect", tls_ep,
+                                      "--zenoh-config", str(d / "both.json5")),
+                            cwd=REPO, stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+    try:
+        line = link.stdout.readline()
+        assert f"listening on {tcp_ep}, linked to {tls_ep}" in line, line
+        from tests.zobserver import client_config as plain
+        obs = StateObserver(plain(tcp_ep), swarm)
+        try:
+            obs.wait(lambda o: len(o.counts) == 2 and min(o.counts.values()) >= 20, 30,
+                     "both agents, through the mTLS link")
+        finally:
+            obs.close()
+        assert spawn.poll() is None
+    finally:
+        stop_process(link)
+        stop_process(spawn)
