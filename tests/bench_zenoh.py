@@ -44,7 +44,7 @@ import zenoh
 from quadswarm.sitl import neighbours as nb
 from quadswarm.sitl.spawn import layout_positions
 from tests.agentproc import REPO, Gcs, agent_cmd, free_port_block
-from tests.bench_agent import Sink, children, spawn, stop, take_off_all, wait_heartbeats
+from tests.bench_agent import Sink, children, spawn, stop, wait_heartbeats
 
 SPACING = 3.0
 RANGE_M = 5.0
@@ -161,6 +161,27 @@ def read_rx(gs) -> dict[int, tuple[float, float]]:
     return out
 
 
+def take_off_all(base: int, count: int, alt: float = 3.0, tries: int = 4) -> None:
+    """Arm and take off every agent through its own port, retrying a command whose ACK a loaded
+    machine delays; raises RuntimeError naming the agent that never accepted."""
+    for k in range(1, count + 1):
+        g = Gcs(base + k - 1, k, heartbeat_hz=1)
+        try:
+            g.wait_heartbeat(30)
+            for what, send in (("arm", g.arm), ("takeoff", lambda: g.takeoff(alt))):
+                timed_out = False
+                for _ in range(tries):
+                    ack = send()
+                    # after a lost ACK the command may have taken effect: a refusal now means "already"
+                    if ack is not None and (ack.result == 0 or timed_out):
+                        break
+                    timed_out = timed_out or ack is None
+                else:
+                    raise RuntimeError(f"sysid {k} did not accept {what}")
+        finally:
+            g.close()
+
+
 def run(count: int, plane: bool, window: float, settle: float, params_dir: str, latency: float) -> dict:
     """One spawn of `count` agents, hovering; CPU, real-time factor and message rates over `window` wall s,
     then (with the plane) `latency` wall s of probe messages."""
@@ -270,7 +291,7 @@ def main(argv=None) -> int:
                     continue
                 try:
                     r = run(n, plane, window, settle, params_dir, latency=max(8.0, window / 2))
-                except (RuntimeError, AssertionError) as e:
+                except Exception as e:          # a run that cannot be measured is reported, the others go on
                     print(f"N={n} plane={'on' if plane else 'off'}: {e}", flush=True)
                     continue
                 results[(n, plane)] = r

@@ -107,8 +107,11 @@ def test_an_observer_sees_every_agent_of_a_spawn_at_20_hz(plane):
     finally:
         stop_process(proc)
     for sysid, ts in obs.counts.items():
-        rate = (len(ts) - 1) / (ts[-1] - ts[0])          # messages per second of sim time
-        assert rate >= 19.9, (sysid, rate)
+        # messages per second of sim time; each publish falls on the first 40 ms wake-up at or after its
+        # due time, so the span from the first to the last may run up to one wake-up long (a lost
+        # message would still take the rate well below 20)
+        rate = (len(ts) - 1) / (ts[-1] - ts[0] - 0.04)
+        assert rate >= 19.99, (sysid, rate, len(ts), ts[-1] - ts[0])
     doc = obs.latest[3][1]
     assert set(doc) == {"v", "sysid", "t", "pos_ned", "vel_ned", "yaw", "armed", "mode"}
     assert doc["v"] == 1 and doc["sysid"] == 3 and doc["mode"] == "GUIDED" and doc["armed"] is False
