@@ -26,6 +26,7 @@ shows it in the real-time factor.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
 import json
 import math
 import os
@@ -44,7 +45,7 @@ import zenoh
 from quadswarm.sitl import neighbours as nb
 from quadswarm.sitl.spawn import layout_positions
 from tests.agentproc import REPO, Gcs, agent_cmd, free_port_block
-from tests.bench_agent import Sink, children, spawn, stop, wait_heartbeats
+from tests.bench_agent import Sink, children, stop, wait_heartbeats
 
 SPACING = 3.0
 RANGE_M = 5.0
@@ -161,50 +162,97 @@ def read_rx(gs) -> dict[int, tuple[float, float]]:
     return out
 
 
-def take_off_all(base: int, count: int, alt: float = 3.0, tries: int = 4) -> None:
-    """Arm and take off every agent through its own port, retrying a command whose ACK a loaded
-    machine delays; raises RuntimeError naming the agent that never accepted."""
-    for k in range(1, count + 1):
-        g = Gcs(base + k - 1, k, heartbeat_hz=1)
-        try:
-            g.wait_heartbeat(30)
-            for what, send in (("arm", g.arm), ("takeoff", lambda: g.takeoff(alt))):
-                timed_out = False
-                for _ in range(tries):
-                    ack = send()
-                    # after a lost ACK the command may have taken effect: a refusal now means "already"
-                    if ack is not None and (ack.result == 0 or timed_out):
-                        break
-                    timed_out = timed_out or ack is None
-                else:
-                    raise RuntimeError(f"sysid {k} did not accept {what}")
-        finally:
-            g.close()
+def take_off_one(base: int, k: int, alt: float = 3.0, tries: int = 4) -> None:
+    """Arm and take off agent k through its own port, retrying a command whose ACK a loaded machine
+    delays; raises RuntimeError if it never accepts."""
+    g = Gcs(base + k - 1, k, heartbeat_hz=1)
+    try:
+        g.wait_heartbeat(60)
+        for what, send in (("arm", g.arm), ("takeoff", lambda: g.takeoff(alt))):
+            timed_out = False
+            for _ in range(tries):
+                ack = send()
+                # after a lost ACK the command may have taken effect: a refusal now means "already"
+                if ack is not None and (ack.result == 0 or timed_out):
+                    break
+                timed_out = timed_out or ack is None
+            else:
+                raise RuntimeError(f"sysid {k} did not accept {what}")
+    finally:
+        g.close()
 
 
-def run(count: int, plane: bool, window: float, settle: float, params_dir: str, latency: float) -> dict:
+def take_off_all(base: int, count: int) -> None:
+    with concurrent.futures.ThreadPoolExecutor(max_workers=16) as pool:
+        for f in [pool.submit(take_off_one, base, k) for k in range(1, count + 1)]:
+            f.result()
+
+
+def spawn_agents(count: int, speedup: float, sink: Sink, extra) -> tuple[subprocess.Popen, int]:
+    """`quadswarm spawn` in its own session (so its own scheduler autogroup: see the README's bench notes)."""
+    base = free_port_block(count)
+    p = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", str(count), "--base-port", str(base),
+                                   "--speedup", f"{speedup:g}", "--out", f"udp:127.0.0.1:{sink.port}", "--quiet", *extra),
+                         cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
+    return p, base
+
+
+class Tokens:
+    """Liveliness tokens of a swarm seen from a session of the router: which agents have joined the plane."""
+
+    def __init__(self, endpoint: str, swarm: str):
+        self.alive: set[int] = set()
+        self.session = client(endpoint)
+        self.sub = self.session.liveliness().declare_subscriber(nb.all_tokens(swarm), self._on, history=True)
+
+    def _on(self, sample):
+        sysid = nb.sysid_of(str(sample.key_expr))
+        if sysid is not None:
+            (self.alive.add if sample.kind == zenoh.SampleKind.PUT else self.alive.discard)(sysid)
+
+    def wait(self, count: int, timeout: float) -> float | None:
+        t0 = time.monotonic()
+        while time.monotonic() - t0 < timeout:
+            if len(self.alive) >= count:
+                return time.monotonic() - t0
+            time.sleep(0.1)
+        return None
+
+    def close(self):
+        self.session.close()
+
+
+def run(count: int, plane: bool, window: float, settle: float, params_dir: str, latency: float,
+        speedup: float = 1.0) -> dict:
     """One spawn of `count` agents, hovering; CPU, real-time factor and message rates over `window` wall s,
     then (with the plane) `latency` wall s of probe messages."""
     starts = layout_positions("grid", count, SPACING)
     swarm = f"bench{uuid.uuid4().hex[:6]}"
     sink = Sink()
-    router = None
+    router = tokens = None
     extra = ["--layout", "grid", "--spacing", str(SPACING), "--params-dir", params_dir, "--swarm", swarm]
     if plane:
         endpoint = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
         router = subprocess.Popen(agent_cmd("router", "--listen", endpoint), cwd=REPO, stdout=subprocess.PIPE,
-                                  text=True, stdin=subprocess.DEVNULL)
+                                  text=True, stdin=subprocess.DEVNULL, start_new_session=True)
         assert "listening on" in router.stdout.readline()
         extra += ["--zenoh-connect", endpoint]
+        tokens = Tokens(endpoint, swarm)
     else:
         extra += ["--zenoh-connect", "none"]
-    proc, base = spawn(count, "1", sink, extra=extra, with_base=True)
-    gs, probe, res = [], None, {"count": count, "plane": plane}
+    t_start = time.monotonic()
+    proc, base = spawn_agents(count, speedup, sink, extra)
+    gs, probe, res = [], None, {"count": count, "plane": plane, "speedup": speedup}
     try:
-        if wait_heartbeats(sink, count, 90) is None:
-            raise RuntimeError(f"{count} agents did not all start")
+        if wait_heartbeats(sink, count, 180) is None:
+            raise RuntimeError(f"{count} agents did not all start within 180 s")
+        res["start_s"] = time.monotonic() - t_start
+        if tokens is not None:
+            joined = tokens.wait(count, 180)
+            res["joined_s"] = None if joined is None else time.monotonic() - t_start
+            res["joined"] = len(tokens.alive)
         take_off_all(base, count)
-        time.sleep(settle)
+        time.sleep(settle / min(1.0, speedup))
         kids = children(proc)
         sampled = sample_agents(starts) if plane else []
         gs = [Gcs(base + k - 1, k, heartbeat_hz=0) for k in sampled]
@@ -227,9 +275,10 @@ def run(count: int, plane: bool, window: float, settle: float, params_dir: str, 
         res.update(cpu_median=statistics.median(per_agent),
                    zenoh_threads=100.0 * (z1 - z0) / (t1 - t0) / max(1, len(per_agent)), cpu_max=max(per_agent), agents=len(per_agent),
                    router_cpu=100.0 * (r1 - r0) / (t1 - t0) if rproc else None, machine=machine,
-                   rtf_median=statistics.median(rtf.values()) if rtf else math.nan,
-                   rtf_min=min(rtf.values()) if rtf else math.nan,
-                   rtf_good=sum(1 for v in rtf.values() if v >= 0.99))
+                   sim_rate=statistics.median(rtf.values()) if rtf else math.nan,      # sim s per wall s
+                   rtf_median=statistics.median(rtf.values()) / speedup if rtf else math.nan,   # of what was asked
+                   rtf_min=min(rtf.values()) / speedup if rtf else math.nan,
+                   rtf_good=sum(1 for v in rtf.values() if v >= 0.99 * speedup))
         rates = {}
         for k in sampled:
             if k in rx0 and k in rx1 and rx1[k][1] > rx0[k][1]:
@@ -255,6 +304,8 @@ def run(count: int, plane: bool, window: float, settle: float, params_dir: str, 
             g.close()
         if probe:
             probe.close()
+        if tokens is not None:
+            tokens.close()
         stop(proc)
         if router is not None:
             stop(router)
@@ -268,79 +319,105 @@ def ratio(value, target, lower_is_better=True) -> str:
     return f"{r:.2f}x " + ("better" if r >= 1 else "over")
 
 
+def describe(r) -> str:
+    n, plane = r["count"], r["plane"]
+    text = (f"N={n:>3} plane {'on ' if plane else 'off'} --speedup {r['speedup']:g}: started in {r['start_s']:.0f} s"
+            + (f", {r['joined']}/{n} on the plane" + (f" after {r['joined_s']:.0f} s" if r.get("joined_s") else "")
+               if plane else "")
+            + f"; CPU/agent median {r['cpu_median']:.2f} % (max {r['cpu_max']:.2f}), real-time factor median "
+            f"{r['rtf_median']:.3f} min {r['rtf_min']:.3f} ({r['rtf_good']}/{n} >= 0.99 of --speedup), machine "
+            f"{r['machine']:.0f} %")
+    if plane:
+        text += (f", router {r['router_cpu']:.1f} % of a core, heard/sim s "
+                 + ", ".join(f"{k}: {v:.0f}" for k, v in r["rx"].items()))
+    return text
+
+
+def summary_rows(results) -> list[tuple[str, str, str, str]]:
+    rows = []
+    for (n, plane, sp), on in sorted(results.items(), key=lambda kv: (kv[0][2] != 1.0, kv[0][0])):
+        if not plane:
+            continue
+        tag = f"N={n}" + ("" if sp == 1 else f" at --speedup {sp:g}")
+        off = results.get((n, False, sp))
+        if off:
+            if sp == 1:
+                added = on["cpu_median"] - off["cpu_median"]
+                rows.append((f"CPU the plane adds per agent, {tag} (median {on['cpu_median']:.2f} vs "
+                             f"{off['cpu_median']:.2f} %)", f"{added:+.2f} % of a core", "<= 0.3 %", ratio(added, 0.3)))
+            per_sim = on["cpu_median"] / on["sim_rate"] - off["cpu_median"] / off["sim_rate"]
+            rows.append((f"CPU the plane adds per agent per sim second, {tag} (CPU / sim rate; sim rate "
+                         f"{on['sim_rate']:.3f} on, {off['sim_rate']:.3f} off)", f"{per_sim:+.2f} % of a core",
+                         "<= 0.3 %", ratio(per_sim, 0.3)))
+        rows.append((f"  of which Zenoh's threads, {tag} (mean per agent, per wall s)",
+                     f"{on['zenoh_threads']:.2f} % of a core", "-", "-"))
+        rows.append((f"router CPU, {tag}", f"{on['router_cpu']:.1f} % of a core", "-", "-"))
+        rows.append((f"real-time factor with the plane, {tag}", f"median {on['rtf_median']:.3f}, min "
+                     f"{on['rtf_min']:.3f}, {on['rtf_good']}/{n} >= 0.99 (machine {on['machine']:.0f} %)", ">= 0.99", "-"))
+        if on["rx"]:
+            got = statistics.fmean(on["rx"].values())
+            want = statistics.fmean(on["rx_expected"].values())
+            rows.append((f"heard per agent per sim s, {tag} (agents {sorted(on['rx'])})",
+                         f"{got:.0f} msg/s (cell scheme predicts {want:.0f})", "-", f"{got / want:.2f}x predicted"))
+        for name, key in (("transport", "lat_transport"), ("as an agent sees it (40 ms wake)", "lat_agent")):
+            lat = on.get(key) or []
+            if lat:
+                p50, p99 = 1e3 * pct(lat, 50), 1e3 * pct(lat, 99)
+                rows.append((f"probe latency {name}, {tag} ({len(lat)} samples)",
+                             f"p50 {p50:.2f} ms, p99 {p99:.2f} ms, max {1e3 * max(lat):.1f} ms",
+                             "p99 < 10 ms" if key == "lat_transport" else "-",
+                             ratio(p99, 10.0) if key == "lat_transport" else "-"))
+    rx = {(n, sp): statistics.fmean(r["rx"].values()) for (n, plane, sp), r in results.items() if plane and r["rx"]}
+    if rx:
+        ref = min(rx, key=lambda k: (k[1] != 1.0, k[0]))        # the smallest N at real time, if measured
+        for key, v in sorted(rx.items()):
+            if key != ref:
+                rows.append((f"heard per agent, N={key[0]} --speedup {key[1]:g} / N={ref[0]} --speedup {ref[1]:g}",
+                             f"{v:.0f} / {rx[ref]:.0f} msg/s", "independent of N",
+                             f"{v / rx[ref]:.2f} (1.00 = independent)"))
+    return rows
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.bench_zenoh")
-    ap.add_argument("--quick", action="store_true", help="8 s windows, and only the largest N without the plane")
-    ap.add_argument("--counts", default="50,200", help="swarm sizes (the first and last are compared)")
+    ap.add_argument("--quick", action="store_true", help="N=50 only (with and without the plane), 8 s windows")
+    ap.add_argument("--counts", default=None, help="swarm sizes at real time (default 50,200; quick 50)")
+    ap.add_argument("--slow", type=float, default=None,
+                    help="also run the largest N at this --speedup below 1, where the machine can carry it "
+                         "(default 0.2; quick: none; 0: none)")
     ap.add_argument("--window", type=float, default=None, help="measurement window, wall s (default 25, quick 8)")
     a = ap.parse_args(argv)
     window = a.window or (8.0 if a.quick else 25.0)
     settle = 3.0 if a.quick else 5.0
-    counts = [int(c) for c in a.counts.split(",") if c]
+    counts = [int(c) for c in (a.counts or ("50" if a.quick else "50,200")).split(",") if c]
+    slow = a.slow if a.slow is not None else (0.0 if a.quick else 0.2)
+    jobs = [(n, plane, 1.0) for n in counts for plane in (False, True)]
+    if slow > 0:
+        jobs += [(max(counts), plane, slow) for plane in (False, True)]
     print(f"quadswarm Zenoh plane bench on {os.cpu_count()} cores ({'quick' if a.quick else 'full'}): "
-          f"N = {counts}, grid spacing {SPACING:g} m, ZN_RANGE {RANGE_M:g} m, {RATE_HZ:g} Hz, hovering at "
-          f"--speedup 1, {window:g} s windows", flush=True)
+          f"runs {[(n, 'on' if p else 'off', sp) for n, p, sp in jobs]}, grid spacing {SPACING:g} m, ZN_RANGE "
+          f"{RANGE_M:g} m, {RATE_HZ:g} Hz, hovering, {window:g} s windows; load average "
+          f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} before", flush=True)
     results = {}
     with tempfile.TemporaryDirectory(prefix="qs-bench-zenoh-") as params_dir:
         for k in range(1, max(counts) + 1):
             with open(os.path.join(params_dir, f"agent{k}.parm"), "w", encoding="utf-8") as f:
                 f.write(f"ZN_RANGE {RANGE_M:g}\n")
-        for n in counts:
-            for plane in (False, True):
-                if a.quick and not plane and n != max(counts):
-                    continue
-                try:
-                    r = run(n, plane, window, settle, params_dir, latency=max(8.0, window / 2))
-                except Exception as e:          # a run that cannot be measured is reported, the others go on
-                    print(f"N={n} plane={'on' if plane else 'off'}: {e}", flush=True)
-                    continue
-                results[(n, plane)] = r
-                print(f"N={n:>3} plane {'on ' if plane else 'off'}: CPU/agent median {r['cpu_median']:.2f} % "
-                      f"(max {r['cpu_max']:.2f}), RTF median {r['rtf_median']:.3f} min {r['rtf_min']:.3f} "
-                      f"({r['rtf_good']}/{n} >= 0.99), machine {r['machine']:.0f} %"
-                      + (f", router {r['router_cpu']:.1f} % of a core" if plane else "")
-                      + (f", heard/s {', '.join(f'{k}: {v:.0f}' for k, v in r['rx'].items())}" if plane else ""),
-                      flush=True)
-
-    rows = []
-    for n in counts:
-        on, off = results.get((n, True)), results.get((n, False))
-        if on and off:
-            added = on["cpu_median"] - off["cpu_median"]
-            rows.append((f"CPU the plane adds per agent, N={n} (median {on['cpu_median']:.2f} vs {off['cpu_median']:.2f} %)",
-                         f"{added:+.2f} % of a core", "<= 0.3 %", ratio(added, 0.3)))
-            per_sim = on["cpu_median"] / on["rtf_median"] - off["cpu_median"] / off["rtf_median"]
-            rows.append((f"  of which Zenoh's own threads (mean per agent)", f"{on['zenoh_threads']:.2f} % of a core",
-                         "-", "-"))
-            rows.append((f"  the same per sim second (CPU / RTF; RTF {on['rtf_median']:.3f} on, {off['rtf_median']:.3f} off)",
-                         f"{per_sim:+.2f} % of a core", "<= 0.3 %", ratio(per_sim, 0.3)))
-        if on:
-            rows.append((f"router CPU, N={n}", f"{on['router_cpu']:.1f} % of a core", "-", "-"))
-            rows.append((f"real-time factor with the plane, N={n}", f"median {on['rtf_median']:.3f}, min "
-                         f"{on['rtf_min']:.3f}, {on['rtf_good']}/{n} >= 0.99 (machine {on['machine']:.0f} %)", ">= 0.99", "-"))
-            if on["rx"]:
-                got = statistics.fmean(on["rx"].values())
-                want = statistics.fmean(on["rx_expected"].values())
-                rows.append((f"heard per agent per sim s, N={n} (agents {sorted(on['rx'])})",
-                             f"{got:.0f} msg/s (cell scheme predicts {want:.0f})", "-", f"{got / want:.2f}x predicted"))
-            for name, key in (("transport", "lat_transport"), ("as an agent sees it (40 ms wake)", "lat_agent")):
-                lat = on.get(key) or []
-                if lat:
-                    p50, p99 = 1e3 * pct(lat, 50), 1e3 * pct(lat, 99)
-                    rows.append((f"probe latency {name}, N={n} ({len(lat)} samples)",
-                                 f"p50 {p50:.2f} ms, p99 {p99:.2f} ms, max {1e3 * max(lat):.1f} ms",
-                                 "p99 < 10 ms" if key == "lat_transport" else "-",
-                                 ratio(p99, 10.0) if key == "lat_transport" else "-"))
-    lo, hi = results.get((counts[0], True)), results.get((counts[-1], True))
-    if lo and hi and lo is not hi and lo["rx"] and hi["rx"]:
-        a_, b_ = statistics.fmean(lo["rx"].values()), statistics.fmean(hi["rx"].values())
-        rows.append((f"heard per agent, N={counts[-1]} / N={counts[0]}", f"{b_:.0f} / {a_:.0f} msg/s",
-                     "independent of N", f"{b_ / a_:.2f} (1.00 = independent)"))
+        for n, plane, sp in jobs:
+            try:
+                r = run(n, plane, window, settle, params_dir, latency=max(8.0, window / 2), speedup=sp)
+            except Exception as e:          # a run that cannot be measured is reported, the others go on
+                print(f"N={n} plane {'on' if plane else 'off'} --speedup {sp:g}: not measured: {e}", flush=True)
+                continue
+            results[(n, plane, sp)] = r
+            print(describe(r), flush=True)
+    rows = summary_rows(results)
     print()
     w = max(len(r[0]) for r in rows) if rows else 10
     print(f"{'measure':<{w}}  {'result':<58}  {'target':<17}  ratio")
     for r in rows:
         print(f"{r[0]:<{w}}  {r[1]:<58}  {r[2]:<17}  {r[3]}")
+    print(f"load average after: {', '.join(f'{x:.1f}' for x in os.getloadavg())}")
     return 0
 
 
