@@ -9,7 +9,9 @@ tcp/127.0.0.1:7447), multicast scouting off, a 1 s lease so a vanished agent is 
 second. A client cannot open without a reachable router, so while none answers the agent flies
 on and `tick` tries again every `RETRY_WALL_S`; once open, Zenoh reconnects by itself when the
 router restarts (tokens and subscriptions are declared again). The order in which router and
-agents start does not matter.
+agents start does not matter. `zenoh.open` runs on a helper thread, never on the agent's: an
+endpoint that accepts TCP but does not finish Zenoh's handshake (an overloaded router, another
+service on the port) holds an open for Zenoh's open timeout (10 s), which would stop the vehicle.
 
 Costs (see `make bench`): per agent, two puts per publish period and one FIFO receive per
 neighbour message heard (about 1 µs of Python each, the packed cell format decodes without JSON).
@@ -17,6 +19,7 @@ neighbour message heard (about 1 µs of Python each, the packed cell format deco
 from __future__ import annotations
 
 import json
+import threading
 import time
 from dataclasses import dataclass
 
@@ -65,6 +68,9 @@ class ZenohPlane:
         self.last_error = ""
         self.session = None
         self._next_open_wall = 0.0
+        self._opening: threading.Thread | None = None    # a zenoh.open in flight
+        self._opened = None                               # its outcome: a Session or an error text
+        self._closed = False
         self._next_pub_t = -1.0
         self._cells: dict[tuple[int, int], object] = {}   # cell -> subscriber
         self._sub_at = None                                # where the cell set was last chosen
@@ -79,14 +85,46 @@ class ZenohPlane:
     def connected(self) -> bool:
         return self.session is not None
 
-    def _open(self, wall: float) -> None:
-        self._next_open_wall = wall + RETRY_WALL_S
+    def _open_in_background(self, config) -> None:
+        """Runs on the helper thread: open, hand the outcome over (a plain attribute, read by `tick`)."""
         try:
-            self.session = zenoh.open(session_config(self.s.connect, self.s.config_file, self.s.lease_ms))
-        except zenoh.ZError as e:
-            self.stats["open_failures"] += 1
-            self.last_error = str(e).split(" at ")[0]
+            session = zenoh.open(config)
+        except Exception as e:       # noqa: BLE001 - any failure is one more attempt later
+            self._opened = str(e).split(" at ")[0]
             return
+        if self._closed:             # the agent stopped meanwhile
+            session.close()
+            return
+        self._opened = session
+
+    def _open(self, wall: float) -> None:
+        """Start an open if none is in flight and the retry period is over; take one that finished."""
+        if self._opening is not None:
+            if self._opening.is_alive():
+                return
+            self._opening, outcome, self._opened = None, self._opened, None
+            if not isinstance(outcome, zenoh.Session):
+                self.stats["open_failures"] += 1
+                self.last_error = str(outcome)
+                return
+            try:
+                self._declare(outcome)
+            except Exception as e:   # noqa: BLE001 - the session went while declaring: start over
+                self.last_error = f"{type(e).__name__}: {e}"
+                self.session = outcome
+                self._drop_session()
+                self._state_pub = self._token = self._alive = None
+            return
+        if wall < self._next_open_wall:
+            return
+        self._next_open_wall = wall + RETRY_WALL_S
+        config = session_config(self.s.connect, self.s.config_file, self.s.lease_ms)
+        self._opening = threading.Thread(target=self._open_in_background, args=(config,), daemon=True,
+                                         name="zenoh-open")
+        self._opening.start()
+
+    def _declare(self, session) -> None:
+        self.session = session
         self.stats["opens"] += 1
         sw = self.s.swarm
         # BLOCK, not Zenoh's default DROP: a loaded router must not thin the 20 Hz an observer is promised;
@@ -99,6 +137,11 @@ class ZenohPlane:
             nb.all_tokens(sw), handler=zenoh.handlers.FifoChannel(FIFO_DEPTH), history=True)
 
     def close(self) -> None:
+        """For good (the agent stops): an open still in flight closes what it gets."""
+        self._closed = True
+        self._drop_session()
+
+    def _drop_session(self) -> None:
         if self.session is not None:
             try:
                 self.session.close()
@@ -160,10 +203,7 @@ class ZenohPlane:
     def tick(self, t: float, pos_ned, vel_ned, yaw: float, armed: bool, mode: str) -> None:
         """Once per wake-up, t in swarm sim seconds: open if needed, hear, publish when due."""
         if self.session is None:
-            wall = time.monotonic()
-            if wall < self._next_open_wall:
-                return
-            self._open(wall)
+            self._open(time.monotonic())
             if self.session is None:
                 return
         try:
@@ -177,7 +217,7 @@ class ZenohPlane:
                 self.stats["published"] += 1
         except Exception as e:       # a session error must never stop the vehicle: start over
             self.last_error = f"{type(e).__name__}: {e}"
-            self.close()
+            self._drop_session()
             self._cells.clear()
             self._cell_pub = self._state_pub = self._token = self._alive = None
             self._sub_at = self._my_cell = None

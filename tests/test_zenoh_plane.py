@@ -233,3 +233,33 @@ def test_garbage_on_the_plane_is_dropped_counted_and_changes_nothing(plane):
         assert param(g, "STAT_ZN_NBRS") == 0                    # the impostor never got in
         assert g.armed() and math.dist(g.position(), here) < 0.05
         assert psutil.Process(fleet.procs[1].pid).is_running()
+
+
+def test_an_agent_flies_on_while_its_router_endpoint_accepts_but_never_answers():
+    """A port that takes the TCP connection but never finishes Zenoh's handshake (an overloaded router,
+    another service) holds zenoh.open for Zenoh's open timeout (10 s): the agent must not wait for it."""
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(16)
+    held = []
+
+    def accept():
+        while True:
+            try:
+                held.append(srv.accept()[0])
+            except OSError:
+                return
+    threading.Thread(target=accept, daemon=True).start()
+    endpoint = f"tcp/127.0.0.1:{srv.getsockname()[1]}"
+    try:
+        with start_agents(1, speedup=SPEED, zenoh=endpoint, swarm="mute") as fleet:
+            (g,) = _fly_up(fleet)                          # heartbeats, commands and the climb go on
+            wall = time.monotonic()
+            g.wait_sim(5.0)
+            assert time.monotonic() - wall < 3.0           # 5 sim s at 10x, not stalled by an open
+            assert held, "the agent never tried the endpoint"
+            assert param(g, "STAT_ZN_NBRS") == 0
+    finally:
+        srv.close()
+        for c in held:
+            c.close()
