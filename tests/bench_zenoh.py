@@ -13,15 +13,21 @@ one `quadswarm router` (on a free loopback port). Each N runs twice: with the pl
    against what the cell scheme predicts (every agent whose cell meets the subscription square of half-width
    D + D/4); target: independent of N (ratio N=200 / N=50 = 1).
 3. Publish-to-neighbour latency (after the CPU window, so it does not count in 1 and 2): a probe publisher
-   and a probe subscriber in this process, two Zenoh client
+   and a probe subscriber in a process of their own (`--probe`), two Zenoh client
    sessions of the same router placed in one cell near the grid's centre (3 m below the hovering agents,
    so no agent avoids it), 50 Hz of packed cell messages whose t field is CLOCK_MONOTONIC at the put.
-   "transport" is put -> the subscriber's callback (router hop included, this process's GIL included);
+   "transport" is put -> the subscriber's callback (router hop included, the probe process's GIL and
+   scheduling included);
    "as an agent sees it" drains a FIFO every 40 ms, as an agent's wake-up does, which adds up to one wake
    period of age that the transport does not. Target: transport p99 < 10 ms.
 The router's CPU and the real-time factor (SYSTEM_TIME time_boot_ms against wall time, as bench_agent
-measures it) are printed for every run. Nothing is faked: a machine that cannot hold N agents at real time
-shows it in the real-time factor.
+measures it, relative to the --speedup asked) are printed for every run. Nothing is faked: a machine that
+cannot hold N agents at real time shows it in the real-time factor, in how many agents joined the plane
+(liveliness tokens, waited for up to 180 s before measuring) and in the message rates. The largest N also
+runs in slow motion (`--slow 0.2`: --speedup 0.2, every rate per sim second), where a small machine can
+carry it, so the per-agent figures can be compared across N. The router and the spawn each run in their
+own session, so in their own scheduler autogroup (Linux): agents that oversubscribe the CPU share one
+group's time rather than starving the router thread by thread.
 """
 from __future__ import annotations
 
@@ -60,6 +66,7 @@ def client(endpoint: str) -> zenoh.Session:
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
     conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("connect/timeout_ms", "30000")        # a loaded router may answer late
     return zenoh.open(conf)
 
 
@@ -136,6 +143,36 @@ class Probe:
             t.join(2)
         self.pub_s.close()
         self.sub_s.close()
+
+
+def run_probe(endpoint: str, swarm: str, pos_ne, seconds: float) -> dict:
+    """The probe in a process of its own, in its own session (scheduler autogroup), away from this
+    process's MAVLink sink thread and its GIL: {"lat_transport": [s], "lat_agent": [s]} or {"probe_error"}."""
+    out = subprocess.run([sys.executable, "-m", "tests.bench_zenoh", "--probe", endpoint, swarm,
+                          f"{pos_ne[0]:.3f},{pos_ne[1]:.3f}", f"{seconds:g}"], cwd=REPO, capture_output=True,
+                         text=True, timeout=seconds + 90, start_new_session=True)
+    try:
+        return json.loads(out.stdout.strip().splitlines()[-1])
+    except (IndexError, ValueError):
+        return {"probe_error": (out.stderr.strip().splitlines() or ["no output"])[-1][:200]}
+
+
+def probe_main(endpoint: str, swarm: str, pos: str, seconds: float) -> int:
+    n, e = (float(v) for v in pos.split(","))
+    try:
+        probe = Probe(endpoint, swarm, (n, e, 0.0))
+    except zenoh.ZError as exc:
+        print(json.dumps({"probe_error": str(exc).split(" at ")[0]}))
+        return 0
+    try:
+        time.sleep(1.0)                          # the subscriptions reach the router
+        probe.recording = True
+        time.sleep(seconds)
+        probe.recording = False
+        print(json.dumps({"lat_transport": probe.transport, "lat_agent": probe.as_agent, "probe_sent": probe.sent}))
+    finally:
+        probe.close()
+    return 0
 
 
 def zenoh_thread_cpu(procs) -> float:
@@ -242,7 +279,7 @@ def run(count: int, plane: bool, window: float, settle: float, params_dir: str, 
         extra += ["--zenoh-connect", "none"]
     t_start = time.monotonic()
     proc, base = spawn_agents(count, speedup, sink, extra)
-    gs, probe, res = [], None, {"count": count, "plane": plane, "speedup": speedup}
+    gs, res = [], {"count": count, "plane": plane, "speedup": speedup}
     try:
         if wait_heartbeats(sink, count, 180) is None:
             raise RuntimeError(f"{count} agents did not all start within 180 s")
@@ -289,21 +326,12 @@ def run(count: int, plane: bool, window: float, settle: float, params_dir: str, 
             cn = statistics.fmean(p[0] for p in starts)
             ce = statistics.fmean(p[1] for p in starts)
             size = nb.cell_size(RANGE_M)
-            probe = Probe(endpoint, swarm, ((math.floor(cn / size) + 0.1) * size, (math.floor(ce / size) + 0.1) * size,
-                                            0.0))
-            time.sleep(1.0)                      # the subscriptions reach the router
-            probe.recording = True
-            time.sleep(latency)
-            probe.recording = False
-            res["lat_transport"] = list(probe.transport)
-            res["lat_agent"] = list(probe.as_agent)
-            res["probe_sent"] = probe.sent
+            pos = ((math.floor(cn / size) + 0.1) * size, (math.floor(ce / size) + 0.1) * size)
+            res.update(run_probe(endpoint, swarm, pos, latency))
         return res
     finally:
         for g in gs:
             g.close()
-        if probe:
-            probe.close()
         if tokens is not None:
             tokens.close()
         stop(proc)
@@ -359,6 +387,8 @@ def summary_rows(results) -> list[tuple[str, str, str, str]]:
             want = statistics.fmean(on["rx_expected"].values())
             rows.append((f"heard per agent per sim s, {tag} (agents {sorted(on['rx'])})",
                          f"{got:.0f} msg/s (cell scheme predicts {want:.0f})", "-", f"{got / want:.2f}x predicted"))
+        if on.get("probe_error"):
+            rows.append((f"probe latency, {tag}", f"not measured: {on['probe_error']}", "p99 < 10 ms", "-"))
         for name, key in (("transport", "lat_transport"), ("as an agent sees it (40 ms wake)", "lat_agent")):
             lat = on.get(key) or []
             if lat:
@@ -386,7 +416,10 @@ def main(argv=None) -> int:
                     help="also run the largest N at this --speedup below 1, where the machine can carry it "
                          "(default 0.2; quick: none; 0: none)")
     ap.add_argument("--window", type=float, default=None, help="measurement window, wall s (default 25, quick 8)")
+    ap.add_argument("--probe", nargs=4, metavar=("ENDPOINT", "SWARM", "N,E", "SECONDS"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.probe:
+        return probe_main(a.probe[0], a.probe[1], a.probe[2], float(a.probe[3]))
     window = a.window or (8.0 if a.quick else 25.0)
     settle = 3.0 if a.quick else 5.0
     counts = [int(c) for c in (a.counts or ("50" if a.quick else "50,200")).split(",") if c]
