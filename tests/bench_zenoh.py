@@ -20,6 +20,9 @@ one `quadswarm router` (on a free loopback port). Each N runs twice: with the pl
    scheduling included);
    "as an agent sees it" drains a FIFO every 40 ms, as an agent's wake-up does, which adds up to one wake
    period of age that the transport does not. Target: transport p99 < 10 ms.
+4. What one delivery costs: a bare subscriber process (no agent) at 480 msg/s from 25 publishers, spread
+   evenly as agents publish, and in bursts of 25: the cost is per wake-up of Zenoh's receive thread, not
+   per message, which is why the plane's cost per agent misses its target on this machine (README).
 The router's CPU and the real-time factor (SYSTEM_TIME time_boot_ms against wall time, as bench_agent
 measures it, relative to the --speedup asked) are printed for every run. Nothing is faked: a machine that
 cannot hold N agents at real time shows it in the real-time factor, in how many agents joined the plane
@@ -173,6 +176,60 @@ def probe_main(endpoint: str, swarm: str, pos: str, seconds: float) -> int:
     finally:
         probe.close()
     return 0
+
+
+def delivery_child(role: str, endpoint: str, rate: float, seconds: float, burst: bool) -> int:
+    """--delivery sub|pub: one bare client process. pub: 25 publishers of one cell, `rate` puts/s in
+    all, spread evenly or in bursts of 25; sub: a FIFO subscriber drained every 40 ms (as an agent)."""
+    s = client(endpoint)
+    end = time.monotonic() + seconds
+    if role == "sub":
+        sub = s.declare_subscriber("qsbench/cells/0/0/*", handler=zenoh.handlers.FifoChannel(100_000))
+        n = 0
+        while time.monotonic() < end:
+            time.sleep(AGENT_WAKE_S)
+            while sub.try_recv() is not None:
+                n += 1
+        print(n)
+    else:
+        pubs = [s.declare_publisher(f"qsbench/cells/0/0/{k}") for k in range(1, 26)]
+        payload, nxt, i = bytes(nb.CELL_FORMAT.size), time.monotonic(), 0
+        while time.monotonic() < end:
+            for q in (pubs if burst else (pubs[i % 25],)):
+                q.put(payload)
+            i += 1
+            nxt += (25.0 if burst else 1.0) / rate
+            time.sleep(max(0.0, nxt - time.monotonic()))
+    s.close()
+    return 0
+
+
+def bench_delivery(rate: float = 480.0, seconds: float = 6.0) -> dict:
+    """CPU of a bare subscriber process per message delivered, the messages spread evenly (as 24 agents
+    publishing at their own instants) or arriving in bursts of 25 (which the router forwards batched)."""
+    endpoint = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
+    router = subprocess.Popen(agent_cmd("router", "--listen", endpoint), cwd=REPO, stdout=subprocess.PIPE,
+                              text=True, stdin=subprocess.DEVNULL)
+    out = {}
+    try:
+        assert "listening on" in router.stdout.readline()
+        for burst in (False, True):
+            me = [sys.executable, "-m", "tests.bench_zenoh", "--delivery"]
+            sub = subprocess.Popen(me + ["sub", endpoint, f"{rate:g}", f"{seconds + 4:g}", "0"], cwd=REPO,
+                                   stdout=subprocess.PIPE, text=True)
+            time.sleep(1.5)
+            pub = subprocess.Popen(me + ["pub", endpoint, f"{rate:g}", f"{seconds + 2:g}", str(int(burst))], cwd=REPO)
+            time.sleep(1.0)
+            ps = psutil.Process(sub.pid)
+            c0, t0 = sum(ps.cpu_times()[:2]), time.monotonic()
+            time.sleep(seconds)
+            c1, t1 = sum(ps.cpu_times()[:2]), time.monotonic()
+            pub.wait(30)
+            sub.communicate(timeout=30)
+            out["burst" if burst else "spread"] = 1e6 * (c1 - c0) / (t1 - t0) / rate
+    finally:
+        stop(router)
+    return out
 
 
 def zenoh_thread_cpu(procs) -> float:
@@ -415,16 +472,22 @@ def main(argv=None) -> int:
     ap.add_argument("--slow", type=float, default=None,
                     help="also run the largest N at this --speedup below 1, where the machine can carry it "
                          "(default 0.2; quick: none; 0: none)")
+    ap.add_argument("--speedup", type=float, default=1.0, help="--speedup of the runs at --counts (default 1: real time)")
     ap.add_argument("--window", type=float, default=None, help="measurement window, wall s (default 25, quick 8)")
+    ap.add_argument("--delivery", nargs=5, metavar=("ROLE", "ENDPOINT", "RATE", "SECONDS", "BURST"),
+                    help=argparse.SUPPRESS)
     ap.add_argument("--probe", nargs=4, metavar=("ENDPOINT", "SWARM", "N,E", "SECONDS"), help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
+    if a.delivery:
+        role, endpoint, rate, seconds, burst = a.delivery
+        return delivery_child(role, endpoint, float(rate), float(seconds), burst == "1")
     if a.probe:
         return probe_main(a.probe[0], a.probe[1], a.probe[2], float(a.probe[3]))
     window = a.window or (8.0 if a.quick else 25.0)
     settle = 3.0 if a.quick else 5.0
     counts = [int(c) for c in (a.counts or ("50" if a.quick else "50,200")).split(",") if c]
     slow = a.slow if a.slow is not None else (0.0 if a.quick else 0.2)
-    jobs = [(n, plane, 1.0) for n in counts for plane in (False, True)]
+    jobs = [(n, plane, a.speedup) for n in counts for plane in (False, True)]
     if slow > 0:
         jobs += [(max(counts), plane, slow) for plane in (False, True)]
     print(f"quadswarm Zenoh plane bench on {os.cpu_count()} cores ({'quick' if a.quick else 'full'}): "
@@ -445,6 +508,14 @@ def main(argv=None) -> int:
             results[(n, plane, sp)] = r
             print(describe(r), flush=True)
     rows = summary_rows(results)
+    try:
+        cost = bench_delivery()
+        rows.append(("Zenoh delivery to a bare FIFO subscriber, 480 msg/s spread evenly", f"{cost['spread']:.0f} us "
+                     "of CPU per message (subscriber process)", "-", "-"))
+        rows.append(("  the same 480 msg/s in bursts of 25 (the router batches them)", f"{cost['burst']:.0f} us of CPU "
+                     "per message", "-", f"{cost['spread'] / max(cost['burst'], 1e-9):.1f}x cheaper"))
+    except Exception as e:               # noqa: BLE001
+        rows.append(("Zenoh delivery cost", f"not measured: {e}", "-", "-"))
     print()
     w = max(len(r[0]) for r in rows) if rows else 10
     print(f"{'measure':<{w}}  {'result':<58}  {'target':<17}  ratio")
