@@ -36,8 +36,8 @@ def _validate(argv: list[str]):
         from quadswarm.sitl import config
         return config.config_from_args(config.build_parser().parse_args(rest))
     if sub == "gcs":
-        from quadswarm.gcs import service
-        return service.config_from_args(service.build_parser().parse_args(rest))
+        from quadswarm.gcs import flags
+        return flags.config_from_args(flags.build_parser().parse_args(rest))
     raise AssertionError(f"no parser for subcommand {sub!r}")
 
 
@@ -79,7 +79,8 @@ def test_the_services_fit_together():
     assert all(c.outs == ["udp:host.docker.internal:14550"] for c in configs)
     assert "host.docker.internal:host-gateway" in services["swarm"]["extra_hosts"]
     # the formation service dials every agent of the swarm service
-    assert gcs.host == "swarm" and gcs.count == len(configs) and gcs.base_port == configs[0].port
+    links = gcs.links
+    assert links.host == "swarm" and links.count == len(configs) and links.base_port == configs[0].port
     # every agent's MAVLink port is published for a ground station on the host
     published = set()
     for spec in services["swarm"]["ports"]:
