@@ -14,7 +14,9 @@ pipeline of stages on sim time (service.py wires them; its docstring draws the l
     plan          the leader plan and its PlanSample; PathPlan along --path (path: the trajectory)
     mission       MissionPlan: the leader flies its own uploaded mission in AUTO
     law           the one interface of a formation law: LawInput -> Targets
-    law_*         geometric, approach, potential (reference, measured), avoid, trim; template
+    law_*         geometric, approach, potential (reference, measured), avoid; template; law_trim: the
+                  hold trim of every steered vehicle (leader too), applied after the chain
+    tlog          --tlog: a MAVLink telemetry log of every packet seen and sent
     laws          LawConfig and the chain of laws a run flies (METHODS)
     setpoints     SET_POSITION_TARGET_LOCAL_NED to each vehicle, in its own frame
     observer      what watches each pass; record: the Recorder and the run record (CSV)

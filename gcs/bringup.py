@@ -28,6 +28,7 @@ GUIDED_MODE = COPTER_MODES["GUIDED"]
 FLYING_ABOVE_GROUND_M = 0.3
 # without a named leader, the first heartbeats are waited for this long (wall s) to pick the lowest sysid
 LEADER_SETTLE_S = 3.0
+# vehicles that report a healthy local position this long (wall s) and no origin at all share one frame
 NO_ORIGIN_S = 5.0
 
 
@@ -77,6 +78,7 @@ class Bringup:
         self.cfg, self.hub, self.expected, self.rate, self.mission, self.log = cfg, hub, expected, rate, mission, log
         self.vehicles: dict[int, _Vehicle] = {}
         self.first_seen_wall = None
+        self.first_healthy_wall = None    # the first local position that passed the pre-arm checks
         if cfg.swarm_origin is not None or cfg.shared_frame:
             hub.set_swarm_origin(cfg.swarm_origin, cfg.shared_frame)
 
@@ -91,6 +93,8 @@ class Bringup:
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0)
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0)
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
+        # the pre-arm state: ArduCopter streams nothing a GCS does not ask for, and arming waits on it
+        link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0)
         link.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
         link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
         if self.mission:
@@ -123,6 +127,7 @@ class Bringup:
     def step(self, fleet, wall: float):
         """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows."""
         alive = dict(zip(fleet.sysids, fleet.alive.tolist()))
+        self._fix_swarm_frame(fleet, wall)
         for s, b in list(self.vehicles.items()):
             if b.phase != READY or not alive.get(s, False):
                 self._advance(b, fleet, wall, alive.get(s, False))
@@ -137,7 +142,14 @@ class Bringup:
             o = lead.origin
             self.log(f"swarm frame: origin of vehicle {fleet.leader} ({o.lat:.7f}, {o.lon:.7f}, {o.alt:.2f} m) "
                      f"from {lead.origin_source}")
-        elif self.waited(wall) > NO_ORIGIN_S and all(b.link.origin is None for b in self.vehicles.values()):
+            return
+        if self.first_healthy_wall is None:
+            if any(b.link.pos_local is not None and b.link.prearm_ok() for b in self.vehicles.values()):
+                self.first_healthy_wall = wall
+            return
+        # an ArduCopter sends its origin only once its EKF has one (GPS lock, 20-40 s of sim time), and it
+        # passes its pre-arm checks only after that: so the wait starts at the first healthy position
+        if wall - self.first_healthy_wall > NO_ORIGIN_S and all(b.link.origin is None for b in self.vehicles.values()):
             hub.set_swarm_origin(None, shared=True)
             self.log("swarm frame: no vehicle reports an origin; assuming one shared LOCAL_NED")
 
@@ -156,7 +168,6 @@ class Bringup:
         pos = fleet.pos_ned[i] if i is not None and fleet.has_pos[i] else None
         armed = bool(fleet.armed[i]) if i is not None else False
         if b.phase == NEW:
-            self._fix_swarm_frame(fleet, wall)
             if pos is not None and v.prearm_ok():
                 b.phase, b.t_phase = WAIT_POS, wall
         if b.phase == WAIT_POS:

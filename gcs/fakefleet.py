@@ -1,8 +1,8 @@
 """A stand-in fleet of MAVLink vehicles for testing and benchmarking the ground station.
 
 Not a simulator of the thesis's quadrotor (that is `quadswarm agent`): each vehicle is a
-point mass whose acceleration tracks the GUIDED setpoint (position + velocity
-feed-forward) as a critically damped second-order loop. It speaks the subset of the
+point mass whose acceleration tracks the GUIDED setpoint (position + velocity and
+acceleration feed-forward) as a critically damped second-order loop. It speaks the subset of the
 ArduCopter personality the GCS uses, over real UDP sockets (vehicle K on base_port+K-1,
 answering whoever sends it a datagram), so the GCS runs exactly the code path it runs
 against real agents. One process hosts N vehicles (vectorised), cheap enough for a
@@ -36,6 +36,7 @@ class FakeFleet:
         self.vel = np.zeros((count, 3))
         self.sp_pos = self.pos.copy()
         self.sp_vel = np.zeros((count, 3))
+        self.sp_acc = np.zeros((count, 3))
         self.yaw = np.zeros(count)
         self.sp_yaw = np.zeros(count)
         self.mode = np.full(count, 5)    # LOITER
@@ -99,6 +100,7 @@ class FakeFleet:
                     self.sp_pos[k] = self.pos[k]
                     self.sp_pos[k, 2] = self.ground[k] - m.param7
                     self.sp_vel[k] = 0
+                    self.sp_acc[k] = 0
                     self.flying[k] = True
                     self._ack(k, c, 0)
                 else:
@@ -115,6 +117,7 @@ class FakeFleet:
                 if not mask & 7:
                     self.sp_pos[k] = (m.x, m.y, m.z)
                 self.sp_vel[k] = (0, 0, 0) if mask & 56 else (m.vx, m.vy, m.vz)
+                self.sp_acc[k] = (0, 0, 0) if mask & 448 else (m.afx, m.afy, m.afz)
                 if not mask & 1024:
                     self.sp_yaw[k] = m.yaw
                 self.flying[k] = True
@@ -157,7 +160,7 @@ class FakeFleet:
     def step(self, dt):
         wn = self.wn
         act = self.flying & self.armed
-        acc = wn * wn * (self.sp_pos - self.pos) + 2 * wn * (self.sp_vel - self.vel)
+        acc = wn * wn * (self.sp_pos - self.pos) + 2 * wn * (self.sp_vel - self.vel) + self.sp_acc
         acc[~act] = 0
         self.vel += acc * dt
         self.vel[~act] = 0

@@ -110,6 +110,8 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     r = p.add_argument_group("run and report")
     r.add_argument("--duration", type=float, default=None, help="sim s after the start (unset: the path; 0: forever)")
     r.add_argument("--record", default=None, help="CSV of the run")
+    r.add_argument("--tlog", default=None,
+                   help="MAVLink telemetry log of every packet seen and sent (MAVProxy/QGroundControl .tlog)")
     r.add_argument("--settle-band", type=float, default=0.05, help="settle band around the slot, m")
     r.add_argument("--converge-band", type=float, default=0.01, help="convergence band on R_i and d_ij, m")
     r.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
@@ -172,7 +174,7 @@ def config_from_args(a) -> Config:
         shape=ShapeConfig(a.shape, a.size, a.offsets, math.radians(a.roll), math.radians(a.pitch),
                           math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle)),
         law=law, plan=_plan(a), output=OutputConfig(a.rate),
-        report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit),
+        report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit, tlog=a.tlog),
         run=RunConfig(a.duration, a.max_wall, quiet=a.quiet))
 
 

@@ -10,6 +10,7 @@ URLs:
   udpin:HOST:PORT    listen on HOST:PORT; vehicles that stream to it are learnt (any number)
   udp:HOST:PORT      same as udpin (pymavlink's meaning)
 For `--count N --base-port P` the hub uses one socket sending to P .. P+N-1.
+With `open_tlog(FILE)` every packet received and sent is also written to a telemetry log (gcs.tlog).
 """
 from __future__ import annotations
 
@@ -24,6 +25,7 @@ from quadswarm.geodesy import Geodetic
 
 from .fleet import FleetTable
 from .sim_clock import SimClock
+from .tlog import TelemetryLog
 from .vehicle_link import GCS_COMPID, GCS_SYSID, VehicleLink
 
 
@@ -96,6 +98,7 @@ class Hub:
         self._hb_mav = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self._last_hb = 0.0
         self.msgs_in = 0
+        self.tlog: TelemetryLog | None = None   # --tlog: every packet seen and sent
 
     @classmethod
     def connect(cls, cfg: LinkConfig) -> "Hub":
@@ -137,10 +140,17 @@ class Hub:
             return self.add_ports(host, [port])
         return self._new_sock((host, port))
 
+    def open_tlog(self, path: str) -> TelemetryLog:
+        """Log every packet received and sent from now on to `path` (a .tlog; OSError if it cannot be written)."""
+        self.tlog = TelemetryLog(path)
+        return self.tlog
+
     def close(self):
         for s in self.socks:
             s.close()
         self.socks.clear()
+        if self.tlog is not None:
+            self.tlog.close()
 
     # ---- callbacks from vehicle links ----------------------------------------------
     def on_time(self, v: VehicleLink, t_boot: float, wall: float):
@@ -167,6 +177,8 @@ class Hub:
         m = self._hb_mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                           mavlink.MAV_STATE_ACTIVE)
         buf = m.pack(self._hb_mav)
+        if self.tlog is not None:
+            self.tlog.write(buf)
         sent = set()
         for s, addr in self._out_targets:
             try:
@@ -177,7 +189,7 @@ class Hub:
         for v in self.vehicles.values():
             key = (id(v.writer.sock), v.writer.addr)
             if key not in sent:
-                v.writer.write(buf)
+                v.writer.send_unlogged(buf)
                 sent.add(key)
 
     def poll(self, timeout: float) -> int:
@@ -224,9 +236,12 @@ class Hub:
             return 0
         wall = time.monotonic()
         n = 0
+        log = self.tlog
         for m in msgs:
             if m.get_type() == "BAD_DATA":
                 continue
+            if log is not None:
+                log.write(m.get_msgbuf())
             sysid = m.get_srcSystem()
             if sysid == GCS_SYSID or m.get_srcComponent() != 1:
                 continue

@@ -1,7 +1,7 @@
 """The formation law's one interface: a law maps one tick's input to the followers' targets.
 
-Every method (geometric, potential field, ...) and every correction (approach, avoidance,
-trim) is a callable with this signature:
+Every method (geometric, potential field, ...) and every correction (approach, avoidance)
+is a callable with this signature:
 
     law(inp: LawInput, targets: Targets | None) -> Targets
 
@@ -9,8 +9,10 @@ A *method* makes targets from the input and ignores `targets` (None for the firs
 chain); a *correction* takes the targets so far and returns corrected ones. A chain
 (gcs.laws) is [method, corrections...]. Laws never read sockets or the wall clock: they see
 the fleet only as the tick's frozen snapshot, so each is testable on synthetic input
-(tests/test_gcs_laws.py). A law may keep state between ticks (an integrator); it must then
-key it by follower sysid, since followers come and go. gcs/law_template.py is the template.
+(tests/test_gcs_laws.py). After the chain, the hold trim (gcs.law_trim) corrects every
+steered vehicle's setpoint, the leader's too. A law may keep state between ticks (an
+integrator); it must then key it by follower sysid, since followers come and go.
+gcs/law_template.py is the template.
 """
 from __future__ import annotations
 
@@ -55,12 +57,19 @@ class Targets:
     """Setpoints for the followers, swarm NED frame, rows as `sysids`.
 
     pos_ned : (n, 3) m;  vel_ned : (n, 3) m/s, velocity feed-forward;  yaw : (n,) rad
+    acc_ned : (n, 3) m/s^2, acceleration feed-forward (None: zeros; the target's second derivative,
+        so an autopilot that takes it, as ArduCopter does, tracks a moving target without lag)
     """
 
     sysids: tuple
     pos_ned: np.ndarray
     vel_ned: np.ndarray
     yaw: np.ndarray
+    acc_ned: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.acc_ned is None:
+            object.__setattr__(self, "acc_ned", np.zeros_like(self.vel_ned))
 
     def replace(self, **changes) -> "Targets":
         return replace(self, **changes)
@@ -70,7 +79,7 @@ def run_chain(chain, inp: LawInput) -> Targets:
     """The targets of a chain of laws: [method, corrections...]."""
     if not inp.followers:
         z = np.zeros((0, 3))
-        return Targets((), z, z, np.zeros(0))
+        return Targets((), z, z, np.zeros(0), z)
     targets = None
     for law in chain:
         targets = law(inp, targets)

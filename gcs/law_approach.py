@@ -61,13 +61,13 @@ class ApproachLaw:
         if not self._glides:
             return targets
         tau = inp.t - self._formation.t_assigned
-        rows, e0, left, rate = [], [], [], []     # per gliding follower: the share of e0 still to go, and its rate
+        rows, e0, left, rate, rate2 = [], [], [], [], []   # per gliding follower: the share of e0 to go, its derivatives
         for i, s in enumerate(targets.sysids):
             glide = self._glides.get(s)
             if glide is None:
                 continue
             offset, length, prof = glide
-            sc, vc, _ = prof(tau)
+            sc, vc, ac = prof(tau)
             if sc >= length:
                 del self._glides[s]
                 continue
@@ -75,10 +75,12 @@ class ApproachLaw:
             e0.append(offset)
             left.append(1.0 - sc / length)
             rate.append(vc / length)
+            rate2.append(ac / length)
         if not rows:
             return targets
         e0 = np.array(e0)
-        pos, vel = targets.pos_ned.copy(), targets.vel_ned.copy()
+        pos, vel, acc = targets.pos_ned.copy(), targets.vel_ned.copy(), targets.acc_ned.copy()
         pos[rows] += e0 * np.array(left)[:, None]
         vel[rows] -= e0 * np.array(rate)[:, None]
-        return targets.replace(pos_ned=pos, vel_ned=vel)
+        acc[rows] -= e0 * np.array(rate2)[:, None]
+        return targets.replace(pos_ned=pos, vel_ned=vel, acc_ned=acc)

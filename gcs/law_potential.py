@@ -98,7 +98,9 @@ class PotentialMeasuredLaw:
         pos = inp.pos_ned + self.dt * vel
         if self.field.cfg.mode == "2d":
             pos[:, 2] = plan.anchor_ned[2] if inp.formation.ring else inp.slots_ned[:, 2]
-        return Targets(inp.followers, pos, vel, np.full(len(pos), plan.yaw))
+        # the field's own rate of change depends on where the vehicles go next: only the leader's is known
+        acc = np.tile(plan.acc_ned, (len(pos), 1))
+        return Targets(inp.followers, pos, vel, np.full(len(pos), plan.yaw), acc)
 
 
 class PotentialReferenceLaw:
@@ -106,16 +108,17 @@ class PotentialReferenceLaw:
 
     def __init__(self, cfg: PotentialConfig):
         self.field = _Field(cfg)
-        self._ref: dict = {}        # sysid -> [reference position (3,) m, its velocity (3,) m/s, last command]
+        # sysid -> [reference position (3,) m, its velocity (3,) m/s, last command m/s, its acceleration m/s^2]
+        self._ref: dict = {}
         self._t = None              # sim time the references were last integrated to, s
 
     def __call__(self, inp: LawInput, targets: Targets | None) -> Targets:
         fol, plan = inp.followers, inp.plan
         for i, s in enumerate(fol):
             if s not in self._ref:
-                self._ref[s] = [inp.pos_ned[i].copy(), inp.vel_ned[i].copy(), np.zeros(3)]
+                self._ref[s] = [inp.pos_ned[i].copy(), inp.vel_ned[i].copy(), np.zeros(3), np.zeros(3)]
         P = np.array([self._ref[s][0] for s in fol])
-        V = np.array([self._ref[s][1] for s in fol])
+        V = V0 = np.array([self._ref[s][1] for s in fol])
         dt = inp.t - self._t if self._t is not None else 0.0
         if dt > 0 or self._t is None:
             dt = min(dt, MAX_STEP_S)
@@ -130,9 +133,12 @@ class PotentialReferenceLaw:
                 if dt > 0:
                     P = P + h * vel
                     V = vel
+            # the reference's acceleration over the step (its velocity's change), the setpoint's feed-forward
+            acc = (vel - V0) / dt if dt > 0 else np.array([self._ref[s][3] for s in fol])
             for i, s in enumerate(fol):
-                self._ref[s] = [P[i], vel[i], vel[i]]
+                self._ref[s] = [P[i], vel[i], vel[i], acc[i]]
             self._t = inp.t
         else:
             vel = np.array([self._ref[s][2] for s in fol])
-        return Targets(fol, P.copy(), vel, np.full(len(fol), plan.yaw))
+            acc = np.array([self._ref[s][3] for s in fol])
+        return Targets(fol, P.copy(), vel, np.full(len(fol), plan.yaw), acc)

@@ -3,8 +3,9 @@
 A method is a callable `law(inp, targets) -> Targets` (gcs.law): it reads one tick's input,
 `inp` (a gcs.law.LawInput: sim time t, the frozen fleet snapshot, the leader plan sample,
 the slot assignment, and the followers' positions, velocities and slots as arrays), and
-returns each follower's target position, velocity feed-forward and yaw. A method ignores
-`targets` (it is the first of the chain); avoidance and trim are applied after it.
+returns each follower's target position, velocity and acceleration feed-forward (the target's
+first and second time derivatives; leave acceleration out and it is zero) and yaw. A method ignores
+`targets` (it is the first of the chain); avoidance, then the hold trim, are applied after it.
 
 To make it selectable as `--method <name>`, add one line to gcs.laws.METHODS. Give it a
 frozen config dataclass that validates itself in __post_init__ (raise ValueError with a
@@ -50,4 +51,5 @@ class TemplateLaw:
         error = inp.slots_ned - inp.pos_ned
         vel = np.tile(inp.plan.vel_ned, (n, 1)) + self.cfg.gain * error
         pos = inp.pos_ned + self.dt * vel
-        return Targets(inp.followers, pos, vel, np.full(n, inp.plan.yaw))
+        acc = np.tile(inp.plan.acc_ned, (n, 1))          # the part of d(vel)/dt that is known ahead
+        return Targets(inp.followers, pos, vel, np.full(n, inp.plan.yaw), acc)

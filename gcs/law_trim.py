@@ -1,13 +1,34 @@
-"""Trim: a slow ground-side integral that removes the vehicles' steady hold offsets from the shape.
+"""Trim: a slow ground-side integral that removes each vehicle's steady hold offset, leader included.
 
-Autopilots hold a point with small steady offsets that differ between vehicles (integrator
-bias, altitude-dependent trim), and those show directly in R_i and d_ij. While the formation
-is at rest, each follower integrates, at `gain` (1/s), its own error minus the leader's
-(target - position, both), bounded to `limit` m, and adds it to its target. It integrates
-only while that difference is under `window` and changing slower than `rel_speed` (a bias,
-not a transient), once per new position of the follower. Errors the vehicles share (they
-fly the same trajectory shifted by their offsets, so their transients match) cancel in the
-difference, so the trim removes only what distorts the shape; the leader is never trimmed.
+Autopilots hold a point with small steady offsets that differ between vehicles: ArduCopter parks
+about 2 cm off a GUIDED position setpoint (its EKF reports a steady velocity of a couple of cm/s
+while the vehicle stands still, and its position loop, a pure P of PSC_POSXY_P = 1/s, balances
+that velocity with a position error of velocity / P); other autopilots show integrator bias or
+an altitude-dependent trim. Those offsets show directly in R_i and d_ij.
+
+`HoldTrim` acts between the formation law and the setpoint output, on every vehicle the service
+steers: each follower and, when the service flies the leader along a path, the leader too (R_i
+is measured against the leader's MEASURED position, so an untrimmed leader's offset would stay in
+every R_i). Per vehicle it integrates, at `gain` (1/s), the error between where the service wants
+it (the untrimmed target) and where it reports itself, bounded to `limit` m per axis, and adds that
+trim to the setpoint. In steady hover the vehicle then sits, in the mean, exactly where it is sent.
+
+It integrates only a hold, never a transient (a transient integrated would wind the trim up and
+take many seconds to undo):
+  - the plan is at rest (the leader dwelling, not turning),
+  - the vehicle's own target has stayed within `still_tol` m of one point for `hold_off` s (a leg,
+    a glide onto a new slot, an avoidance move or a converging potential-field reference restarts
+    that clock),
+  - its error is under `window` m,
+  - once per new position of the vehicle (a gap over MAX_GAP_S, a pause or a lost link, is skipped).
+It does not gate on the vehicle's reported velocity: ArduCopter's EKF reports 1-3 cm/s while the
+vehicle hovers still (the very bias that makes the offset), so a velocity gate of 2 cm/s, as the
+first version had, let the trim integrate only now and then. Trims are kept per sysid across legs
+and absences (an offset is a property of the vehicle, so the next dwell starts trimmed).
+
+What the trim cannot remove is the hover's wander: ArduCopter's EKF position wanders by a few mm at
+0.05-0.2 Hz, as fast as its own position loop (about 1 rad/s) responds; a faster trim would only
+amplify it near the loop's crossover (measured: gain 2/s doubled the wander of gain 0.5/s).
 """
 from __future__ import annotations
 
@@ -16,7 +37,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .law import LawInput, Targets
+from .law import Targets
 
 # a gap this long between two positions (a pause, a lost link) is not integrated over
 MAX_GAP_S = 0.5
@@ -24,59 +45,79 @@ MAX_GAP_S = 0.5
 
 @dataclass(frozen=True)
 class TrimConfig:
-    """gain : 1/s (0: off);  limit : m;  window : m;  rel_speed : m/s (see the module docstring)."""
+    """gain : 1/s (0: off);  limit : m per axis;  window : m;  hold_off : s;  still_tol : m
+    (see the module docstring)."""
 
     gain: float = 0.5
     limit: float = 0.05
     window: float = 0.1
-    rel_speed: float = 0.02
+    hold_off: float = 2.0
+    still_tol: float = 0.005
 
     def __post_init__(self):
         if not (math.isfinite(self.gain) and 0 <= self.gain <= 5 and math.isfinite(self.limit) and self.limit >= 0):
             raise ValueError("--trim-gain must be in 0..5 and --trim-limit >= 0")
-        if not (self.window > 0 and self.rel_speed > 0):
-            raise ValueError("trim window and rel_speed must be > 0")
+        if not (self.window > 0 and self.still_tol > 0 and math.isfinite(self.hold_off) and self.hold_off >= 0):
+            raise ValueError("trim window and still_tol must be > 0, hold_off >= 0")
 
 
-class TrimLaw:
-    """Correction: each follower's target plus its trim, swarm NED m."""
+class HoldTrim:
+    """Per steered vehicle, the trim (swarm NED m) added to its setpoint; `__call__` once per pass."""
 
     def __init__(self, cfg: TrimConfig):
         self.cfg = cfg
-        # per sysid: trim (3,) m and the sim time of its last integration (s), kept while it is away;
-        # the current followers' are rows of arrays, rows as the last targets' sysids
-        self._trim: dict = {}
-        self._t: dict = {}
-        self._sysids = ()
-        self._rows, self._t_rows = np.zeros((0, 3)), np.zeros(0)
+        self._row: dict = {}                     # sysid -> row of the arrays below (kept while away)
+        self._trim = np.zeros((0, 3))            # m
+        self._t = np.zeros(0)                    # sim s of the last position used (nan: none yet)
+        self._still_at = np.zeros((0, 3))        # the point the target has stayed near, m
+        self._still_since = np.zeros(0)          # since when, sim s
 
     def trim_of(self, sysid: int) -> np.ndarray:
-        if sysid in self._sysids:
-            return self._rows[self._sysids.index(sysid)].copy()
-        return self._trim.get(sysid, np.zeros(3))
+        """The vehicle's trim, swarm NED m (3,); zeros for one never trimmed."""
+        r = self._row.get(sysid)
+        return self._trim[r].copy() if r is not None else np.zeros(3)
 
-    def _rows_for(self, sysids):
-        if sysids != self._sysids:
-            for i, s in enumerate(self._sysids):
-                self._trim[s], self._t[s] = self._rows[i].copy(), self._t_rows[i]
-            self._sysids = sysids
-            self._rows = np.array([self._trim.get(s, np.zeros(3)) for s in sysids]).reshape(-1, 3)
-            self._t_rows = np.array([self._t.get(s, np.nan) for s in sysids], dtype=float)
+    def _rows(self, sysids) -> np.ndarray:
+        new = [s for s in sysids if s not in self._row]
+        if new:
+            n0 = len(self._t)
+            for i, s in enumerate(new):
+                self._row[s] = n0 + i
+            k = len(new)
+            self._trim = np.vstack([self._trim, np.zeros((k, 3))])
+            self._t = np.concatenate([self._t, np.full(k, np.nan)])
+            self._still_at = np.vstack([self._still_at, np.full((k, 3), np.nan)])
+            self._still_since = np.concatenate([self._still_since, np.full(k, np.inf)])
+        return np.fromiter((self._row[s] for s in sysids), dtype=np.intp, count=len(sysids))
 
-    def __call__(self, inp: LawInput, targets: Targets) -> Targets:
-        c, fleet, lead = self.cfg, inp.fleet, inp.leader_pos_ned
-        if lead is None:
-            return targets
-        self._rows_for(targets.sysids)
-        f = np.flatnonzero(fleet.fresh[fleet.rows(targets.sysids)])
+    def __call__(self, t: float, fleet, plan, targets: Targets):
+        """(the followers' targets with their trims, the leader's trimmed setpoint or None when the
+        service does not steer the leader); integrates where the module docstring says."""
+        c = self.cfg
+        lead = fleet.leader
+        steer = plan.steer_leader and lead in fleet and bool(fleet.has_pos[fleet.row(lead)])
+        sysids = targets.sysids + ((lead,) if steer else ())
+        if not sysids:
+            return targets, (plan.pos_ned if plan.steer_leader else None)
+        want = np.vstack([targets.pos_ned, plan.pos_ned[None]]) if steer else targets.pos_ned
+        k = self._rows(sysids)
+        # the hold clock: restarted wherever the target left its point, or everywhere while the plan moves
+        moved = ~(np.linalg.norm(want - self._still_at[k], axis=1) <= c.still_tol) | (not plan.at_rest)
+        self._still_at[k[moved]] = want[moved]
+        self._still_since[k[moved]] = t
+        fr = fleet.rows(sysids)
+        f = np.flatnonzero(fleet.fresh[fr])
         if f.size:
-            t_last = self._t_rows[f]
-            dt = np.where(np.isnan(t_last), 0.0, inp.t - t_last)
-            self._t_rows[f] = inp.t
-            rel = (targets.pos_ned[f] - inp.pos_ned[f]) - (inp.plan.pos_ned - lead)
-            rel_speed = np.linalg.norm(inp.vel_ned[f] - fleet.vel_ned[fleet.row(fleet.leader)], axis=1)
-            ok = (dt > 0) & (dt < MAX_GAP_S) & (np.linalg.norm(rel, axis=1) < c.window) & (rel_speed < c.rel_speed)
-            if inp.plan.at_rest and ok.any():
-                g = f[ok]
-                self._rows[g] = np.clip(self._rows[g] + c.gain * dt[ok, None] * rel[ok], -c.limit, c.limit)
-        return targets.replace(pos_ned=targets.pos_ned + self._rows)
+            kf = k[f]
+            dt = np.where(np.isnan(self._t[kf]), 0.0, t - self._t[kf])
+            self._t[kf] = t
+            err = want[f] - fleet.pos_ned[fr[f]]
+            ok = ((dt > 0) & (dt < MAX_GAP_S) & (t - self._still_since[kf] >= c.hold_off)
+                  & (np.linalg.norm(err, axis=1) < c.window))
+            if ok.any():
+                g = kf[ok]
+                self._trim[g] = np.clip(self._trim[g] + c.gain * dt[ok, None] * err[ok], -c.limit, c.limit)
+        trims = self._trim[k]
+        n = len(targets.sysids)
+        lead_sp = (plan.pos_ned + trims[n]) if steer else (plan.pos_ned if plan.steer_leader else None)
+        return targets.replace(pos_ned=targets.pos_ned + trims[:n]), lead_sp

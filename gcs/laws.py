@@ -1,9 +1,10 @@
 """The formation law stage: the chain of laws a run flies, built from its `LawConfig`.
 
-    geometric:  GeometricLaw  -> ApproachLaw (--approach smooth) -> AvoidLaw -> TrimLaw
-    potential:  PotentialReferenceLaw or PotentialMeasuredLaw     -> AvoidLaw -> TrimLaw
+    geometric:  GeometricLaw  -> ApproachLaw (--approach smooth) -> AvoidLaw
+    potential:  PotentialReferenceLaw or PotentialMeasuredLaw     -> AvoidLaw
 
-(TrimLaw only with --trim-gain > 0.) A new method: a gcs/law_<name>.py from
+then, after the chain and for every steered vehicle (the leader too), the hold trim
+(gcs.law_trim.HoldTrim, with --trim-gain > 0). A new method: a gcs/law_<name>.py from
 gcs/law_template.py, and one line in METHODS.
 """
 from __future__ import annotations
@@ -14,7 +15,7 @@ from .law_approach import ApproachConfig, ApproachLaw
 from .law_avoid import AvoidConfig, AvoidLaw
 from .law_geometric import GeometricLaw
 from .law_potential import PotentialConfig, PotentialMeasuredLaw, PotentialReferenceLaw
-from .law_trim import TrimConfig, TrimLaw
+from .law_trim import HoldTrim, TrimConfig
 
 
 def _geometric(cfg, dt):
@@ -48,7 +49,9 @@ class LawConfig:
 
 def build_chain(cfg: LawConfig, dt: float) -> list:
     """The laws of a run, in order; dt is the setpoint period, s."""
-    chain = METHODS[cfg.method](cfg, dt) + [AvoidLaw(cfg.avoid)]
-    if cfg.trim.gain > 0:
-        chain.append(TrimLaw(cfg.trim))
-    return chain
+    return METHODS[cfg.method](cfg, dt) + [AvoidLaw(cfg.avoid)]
+
+
+def build_trim(cfg: LawConfig) -> HoldTrim | None:
+    """The hold trim of a run (None with --trim-gain 0)."""
+    return HoldTrim(cfg.trim) if cfg.trim.gain > 0 else None

@@ -7,8 +7,8 @@ stays there for its dwell. The heading is either fixed or follows each leg's dir
 ("follow"); a heading change is flown on arrival at a waypoint with its own limited
 profile, and the dwell starts when the turn ends.
 
-Path.sample(t) gives position (NED m), velocity (NED m/s), acceleration (NED m/s^2), yaw (rad)
-and yaw rate (rad/s) at time t (s since the path started); before 0 it holds the first point, after the end
+Path.sample(t) gives position (NED m), velocity (NED m/s), acceleration (NED m/s^2), yaw (rad),
+yaw rate (rad/s) and yaw acceleration (rad/s^2) at time t (s since the path started); before 0 it holds the first point, after the end
 the last. Everything is a pure function of t so the service can evaluate it at sim time.
 """
 from __future__ import annotations
@@ -98,8 +98,8 @@ class SCurve:
 @dataclass(frozen=True)
 class PathSample:
     """The path at one instant: pos_ned (3,) m, vel_ned (3,) m/s, acc_ned (3,) m/s^2, swarm NED;
-    yaw rad and yaw_rate rad/s; the waypoint dwelt at (-1 on a leg) and the leg flown
-    (from waypoint `leg` to `leg + 1`; -1 while dwelling)."""
+    yaw rad, yaw_rate rad/s and yaw_acc rad/s^2; the waypoint dwelt at (-1 on a leg) and the leg
+    flown (from waypoint `leg` to `leg + 1`; -1 while dwelling)."""
 
     pos_ned: np.ndarray
     vel_ned: np.ndarray
@@ -108,6 +108,7 @@ class PathSample:
     yaw_rate: float
     waypoint: int
     leg: int
+    yaw_acc: float = 0.0
 
 
 def _wrap(a: float) -> float:
@@ -192,9 +193,10 @@ class Path:
         t0, y0, y1, turn = self._dwells[i]
         if turn is None:
             return PathSample(self.waypoints[i].copy(), np.zeros(3), np.zeros(3), y1, 0.0, i, -1)
-        s, v, _ = turn(t - t0)
+        s, v, a = turn(t - t0)
         sign = 1.0 if y1 >= y0 else -1.0
-        return PathSample(self.waypoints[i].copy(), np.zeros(3), np.zeros(3), y0 + sign * s, sign * v, i, -1)
+        return PathSample(self.waypoints[i].copy(), np.zeros(3), np.zeros(3), y0 + sign * s, sign * v, i, -1,
+                          sign * a)
 
 
 def parse_waypoints(text: str) -> np.ndarray:

@@ -85,7 +85,7 @@ class PlanSample:
     pos_ned, vel_ned, acc_ned : (3,) m, m/s, m/s^2 — the leader's planned motion (with a
         mission: its measured position and velocity, acceleration 0)
     anchor_ned : (3,) m — where the followers' shape is placed (see the module docstring)
-    yaw, yaw_rate : rad, rad/s — the leader's heading and its rate
+    yaw, yaw_rate : rad, rad/s — the leader's heading and its rate (yaw_acc, rad/s^2: the rate's rate)
     waypoint : the waypoint dwelt at (mission: the current item), -1 on a leg
     leg : the leg flown, -1 while dwelling
     at_rest : the reference is still (dwelling and not turning; mission: leader below 5 cm/s)
@@ -102,6 +102,7 @@ class PlanSample:
     leg: int
     at_rest: bool
     steer_leader: bool
+    yaw_acc: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -151,7 +152,7 @@ class PathPlan(Observer):
                 if dn > self.cfg.anchor_slack:
                     anchor = anchor + dev * (1 - self.cfg.anchor_slack / dn)
         return PlanSample(s.pos_ned, s.vel_ned, s.acc_ned, anchor, s.yaw, s.yaw_rate, s.waypoint, s.leg,
-                          s.leg < 0 and s.yaw_rate == 0.0, True)
+                          s.leg < 0 and s.yaw_rate == 0.0 and s.yaw_acc == 0.0, True, s.yaw_acc)
 
     def end_time(self) -> float:
         """Sim time the path ends, s."""

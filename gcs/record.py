@@ -12,6 +12,7 @@ One row per record tick (the setpoint rate, sim time). Columns:
   R_{K}             follower K's distance to the leader, m
   d_{K}_{L}         distance between followers K < L, m (all pairs up to 12 followers)
   d_min             the smallest follower-follower distance, m
+  sep_min           the smallest distance between any two vehicles, leader included, m
 
 Vehicles absent at a tick (not yet joined, lost) have empty cells.
 """
@@ -40,7 +41,9 @@ class Tick:
     pos (m, 3) of every vehicle at t (leader first, then `followers`), sp (m, 3) the setpoint
     last sent to each (nan before the first), and per follower err (its slot error, geometric;
     shape error, potential), shape_err (R_i and nearest d_ij against the shape's, whichever is
-    worse), R (n,) distances to the leader and d (n, n) between followers."""
+    worse), R (n,) distances to the leader, R_err (n,) R minus the slot's distance to the anchor,
+    d (n, n) between followers, and sep the closest pair of all vehicles (leader included): its
+    distance (m) and its two sysids."""
 
     t: float
     wp: int
@@ -54,6 +57,9 @@ class Tick:
     shape_err: np.ndarray
     R: np.ndarray
     d: np.ndarray
+    R_err: np.ndarray | None = None
+    sep: float = math.nan
+    sep_pair: tuple = ()
 
 
 @dataclass
@@ -86,6 +92,14 @@ class Record:
                 out[n] = getattr(k, what)[k.followers.index(sysid)]
         return out
 
+    def closest_pair(self) -> tuple:
+        """(distance m, (sysid, sysid), t s) of the closest two vehicles over the run; (nan, (), nan) if none."""
+        best = (math.nan, (), math.nan)
+        for k in self.ticks:
+            if k.sep_pair and not (k.sep >= best[0]):
+                best = (k.sep, k.sep_pair, k.t)
+        return best
+
     def pair_series(self, a: int, b: int) -> np.ndarray:
         out = np.full(len(self.ticks), np.nan)
         for n, k in enumerate(self.ticks):
@@ -100,7 +114,8 @@ class Record:
         head = ["t", "wp", "leg", "leader"]
         for s in sysids:
             head += [f"v{s}_n", f"v{s}_e", f"v{s}_d", f"v{s}_sp_n", f"v{s}_sp_e", f"v{s}_sp_d"]
-        head += [f"v{s}_err" for s in fol] + [f"R_{s}" for s in fol] + [f"d_{a}_{b}" for a, b in pairs] + ["d_min"]
+        head += ([f"v{s}_err" for s in fol] + [f"R_{s}" for s in fol] + [f"d_{a}_{b}" for a, b in pairs]
+                 + ["d_min", "sep_min"])
 
         def f(x):
             return "" if x is None or not math.isfinite(x) else f"{x:.6f}"
@@ -124,7 +139,7 @@ class Record:
                     row.append(f(k.d[fidx[a], fidx[b]]) if a in fidx and b in fidx else "")
                 nf = len(k.followers)
                 dmin = np.min(k.d[np.triu_indices(nf, 1)]) if nf > 1 else float("nan")
-                row.append(f(float(dmin)))
+                row += [f(float(dmin)), f(k.sep)]
                 w.writerow(row)
 
 
@@ -170,13 +185,41 @@ class Recorder(Observer):
         d = fm.pair_distances(fp) if fol else np.zeros((0, 0))
         err = np.full(len(fol), np.nan)
         shape_err = np.full(len(fol), np.nan)
+        R_err = np.full(len(fol), np.nan)
         plan = svc.plan.sample(t, fleet)
         if fol:
             anchor = plan.pos_ned if plan.steer_leader else lp
             slots = svc.formation.shape.targets(anchor, plan.yaw)[[svc.formation.slot_of[s] for s in fol]]
+            R_err = R - np.linalg.norm(slots - anchor, axis=1)
             shape_err = _shape_error(slots, anchor, R, d)
             err = np.linalg.norm(fp - slots, axis=1) if self.slot_errors else shape_err
-        self.record.add(Tick(t - svc.t0, plan.waypoint, plan.leg, lead, sysids, pos, sp, fol, err, shape_err, R, d))
+        sep, pair = closest_pair(pos, sysids, d)
+        self.record.add(Tick(t - svc.t0, plan.waypoint, plan.leg, lead, sysids, pos, sp, fol, err, shape_err, R, d,
+                             R_err, sep, pair))
+
+
+def closest_pair(pos, sysids, d_followers=None) -> tuple:
+    """The closest two of the vehicles at `pos` (m, 3), rows as `sysids`: (distance m, (sysid, sysid)).
+
+    `d_followers`, the followers' distance matrix (rows 1.. of pos) when already computed, is reused."""
+    n = len(pos)
+    if n < 2:
+        return math.nan, ()
+    if n > 64:        # a k-d tree: each vehicle's nearest neighbour, O(n log n)
+        from scipy.spatial import cKDTree
+        dist, idx = cKDTree(pos).query(pos, k=2)
+        i = int(np.argmin(dist[:, 1]))
+        j = int(idx[i, 1])
+    else:
+        dd = fm.pair_distances(pos) if d_followers is None or len(d_followers) != n - 1 else None
+        if dd is None:
+            dd = np.empty((n, n))
+            dd[1:, 1:] = d_followers
+            dd[0, :] = dd[:, 0] = np.linalg.norm(pos - pos[0], axis=1)
+        dd = dd + np.diag(np.full(n, np.inf))
+        i, j = np.unravel_index(int(np.argmin(dd)), dd.shape)
+    a, b = sorted((sysids[i], sysids[j]))
+    return float(np.linalg.norm(pos[i] - pos[j])), (a, b)
 
 
 def _shape_error(slots, anchor, R, d):

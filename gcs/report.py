@@ -5,12 +5,16 @@ Read from the run's Record (gcs.record), at the plan's waypoints (gcs.plan.Table
   - settle: each follower's time into `settle_band` of its slot (geometric) or shape, up to
     the end of the first dwell; convergence: the slowest follower's time until R_i and the
     nearest d_ij are within `converge_band` of the shape's;
-  - leg_settle: after each later arrival, each follower's time until the shape is back in the band.
+  - leg_settle: after each later arrival, each follower's time until the shape is back in the band;
+  - closest: the closest two vehicles (leader included) over the whole run, recorded every tick.
+With more than LARGE_SWARM followers the tables give way to a summary per waypoint: the worst,
+median and best R_i error and slot error, then the closest pair and the slowest settle.
 At the end the vehicles hold their last setpoint in GUIDED, or get --on-exit land|rtl|brake.
 """
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass, field
 
@@ -21,21 +25,26 @@ from quadswarm.dialect import COPTER_MODES
 from . import tables
 
 ON_EXIT_MODES = {"hold": None, "land": "LAND", "rtl": "RTL", "brake": "BRAKE"}
+LARGE_SWARM = 8        # more followers than this: a summary instead of one column per follower
 ACK_WAIT_S = 2.0       # wall
 
 
 @dataclass(frozen=True)
 class ReportConfig:
     """record : CSV path or None;  settle_band, converge_band : m;  table_window : s;
-    on_exit : one of ON_EXIT_MODES."""
+    on_exit : one of ON_EXIT_MODES;  tlog : telemetry log path (gcs.tlog) or None."""
 
     record: str | None = None
     settle_band: float = 0.05
     converge_band: float = 0.01
     table_window: float = 1.0
     on_exit: str = "hold"
+    tlog: str | None = None
 
     def __post_init__(self):
+        for flag, path in (("--record", self.record), ("--tlog", self.tlog)):
+            if path is not None:
+                _check_writable(flag, path)
         for name, v in (("--settle-band", self.settle_band), ("--converge-band", self.converge_band),
                         ("table window", self.table_window)):
             if not (math.isfinite(v) and v > 0):
@@ -44,16 +53,29 @@ class ReportConfig:
             raise ValueError(f"--on-exit must be one of {', '.join(ON_EXIT_MODES)}, got {self.on_exit!r}")
 
 
+def _check_writable(flag: str, path: str):
+    """ValueError unless `path` names a file that can be written (its folder exists and is writable)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    if not path or os.path.isdir(path):
+        raise ValueError(f"{flag} {path!r} is a folder, not a file")
+    if not os.path.isdir(folder):
+        raise ValueError(f"{flag} {path}: no folder {folder}")
+    if not os.access(folder, os.W_OK) or (os.path.exists(path) and not os.access(path, os.W_OK)):
+        raise ValueError(f"{flag} {path}: not writable")
+
+
 @dataclass
 class Summary:
     """rows : tables.waypoint_rows;  settle, settle_shape : {sysid: s};  convergence : s (nan: never);
-    leg_settle : per later waypoint {sysid: s after the planned arrival}."""
+    leg_settle : per later waypoint {sysid: s after the planned arrival};
+    closest : (m, (sysid, sysid), s after the start) of the closest two vehicles over the run."""
 
     rows: list = field(default_factory=list)
     settle: dict = field(default_factory=dict)
     settle_shape: dict = field(default_factory=dict)
     convergence: float = math.nan
     leg_settle: list = field(default_factory=list)
+    closest: tuple = (math.nan, (), math.nan)
 
 
 def summarize(cfg: ReportConfig, record, plan) -> Summary:
@@ -70,17 +92,23 @@ def summarize(cfg: ReportConfig, record, plan) -> Summary:
     vals = list(settle_shape.values())
     conv = max(vals) if vals and all(math.isfinite(v) for v in vals) else math.nan
     leg_settle = [tables.settle_times(record, a, d, cfg.converge_band, "shape_err") for a, d in plan.later_dwells()]
-    return Summary(rows, settle, settle_shape, conv, leg_settle)
+    return Summary(rows, settle, settle_shape, conv, leg_settle, record.closest_pair())
 
 
 def format_summary(cfg: ReportConfig, s: Summary, method: str, slot_errors: bool) -> str:
-    out = [tables.format_tables(s.rows, f" ({method})"),
-           tables.format_settle(s.settle, cfg.settle_band,
-                                "settle time to the slot" if slot_errors else "settle time to the shape"),
+    """The report's text: tables 6.1/6.2 and every follower's settle time, or for more than
+    LARGE_SWARM followers the summary (worst / median / best, closest pair, slowest settle)."""
+    large = len(s.settle) > LARGE_SWARM
+    settle_label = "settle time to the slot" if slot_errors else "settle time to the shape"
+    fmt_settle = tables.format_slowest if large else tables.format_settle
+    out = [tables.format_error_summary(s.rows, f" ({method})", slot_errors) if large
+           else tables.format_tables(s.rows, f" ({method})"),
+           fmt_settle(s.settle, cfg.settle_band, settle_label),
            f"convergence (every R_i and nearest d_ij within {cfg.converge_band * 100:g} cm of the shape): "
            + ("never" if not math.isfinite(s.convergence) else f"{s.convergence:.2f} s")]
     for k, st in enumerate(s.leg_settle, 1):
-        out.append(f"  after leg {k}: " + tables.format_settle(st, cfg.converge_band, "shape back"))
+        out.append(f"  after leg {k}: " + fmt_settle(st, cfg.converge_band, "shape back"))
+    out.append(tables.format_closest(s.closest))
     return "\n".join(out)
 
 

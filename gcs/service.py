@@ -8,6 +8,7 @@ Each pass of the loop (`FormationService._loop`, one screen) runs the stages in 
     membership       who follows, which slot each holds                     (gcs.slots)
     leader plan      the path or the mission -> one PlanSample               (gcs.plan, gcs.mission)
     formation law    (t, snapshot, sample) -> Targets, a chain of laws       (gcs.laws, gcs.law_*)
+    hold trim        each steered vehicle's hold offset removed, leader too  (gcs.law_trim)
     setpoint output  Targets -> SET_POSITION_TARGET_LOCAL_NED per vehicle    (gcs.setpoints)
     observers        the run record, a mission's progress                   (gcs.record, gcs.observer)
 
@@ -28,7 +29,7 @@ from .bringup import READY, Bringup, BringupConfig
 from .fleet import FleetView
 from .hub import Hub, LinkConfig
 from .law import LawInput, run_chain
-from .laws import LawConfig, build_chain
+from .laws import LawConfig, build_chain, build_trim
 from .mission import MissionPlan
 from .path import Path
 from .plan import PathPlan, PlanConfig
@@ -119,11 +120,14 @@ class FormationService:
         self.out = out if out is not None else sys.stdout
         self.events: list = []
         self.hub = Hub.connect(cfg.links)
+        if cfg.report.tlog:
+            self.hub.open_tlog(cfg.report.tlog)
         self.view = FleetView(self.hub, cfg.bringup.leader)
         self.bringup = Bringup(cfg.bringup, self.hub, cfg.bringup.expect or cfg.links.addressed, cfg.output.rate,
                                cfg.plan.mission is not None, self.log)
         self.hub.on_new_vehicle = self.bringup.add
         self.laws = build_chain(cfg.law, 1.0 / cfg.output.rate)
+        self.trim = build_trim(cfg.law)
         self.setpoints = SetpointOutput(cfg.output, self.hub)
         self.recorder = Recorder(1.0 / cfg.output.rate, slot_errors=cfg.law.method == "geometric")
         self.observers = [self.recorder, *observers]
@@ -253,8 +257,11 @@ class FormationService:
 
     def _fly(self, t, fleet, plan, force=False):
         targets = run_chain(self.laws, LawInput.build(t, fleet, plan, self.formation))
+        lead_sp = plan.pos_ned
+        if self.trim is not None:
+            targets, lead_sp = self.trim(t, fleet, plan, targets)
         leader_ready = self.bringup.phase_of(fleet.leader) == READY
-        self.setpoints.send(t, fleet, plan, targets, leader_ready, force)
+        self.setpoints.send(t, fleet, plan, targets, leader_ready, force, lead_sp)
 
     def _over(self, t) -> bool:
         """Has the run reached its end (the plan's, or --duration's)? Logs the plan's end once."""
@@ -297,7 +304,7 @@ def main(argv=None) -> int:
         return cfg
     try:
         res = FormationService(cfg).run()
-    except RuntimeError as exc:        # the vehicles refused (a mission upload): one line, not a traceback
+    except (RuntimeError, OSError) as exc:   # the vehicles refused (a mission upload), a log that cannot be written
         print(f"quadswarm gcs: {exc}", file=sys.stderr)
         return 1
     return 0 if res.record.ticks else 1

@@ -3,8 +3,10 @@
 Each vehicle gets a setpoint as soon as a new position of it has arrived (so every setpoint
 is computed from a fresh position) and at least every 1.5 setpoint periods (sim time); the
 leader gets its plan when the service steers it (a path, not a mission). The message carries
-position + velocity feed-forward + yaw (type_mask 2496), turned from the swarm frame into the
-vehicle's own LOCAL_NED by its link (gcs.vehicle_link.VehicleLink.setpoint).
+position + velocity and acceleration feed-forward + yaw (type_mask 2048: only the yaw rate is
+ignored), turned from the swarm frame into the vehicle's own LOCAL_NED by its link
+(gcs.vehicle_link.VehicleLink.setpoint). ArduCopter flies the acceleration as feed-forward, so
+it tracks a moving target instead of trailing it; an autopilot that ignores it loses nothing.
 """
 from __future__ import annotations
 
@@ -59,26 +61,28 @@ class SetpointOutput:
             return True
         return t - max((self._t_sent(s) for s in followers), default=t) > self.stale
 
-    def _send(self, sysid, pos_ned, vel_ned, yaw, t, timed, wall):
+    def _send(self, sysid, pos_ned, vel_ned, acc_ned, yaw, t, timed, wall):
         link = self.hub.vehicles[sysid]
         if timed:
             self.ages.append(wall - link.pos_wall)
-        link.setpoint(pos_ned, vel_ned, yaw)
+        link.setpoint(pos_ned, vel_ned, acc_ned, yaw)
         self._sent[sysid] = (pos_ned, t)
 
-    def send(self, t: float, fleet, plan, targets, leader_ready: bool, force: bool = False):
-        """Targets to the followers that are due (all with `force`), the plan to the leader if steered."""
+    def send(self, t: float, fleet, plan, targets, leader_ready: bool, force: bool = False, leader_pos_ned=None):
+        """Targets to the followers that are due (all with `force`), the plan to the leader if steered
+        (at `leader_pos_ned`, the plan's position with the leader's trim, if given)."""
         wall = time.monotonic()      # ages are measured when the setpoints go out
         fresh = fleet.fresh[fleet.rows(targets.sysids)]
         t_sent = np.array([self._t_sent(s) for s in targets.sysids])
         due = fresh | force | (t - t_sent > self.stale)
         for i in np.flatnonzero(due):
-            self._send(targets.sysids[i], targets.pos_ned[i], targets.vel_ned[i], float(targets.yaw[i]), t,
-                       bool(fresh[i]), wall)
+            self._send(targets.sysids[i], targets.pos_ned[i], targets.vel_ned[i], targets.acc_ned[i],
+                       float(targets.yaw[i]), t, bool(fresh[i]), wall)
         lead = fleet.leader
         if plan.steer_leader and leader_ready:
             lead_fresh = bool(fleet.fresh[fleet.row(lead)])
             if lead_fresh or force or t - self._t_sent(lead) > self.stale:
                 # the leader's plan does not depend on its position: its age is no latency of the law
-                self._send(lead, plan.pos_ned, plan.vel_ned, plan.yaw, t, False, wall)
+                pos = plan.pos_ned if leader_pos_ned is None else leader_pos_ned
+                self._send(lead, pos, plan.vel_ned, plan.acc_ned, plan.yaw, t, False, wall)
         self._last_wall = wall

@@ -41,12 +41,17 @@ def waypoint_rows(record, waypoints, depart, window=1.0, wp_ids=None):
             continue
         fol = record.ticks[sel[-1]].followers
         sel = [n for n in sel if record.ticks[n].followers == fol]
-        R = np.mean([record.ticks[n].R for n in sel], axis=0)
-        D = np.mean([record.ticks[n].d for n in sel], axis=0)
-        lead = np.mean([record.ticks[n].pos[0] for n in sel], axis=0)
+        ticks = [record.ticks[n] for n in sel]
+        R = np.mean([tk.R for tk in ticks], axis=0)
+        D = np.mean([tk.d for tk in ticks], axis=0)
+        lead = np.mean([tk.pos[0] for tk in ticks], axis=0)
         d = {(i, j): float(D[i, j]) for i in range(len(fol)) for j in range(i + 1, len(fol))}
+        nan = np.full(len(fol), np.nan)
+        R_err = np.mean([tk.R_err if tk.R_err is not None else nan for tk in ticks], axis=0)
+        err = np.mean([tk.err for tk in ticks], axis=0)
         rows.append({"wp": k, "leader_plan": np.asarray(wp, float), "leader_pos": lead, "followers": fol,
-                     "R": [float(x) for x in R], "d": d, "t": float(td)})
+                     "R": [float(x) for x in R], "d": d, "t": float(td),
+                     "R_err": [float(x) for x in R_err], "err": [float(x) for x in err]})
     return rows
 
 
@@ -101,6 +106,52 @@ def format_settle(settle: dict, band: float, label="settle time"):
         txt = "never" if not math.isfinite(v) else ("0 s (in the band from the start)" if v == 0 else f"{v:.2f} s")
         parts.append(f"F{i + 1} (sysid {s}): " + txt)
     return f"{label} within {band * 100:g} cm: " + ", ".join(parts)
+
+
+def format_error_summary(rows, title="", slot_errors=True):
+    """For a large swarm: at each leader waypoint the worst, median and best follower by R_i error
+    (|R_i - its slot's R|) and by slot error (distance to the slot; with slot_errors False, the shape
+    error), m, each worst with its sysid."""
+    if not rows:
+        return "(no waypoint reached: no table)\n"
+    nf = max(len(r["followers"]) for r in rows)
+    what = "slot error" if slot_errors else "shape error"
+    out = [f"Summary{title}: {nf} followers, errors at each leader waypoint (m; mean over the end of the dwell)",
+           f"leader waypoint   {'R_i error: worst':>24} {'median':>8} {'best':>8} | {what + ': worst':>24} "
+           f"{'median':>8} {'best':>8}"]
+    for r in rows:
+        line = f"{fmt_pos_alt(r['leader_plan']):<17} "
+        for key in ("R_err", "err"):
+            e = np.abs(np.array(r[key], float))
+            if not np.isfinite(e).any():
+                line += f"{'-':>24} {'-':>8} {'-':>8}"
+            else:
+                who = "(sysid %d) " % r["followers"][int(np.nanargmax(e))]
+                line += f"{who:>15}{np.nanmax(e):9.4f} {np.nanmedian(e):8.4f} {np.nanmin(e):8.4f}"
+            line += " | " if key == "R_err" else ""
+        out.append(line)
+    return "\n".join(out) + "\n"
+
+
+def format_slowest(settle: dict, band: float, label="settle time"):
+    """For a large swarm: the slowest follower's settle time (and how many settled)."""
+    if not settle:
+        return f"{label} within {band * 100:g} cm: no follower"
+    done = {s: v for s, v in settle.items() if math.isfinite(v)}
+    head = f"{label} within {band * 100:g} cm: {len(done)} of {len(settle)} followers"
+    if len(done) < len(settle):
+        never = sorted(s for s in settle if s not in done)
+        return head + f"; never: sysids {never[:10]}" + (" ..." if len(never) > 10 else "")
+    s = max(done, key=done.get)
+    return head + f", slowest {done[s]:.2f} s (sysid {s}), median {np.median(list(done.values())):.2f} s"
+
+
+def format_closest(closest) -> str:
+    """The closest two vehicles over the run: (m, (sysid, sysid), s after the start)."""
+    d, pair, t = closest
+    if not pair:
+        return "closest pair of vehicles over the run: (fewer than two vehicles)"
+    return f"closest pair of vehicles over the run: {d:.3f} m (sysids {pair[0]} and {pair[1]}, at {t:.2f} s)"
 
 
 def format_comparison(rows_by_method: dict, conv: dict, band_text: str) -> str:

@@ -22,21 +22,27 @@ from .frames import FrameMap
 GCS_SYSID = 255
 GCS_COMPID = 190
 
-# SET_POSITION_TARGET_LOCAL_NED type_mask: use position + velocity + yaw, ignore accel, yaw rate
-TYPE_MASK_POS_VEL_YAW = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
-                         | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE
-                         | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)
+# SET_POSITION_TARGET_LOCAL_NED type_mask: position + velocity + acceleration + yaw, yaw rate ignored
+# (2048; ArduCopter flies the acceleration as feed-forward, the FORCE bit 512 stays clear)
+TYPE_MASK_POS_VEL_ACC_YAW = mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 
 
 class _Writer:
-    """File-like sink that pymavlink's encoder writes packed frames to."""
+    """File-like sink that pymavlink's encoder writes packed frames to (and the hub's --tlog, if open)."""
 
-    __slots__ = ("sock", "addr")
+    __slots__ = ("sock", "addr", "hub")
 
-    def __init__(self, sock, addr):
-        self.sock, self.addr = sock, addr
+    def __init__(self, sock, addr, hub=None):
+        self.sock, self.addr, self.hub = sock, addr, hub
 
     def write(self, buf):
+        log = self.hub.tlog if self.hub is not None else None
+        if log is not None:
+            log.write(buf)
+        self.send_unlogged(buf)
+
+    def send_unlogged(self, buf):
+        """Send a packet already logged (the hub's one heartbeat to many)."""
         try:
             self.sock.sendto(buf, self.addr)
         except OSError:
@@ -72,7 +78,7 @@ class VehicleLink:
     def __init__(self, hub, sysid: int, compid: int, sock, addr):
         self.hub = hub
         self.sysid, self.compid = sysid, compid
-        self.writer = _Writer(sock, addr)
+        self.writer = _Writer(sock, addr, hub)
         self.mav = mavlink.MAVLink(self.writer, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.mav.robust_parsing = True
         self.first_seen = time.monotonic()
@@ -178,19 +184,20 @@ class VehicleLink:
         self.pending[-(msgid + 1)] = c
         self._send_command(c, time.monotonic())
 
-    def setpoint(self, pos_ned, vel_ned, yaw: float):
+    def setpoint(self, pos_ned, vel_ned, acc_ned, yaw: float):
         """SET_POSITION_TARGET_LOCAL_NED from a swarm-frame target, converted into this vehicle's frame.
 
-        pos_ned (3,) m and vel_ned (3,) m/s in the swarm frame, yaw rad in the swarm frame.
+        pos_ned (3,) m, vel_ned (3,) m/s and acc_ned (3,) m/s^2 in the swarm frame, yaw rad in the swarm frame.
         """
         fr = self.frame or FrameMap.identity()
         p = fr.to_local(pos_ned)
         v = fr.vec_to_local(vel_ned)
+        a = fr.vec_to_local(acc_ned)
         y = fr.yaw_to_local(yaw)
         self.mav.set_position_target_local_ned_send(
             int(self.t_boot * 1000) & 0xFFFFFFFF, self.sysid, self.compid, mavlink.MAV_FRAME_LOCAL_NED,
-            TYPE_MASK_POS_VEL_YAW, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2]),
-            0.0, 0.0, 0.0, float(y), 0.0)
+            TYPE_MASK_POS_VEL_ACC_YAW, float(p[0]), float(p[1]), float(p[2]), float(v[0]), float(v[1]), float(v[2]),
+            float(a[0]), float(a[1]), float(a[2]), float(y), 0.0)
         self.setpoints_sent += 1
         self._table.fresh[self._row] = False
 

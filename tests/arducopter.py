@@ -6,9 +6,9 @@
     with start_arducopters(binary, homes, port, speedup=10) as procs:
         ...   # every instance sends MAVLink 2 to udp 127.0.0.1:port (a GCS listens: udpin)
 
-Where the binary comes from: $ARDUCOPTER_BIN, else ../shared/peers/arducopter beside the
-repository. In CI (CI=true) the binary is always provided, so a missing one is a failure there,
-not a skip. Each instance runs in its own temporary directory (it writes eeprom.bin, logs/ and
+Where the binary comes from: $ARDUCOPTER_BIN, else shared/peers/arducopter beside the
+repository (or beside one of its parent folders, as for a git worktree). In CI (CI=true) the
+binary is always provided, so a missing one is a failure there, not a skip. Each instance runs in its own temporary directory (it writes eeprom.bin, logs/ and
 terrain/), with its own -I instance number, sysid and home (its home is also its EKF origin).
 """
 from __future__ import annotations
@@ -23,7 +23,20 @@ import tempfile
 import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PEERS = os.path.join(os.path.dirname(REPO), "shared", "peers")
+
+
+def _peers_dir() -> str:
+    """The nearest shared/peers beside the repository or one of its parents (a git worktree sits deeper)."""
+    d = REPO
+    while True:
+        parent = os.path.dirname(d)
+        cand = os.path.join(parent, "shared", "peers")
+        if os.path.isdir(cand) or parent == d:
+            return cand
+        d = parent
+
+
+PEERS = _peers_dir()
 HOW_TO_GET = ("set ARDUCOPTER_BIN to an ArduCopter SITL binary (ArduPilot: ./waf configure --board sitl "
               "&& ./waf copter), or place one in ../shared/peers/arducopter")
 

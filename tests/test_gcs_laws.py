@@ -18,7 +18,7 @@ from quadswarm.gcs.law_avoid import AvoidConfig, AvoidLaw
 from quadswarm.gcs.law_geometric import GeometricLaw
 from quadswarm.gcs.law_potential import PotentialConfig, PotentialMeasuredLaw, PotentialReferenceLaw
 from quadswarm.gcs.law_template import TemplateConfig, TemplateLaw
-from quadswarm.gcs.law_trim import TrimConfig, TrimLaw
+from quadswarm.gcs.law_trim import HoldTrim, TrimConfig
 from quadswarm.gcs import laws
 from quadswarm.gcs.plan import PlanSample
 from quadswarm.gcs.slots import Formation, ShapeConfig
@@ -39,10 +39,10 @@ def snapshot(pos, vel=None, t=0.0, fresh=True, leader=1):
                          np.full(n, 4), np.ones(n, bool), np.ones(n, bool), fresh, np.full(n, t))
 
 
-def plan(anchor=LEADER, vel=(0, 0, 0), yaw=0.0, yaw_rate=0.0, at_rest=True):
+def plan(anchor=LEADER, vel=(0, 0, 0), yaw=0.0, yaw_rate=0.0, at_rest=True, acc=(0, 0, 0), yaw_acc=0.0):
     anchor = np.asarray(anchor, float)
-    return PlanSample(anchor, np.asarray(vel, float), np.zeros(3), anchor, yaw, yaw_rate, 0 if at_rest else -1,
-                      -1 if at_rest else 0, at_rest, True)
+    return PlanSample(anchor, np.asarray(vel, float), np.asarray(acc, float), anchor, yaw, yaw_rate,
+                      0 if at_rest else -1, -1 if at_rest else 0, at_rest, True, yaw_acc)
 
 
 def circle_fleet(err=0.0, shape=ShapeConfig(), t=0.0):
@@ -99,6 +99,30 @@ def test_geometric_targets_are_the_slots_with_the_shape_motion_fed_forward():
     assert np.allclose(tg.vel_ned, (ahead - inp.slots_ned) / h, atol=1e-5)
 
 
+def test_geometric_feeds_the_slots_acceleration_forward():
+    """acc = d2/dt2 of slot(anchor(t), yaw(t)): the leader's acceleration plus the turning shape's
+    tangential and centripetal terms (what ArduCopter flies as feed-forward)."""
+    locked = ShapeConfig(heading_locked=True)
+    v, a, w, dw = np.array([0.5, -0.2, 0.0]), np.array([0.3, 0.1, -0.05]), 0.2, 0.4
+    spec = locked.spec(3)
+    fleet = circle_fleet(shape=locked)
+    formation = Formation.assign(locked, (2, 3, 4), 0.0, fleet, plan())
+    order = [formation.slot_of[s] for s in (2, 3, 4)]
+
+    def slots(tau):
+        return spec.targets(LEADER + v * tau + a * tau * tau / 2, 0.3 + w * tau + dw * tau * tau / 2)[order]
+
+    inp = LawInput.build(0.0, fleet, plan(vel=v, acc=a, yaw=0.3, yaw_rate=w, yaw_acc=dw), formation)
+    tg = GeometricLaw()(inp, None)
+    h = 1e-4
+    assert np.allclose(tg.pos_ned, slots(0.0))
+    assert np.allclose(tg.vel_ned, (slots(h) - slots(-h)) / (2 * h), atol=1e-6)
+    assert np.allclose(tg.acc_ned, (slots(h) - 2 * slots(0.0) + slots(-h)) / h ** 2, atol=1e-4)
+    # a shape that does not turn with the heading carries only the leader's acceleration
+    inp = law_input(circle_fleet(), plan(vel=v, acc=a, yaw_rate=w, yaw_acc=dw))
+    assert np.allclose(GeometricLaw()(inp, None).acc_ned, a)
+
+
 def test_approach_glides_from_the_assignment_onto_the_slot():
     fleet = circle_fleet(err=0.8)
     sample = plan()
@@ -113,6 +137,9 @@ def test_approach_glides_from_the_assignment_onto_the_slot():
     vel = np.array([o.vel_ned for o in out])
     assert np.allclose(pos[0], fleet.pos_ned[1:]) and np.allclose(pos[-1], inp.slots_ned)
     assert np.allclose(np.gradient(pos, ts, axis=0)[2:-2], vel[2:-2], atol=0.02)   # feed-forward = d target/dt
+    acc = np.array([o.acc_ned for o in out])
+    assert np.allclose(np.gradient(vel, ts, axis=0)[2:-2], acc[2:-2], atol=0.1)     # and its acceleration
+    assert np.abs(acc).max() <= ApproachConfig().accel + 1e-9 and np.abs(acc).max() > 1.0
     assert np.abs(vel).max() <= ApproachConfig().speed + 1e-9
     # a new assignment (a new Formation object) starts new glides
     moved = Formation.assign(ShapeConfig(), (2, 3, 4), 13.0, snapshot(fleet.pos_ned, t=13.0), sample)
@@ -133,28 +160,82 @@ def test_avoidance_pushes_close_pairs_apart_and_leaves_the_rest():
     assert out.pos_ned[0, 0] < inp.pos_ned[0, 0]
 
 
-def test_trim_integrates_a_steady_offset_only_at_rest_and_on_fresh_positions():
-    law = TrimLaw(TrimConfig(gain=0.5, limit=0.05))
+def _hover(trim, bias, steps, sample=None, vel=None, t0=0.0, dt=0.05, fresh=True, formation=None):
+    """Leader (sysid 1) and three followers that hold their setpoints `bias` (4, 3) m off, at once;
+    `steps` passes of HoldTrim at 20 Hz. Returns the last (targets, leader setpoint, fleet positions)."""
+    sample = sample or plan()
     slots = ShapeConfig().spec(3).targets(LEADER, 0.0)
-    # follower 2 holds 3 cm short of its slot (a hold bias), the others on theirs
-    pos = np.vstack([LEADER, slots + [[0.03, 0, 0], [0, 0, 0], [0, 0, 0]]])
-    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, snapshot(pos), plan())
-    trims = []
-    for k in range(200):                                   # 10 s at 20 Hz
+    pos = np.vstack([LEADER, slots]) + bias
+    formation = formation or Formation.assign(ShapeConfig(), (2, 3, 4), t0, snapshot(pos, t=t0), sample)
+    for k in range(steps):
+        t = t0 + dt * k
+        fleet = snapshot(pos, vel=vel, t=t, fresh=fresh)
+        inp = LawInput.build(t, fleet, sample, formation)
+        targets, lead_sp = trim(t, fleet, sample, GeometricLaw()(inp, None))
+        if lead_sp is not None:
+            pos = np.vstack([lead_sp, targets.pos_ned]) + bias      # each sits `bias` off what it was sent
+    return targets, lead_sp, pos
+
+
+def test_trim_removes_every_vehicles_hold_offset_leader_included():
+    """ArduCopter parks ~2 cm off its setpoint and reports a steady velocity while it does: the trim
+    removes the offset of the leader and of each follower, whatever the reported velocity."""
+    cfg = TrimConfig(gain=0.5, limit=0.05, hold_off=2.0)
+    bias = np.array([[0.02, -0.015, 0], [-0.012, 0.02, 0.004], [0.0, 0.0, 0.0], [0.018, 0.01, -0.003]])
+    vel = -bias * 1.0                     # the EKF's velocity that a P of 1/s balances with the offset
+    trim = HoldTrim(cfg)
+    _, _, pos = _hover(trim, bias, 30, vel=vel)          # 1.5 s: inside the hold-off, nothing integrated yet
+    assert np.allclose(trim.trim_of(1), 0) and np.allclose(trim.trim_of(4), 0)
+    trim = HoldTrim(cfg)
+    _, lead_sp, pos = _hover(trim, bias, 400, vel=vel)    # 20 s
+    want = np.vstack([LEADER, ShapeConfig().spec(3).targets(LEADER, 0.0)])
+    assert np.abs(pos - want).max() < 1e-4, pos - want    # every vehicle where it is wanted, to 0.1 mm
+    assert np.allclose(trim.trim_of(1), -bias[0], atol=1e-4) and np.allclose(trim.trim_of(4), -bias[3], atol=1e-4)
+    R = np.linalg.norm(pos[1:] - pos[0], axis=1)
+    assert np.allclose(R, 1.5, atol=1e-4), R
+    # the limit bounds it per axis
+    trim = HoldTrim(TrimConfig(gain=0.5, limit=0.01))
+    _hover(trim, bias, 400)
+    assert np.abs(trim.trim_of(1)).max() == pytest.approx(0.01)
+
+
+def test_trim_integrates_only_holds_not_transients():
+    bias = np.tile([0.02, 0.0, 0.0], (4, 1))
+    # the plan moving: nothing
+    trim = HoldTrim(TrimConfig())
+    _hover(trim, bias, 200, sample=plan(at_rest=False))
+    assert all(np.allclose(trim.trim_of(s), 0) for s in (1, 2, 3, 4))
+    # positions already used (no fresh one): nothing
+    trim = HoldTrim(TrimConfig())
+    _hover(trim, bias, 200, fresh=False)
+    assert all(np.allclose(trim.trim_of(s), 0) for s in (1, 2, 3, 4))
+    # an error over the window (a vehicle still arriving): nothing for it, the others trimmed
+    far = bias.copy()
+    far[2] = [0.3, 0, 0]
+    trim = HoldTrim(TrimConfig())
+    _hover(trim, far, 200)
+    assert np.allclose(trim.trim_of(3), 0) and not np.allclose(trim.trim_of(2), 0)
+    # a target still moving (a follower gliding onto its slot): its hold clock does not run
+    sample = plan()
+    fleet0 = circle_fleet(err=0.8)
+    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, fleet0, sample)
+    trim, glide, geo = HoldTrim(TrimConfig()), ApproachLaw(ApproachConfig()), GeometricLaw()
+    for k in range(60):                      # 3 s: the glide of 0.8 m (about 1.5 s), then 1.5 s on the slot
         t = 0.05 * k
-        inp = LawInput.build(t, snapshot(pos, t=t), plan(), formation)
-        out = law(inp, GeometricLaw()(inp, None))
-        trims.append(out.pos_ned - inp.slots_ned)
-    assert trims[0][0] == pytest.approx([0, 0, 0])
-    assert trims[-1][0][0] == pytest.approx(-0.05)         # pushed against the bias up to the limit
-    assert np.allclose(trims[-1][1:], 0)
-    # not while moving, and not on a position already used
-    law2 = TrimLaw(TrimConfig())
-    for k in range(50):
-        t = 0.05 * k
-        for sample, fresh in ((plan(at_rest=False), True), (plan(), False)):
-            inp = LawInput.build(t, snapshot(pos, t=t, fresh=fresh), sample, formation)
-            assert np.allclose(law2(inp, GeometricLaw()(inp, None)).pos_ned, inp.slots_ned)
+        fleet = snapshot(fleet0.pos_ned, t=t)
+        inp = LawInput.build(t, fleet, sample, formation)
+        trim(t, fleet, sample, glide(inp, geo(inp, None)))
+    assert 1.0 < trim._still_since[trim._row[2]] < 2.0     # the hold clock restarted while the target moved
+    assert np.allclose(trim.trim_of(2), 0)
+
+
+def test_trim_leaves_an_unsteered_leader_alone():
+    """A leader flying its own mission gets no setpoint, so no trim; the followers are still trimmed."""
+    sample = plan()
+    sample = PlanSample(sample.pos_ned, sample.vel_ned, sample.acc_ned, sample.anchor_ned, 0.0, 0.0, 0, -1, True, False)
+    trim = HoldTrim(TrimConfig())
+    targets, lead_sp, _ = _hover(trim, np.tile([0.02, 0, 0], (4, 1)), 1, sample=sample)
+    assert lead_sp is None and 1 not in trim._row
 
 
 def test_potential_measured_is_one_period_of_the_field():
@@ -182,10 +263,24 @@ def test_potential_reference_converges_to_the_ring_from_the_thesis_start():
     assert np.allclose(out.vel_ned, 0, atol=1e-2)
 
 
+def test_potential_reference_feeds_its_references_acceleration_forward():
+    start = np.array([[0.5, -1.4, -2.0], [0.1, 1.2, -2.0], [2.5, 0.2, -2.0]])
+    fleet0 = snapshot(np.vstack([LEADER, start]))
+    law = PotentialReferenceLaw(PotentialConfig())
+    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, fleet0, plan())
+    ts = np.arange(0.0, 3.0, 0.05)
+    out = [law(LawInput.build(t, snapshot(fleet0.pos_ned, t=t), plan(), formation), None) for t in ts]
+    vel = np.array([o.vel_ned for o in out])
+    acc = np.array([o.acc_ned for o in out])
+    # each tick's acceleration is its reference velocity's change over the tick
+    assert np.allclose(acc[1:], np.diff(vel, axis=0) / 0.05, atol=1e-9)
+    assert np.abs(acc).max() > 0.5
+
+
 def test_a_new_method_from_the_template_is_one_entry_in_the_chain(monkeypatch):
     monkeypatch.setitem(laws.METHODS, "template", lambda cfg, dt: [TemplateLaw(TemplateConfig(gain=2.0), dt)])
     chain = laws.build_chain(laws.LawConfig(method="template"), 0.05)
-    assert [type(law).__name__ for law in chain] == ["TemplateLaw", "AvoidLaw", "TrimLaw"]
+    assert [type(law).__name__ for law in chain] == ["TemplateLaw", "AvoidLaw"]
     fleet = circle_fleet(err=0.2)
     out = run_chain(chain, law_input(fleet, plan(at_rest=False)))
     assert np.allclose(out.vel_ned[:, 0], -0.4) and np.allclose(out.pos_ned[:, 0], fleet.pos_ned[1:, 0] - 0.02)
@@ -195,9 +290,11 @@ def test_a_new_method_from_the_template_is_one_entry_in_the_chain(monkeypatch):
 
 def test_the_chains_of_both_methods():
     names = lambda cfg: [type(law).__name__ for law in laws.build_chain(cfg, 0.05)]  # noqa: E731
-    assert names(laws.LawConfig()) == ["GeometricLaw", "ApproachLaw", "AvoidLaw", "TrimLaw"]
-    assert names(laws.LawConfig(approach=ApproachConfig("step"), trim=TrimConfig(gain=0))) == ["GeometricLaw", "AvoidLaw"]
-    assert names(laws.LawConfig("potential")) == ["PotentialReferenceLaw", "AvoidLaw", "TrimLaw"]
+    assert names(laws.LawConfig()) == ["GeometricLaw", "ApproachLaw", "AvoidLaw"]
+    assert names(laws.LawConfig(approach=ApproachConfig("step"))) == ["GeometricLaw", "AvoidLaw"]
+    assert names(laws.LawConfig("potential")) == ["PotentialReferenceLaw", "AvoidLaw"]
+    assert isinstance(laws.build_trim(laws.LawConfig()), HoldTrim) and laws.build_trim(
+        laws.LawConfig(trim=TrimConfig(gain=0))) is None
     assert names(laws.LawConfig("potential", potential=PotentialConfig(feedback="measured")))[0] == "PotentialMeasuredLaw"
     with pytest.raises(ValueError, match="--method"):
         laws.LawConfig("sideways")
