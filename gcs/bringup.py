@@ -128,6 +128,8 @@ class Bringup:
         """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows."""
         alive = dict(zip(fleet.sysids, fleet.alive.tolist()))
         self._fix_swarm_frame(fleet, wall)
+        if fleet.leader is not None and self.hub.clock_sysid != fleet.leader and self.leader_known(fleet, wall):
+            self.hub.follow_clock(fleet.leader)
         for s, b in list(self.vehicles.items()):
             if b.phase != READY or not alive.get(s, False):
                 self._advance(b, fleet, wall, alive.get(s, False))

@@ -8,6 +8,9 @@ scenario's `quadswarm gcs` flags (circle R = 1.5 m; leader path (1,0,2) -> ... -
 altitude 2 m, with a dwell at each waypoint) faster than real time, then stops the agents.
 It prints tables 6.1 and 6.2 beside the thesis's values, both methods' convergence times and
 the followers' settle times, and writes the run CSVs, the plots and the tables into --out-dir.
+Every agent also streams its telemetry to --gcs-out (default udp:127.0.0.1:14550, where
+QGroundControl listens), so a ground station opened beside the demo shows the formation live;
+`--gcs-out none` turns that off (the tests do).
 """
 from __future__ import annotations
 
@@ -29,6 +32,18 @@ from . import flags, tables
 from .service import Config, FormationService
 
 SCENARIO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios", "thesis-6.4.toml")
+GCS_OUT = "udp:127.0.0.1:14550"        # QGroundControl's default listening port
+
+
+def check_gcs_out(text: str) -> str:
+    """'none' or 'udp:HOST:PORT' (the agents' --out form); ValueError with a one-line reason."""
+    if text == "none":
+        return text
+    scheme, _, rest = text.partition(":")
+    host, _, port = rest.rpartition(":")
+    if scheme != "udp" or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise ValueError(f"--gcs-out must be udp:HOST:PORT or none, got {text!r}")
+    return text
 
 
 def _point(value, what: str) -> tuple:
@@ -122,16 +137,18 @@ class Scenario:
         return dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, dwell=(first,) + (dw,) * (n - 1)))
 
 
-def start_swarm(positions_alt, base_port: int, speedup: float, layout_dir: str, extra=()) -> subprocess.Popen:
+def start_swarm(positions_alt, base_port: int, speedup: float, layout_dir: str, extra=(),
+                gcs_out: str = GCS_OUT) -> subprocess.Popen:
     """`quadswarm spawn` of one agent per position (x, y, altitude), on the ground under it: sysid 1.. on
     base_port.., with its own Zenoh router on a free loopback port (the demo's agents avoid each other on
-    board, as any swarm does, and never join another swarm's key space)."""
+    board, as any swarm does, and never join another swarm's key space), each also streaming to
+    `gcs_out` (a ground station's udp:HOST:PORT, or none)."""
     layout = os.path.join(layout_dir, "layout.txt")
     with open(layout, "w", encoding="utf-8") as f:
         f.writelines(f"{x},{y},0\n" for x, y, _alt in positions_alt)
     router = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
     cmd = [sys.executable, "-m", "quadswarm", "spawn", "--count", str(len(positions_alt)), "--layout", layout,
-           "--base-port", str(base_port), "--speedup", f"{speedup:g}", "--out", "none", "--router", router,
+           "--base-port", str(base_port), "--speedup", f"{speedup:g}", "--out", gcs_out, "--router", router,
            "--swarm", f"demo{os.getpid()}", "--quiet", *extra]
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
 
@@ -147,15 +164,16 @@ def stop_swarm(proc: subprocess.Popen) -> None:
 
 
 def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=None, quiet=True, log=print,
-        pf_mode="2d", speedup=None, dwell_first=None, dwell=None):
-    """Spawn the agents, fly one run of the scenario with `method`, stop them; returns the service Result."""
+        pf_mode="2d", speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT):
+    """Spawn the agents (streaming to `gcs_out` as well), fly one run of the scenario with `method`,
+    stop them; returns the service Result."""
     run = scenario.run_for(method, pf_mode)
     speedup = speedup or scenario.speedup
     base = base_port or free_port_block(len(scenario.starts(run)))
     rec = os.path.join(out_dir, f"run_{method}.csv") if out_dir else None
     cfg = scenario.gcs_config(run, base, rec, quiet, speedup, dwell_first, dwell)
     tmp = tempfile.mkdtemp(prefix="quadswarm-demo-")
-    swarm = start_swarm(scenario.starts(run), base, speedup, tmp)
+    swarm = start_swarm(scenario.starts(run), base, speedup, tmp, gcs_out=gcs_out)
     try:
         t = time.monotonic()
         svc = FormationService(cfg)
@@ -197,6 +215,8 @@ def _parser(scn: Scenario, gcs_dwell: float):
                    help="potential field at a common altitude (2d, the thesis's comparison) or in 3-D "
                         "(from the thesis's 3-D initial positions)")
     p.add_argument("--base-port", type=int, default=None, help="first agent port (unset: a free block)")
+    p.add_argument("--gcs-out", default=GCS_OUT,
+                   help="every agent also streams here, so QGroundControl shows the formation live (none: off)")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="print the service's log")
     return p
@@ -226,6 +246,10 @@ def main(argv=None) -> int:
         return usage_error(p.prog, "--speedup must be in 0.1..100")
     if not (a.dwell_first >= 2 and a.dwell >= 2 and math.isfinite(a.dwell_first + a.dwell)):
         return usage_error(p.prog, "dwell times must be at least 2 s")
+    try:
+        check_gcs_out(a.gcs_out)
+    except ValueError as exc:
+        return usage_error(p.prog, str(exc))
     methods = ["geometric", "potential"] if a.method == "both" else [a.method]
     try:
         for m in methods:
@@ -236,11 +260,13 @@ def main(argv=None) -> int:
     except (ValueError, OSError) as exc:
         return usage_error(p.prog, str(exc))
     t_start = time.monotonic()
+    if a.gcs_out != "none":
+        print(f"every vehicle streams to {a.gcs_out}: open QGroundControl to watch the formation live")
     results = {}
     for m in methods:
         try:
             results[m] = fly(scn, m, a.out_dir, a.base_port, quiet=not a.verbose, pf_mode=a.pf_mode,
-                             speedup=a.speedup, dwell_first=a.dwell_first, dwell=a.dwell)
+                             speedup=a.speedup, dwell_first=a.dwell_first, dwell=a.dwell, gcs_out=a.gcs_out)
         except RuntimeError as exc:
             print(f"demo: {exc}", file=sys.stderr)
             return 1

@@ -22,12 +22,16 @@ import time
 import numpy as np
 
 from quadswarm.dialect import mavlink
-from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN
+from quadswarm.geodesy import DEFAULT_ORIGIN, for_autopilot
 
 
 class FakeFleet:
+    """`count` point-mass vehicles, sysid sysid0.. on base_port + sysid - 1; `autopilot` is the HEARTBEAT
+    autopilot they announce (3 ArduPilot, 12 PX4), and their GLOBAL_POSITION_INT is their origin plus
+    their local position in that autopilot's geodesy (quadswarm.geodesy.for_autopilot)."""
+
     def __init__(self, count, base_port=15560, speedup=1.0, starts=None, origins=None, wn=2.0,
-                 host="127.0.0.1", sysid0=1):
+                 host="127.0.0.1", sysid0=1, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
         self.n = count
         self.speedup = float(speedup)
         self.wn = wn
@@ -43,6 +47,8 @@ class FakeFleet:
         self.armed = np.zeros(count, bool)
         self.flying = np.zeros(count, bool)
         self.origins = origins or [DEFAULT_ORIGIN] * count
+        self.autopilot = int(autopilot)
+        self.geodesy = for_autopilot(self.autopilot)
         self.socks, self.peers, self.mavs = [], [], []
         self.sysids = [sysid0 + k for k in range(count)]
         for k in range(count):
@@ -134,7 +140,7 @@ class FakeFleet:
             mv = self.mavs[k]
             if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed[k] else 0)
-                msg = mv.heartbeat_encode(2, 3, base, int(self.mode[k]), 4 if self.armed[k] else 3)
+                msg = mv.heartbeat_encode(2, self.autopilot, base, int(self.mode[k]), 4 if self.armed[k] else 3)
             elif mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
                 p, v = self.pos[k], self.vel[k]
                 msg = mv.local_position_ned_encode(tb, *p, *v)
@@ -142,8 +148,8 @@ class FakeFleet:
                 o = self.origins[k]
                 msg = mv.gps_global_origin_encode(int(round(o.lat * 1e7)), int(round(o.lon * 1e7)), int(round(o.alt * 1e3)))
             elif mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-                g = ARDUPILOT.to_geodetic(self.pos[k], self.origins[k])
-                msg = mv.global_position_int_encode(tb, int(g.lat * 1e7), int(g.lon * 1e7), int(g.alt * 1e3),
+                g = self.geodesy.to_geodetic(self.pos[k], self.origins[k])
+                msg = mv.global_position_int_encode(tb, round(g.lat * 1e7), round(g.lon * 1e7), round(g.alt * 1e3),
                                                     int(-self.pos[k, 2] * 1e3), 0, 0, 0, 65535)
             elif mid == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
                 msg = mv.sys_status_encode(0, 0, 0, 500, 12000, -1, -1, 0, 0, 0, 0, 0, 0)

@@ -82,6 +82,8 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     f.add_argument("--trim-gain", type=float, default=0.5,
                    help="1/s, integral on each vehicle's steady position error while at rest (0: off)")
     f.add_argument("--trim-limit", type=float, default=0.05, help="m, bound of that trim")
+    f.add_argument("--hold-damping", type=float, default="0",
+                   help="s: at rest each setpoint leads against the vehicle's velocity (from its positions) by this")
     f.add_argument("--rate", type=float, default=20.0, help="setpoint and record rate, Hz (sim time)")
     q = p.add_argument_group("potential field (--method potential)")
     q.add_argument("--k-att", type=float, default=5.0, help="attraction gain, 1/s")
@@ -107,6 +109,8 @@ def build_parser(prog="quadswarm gcs") -> Parser:
                     help="place the shape around the leader's plan or its measured position")
     lp.add_argument("--anchor-slack", type=float, default=0.5,
                     help="m the measured leader may stray from its plan before the anchor follows it")
+    lp.add_argument("--anchor-lag", type=float, default=1.0,
+                    help="s of the plan's speed added to the slack (a leader trailing its plan at speed)")
     r = p.add_argument_group("run and report")
     r.add_argument("--duration", type=float, default=None, help="sim s after the start (unset: the path; 0: forever)")
     r.add_argument("--record", default=None, help="CSV of the run")
@@ -159,14 +163,14 @@ def _plan(a) -> PlanConfig:
     follow = a.path_yaw.strip().lower() == "follow"
     return PlanConfig(waypoints, tuple(dwell), a.max_speed, a.max_accel, a.max_jerk or None,
                       "follow" if follow else math.radians(_number(a.path_yaw, "--path-yaw")),
-                      math.radians(a.max_yaw_rate), a.mission, a.anchor, a.anchor_slack)
+                      math.radians(a.max_yaw_rate), a.mission, a.anchor, a.anchor_slack, a.anchor_lag)
 
 
 def config_from_args(a) -> Config:
     """Parsed flags -> a Config; raises ValueError with a one-line reason."""
     potential = PotentialConfig(a.k_att, a.k_rep, a.k_damp, a.pf_mode, a.pf_max_speed, a.pf_feedback)
     law = LawConfig(a.method, ApproachConfig(a.approach), potential, AvoidConfig(a.d_safe, a.k_avoid),
-                    TrimConfig(a.trim_gain, a.trim_limit))
+                    TrimConfig(a.trim_gain, a.trim_limit, damping=a.hold_damping))
     return Config(
         links=LinkConfig(a.count, a.base_port, a.host, tuple(a.url), a.speedup_hint),
         bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,

@@ -159,6 +159,14 @@ class Hub:
         if v.sysid == self.clock_sysid:
             self.clock.update(v.sysid, t_boot, wall)
 
+    def follow_clock(self, sysid: int):
+        """Take sim time from this vehicle (the leader, whose time the plan runs on) once it reports a
+        position; vehicles of different autopilots (an ArduCopter leading quadswarm agents) keep their own
+        clocks, which run at slightly different rates. The clock stays continuous across the change."""
+        v = self.vehicles.get(sysid)
+        if v is not None and v.pos_local is not None:
+            self.clock_sysid = sysid
+
     def on_origin(self, v: VehicleLink):
         if self.swarm_origin is not None and not self.shared_frame:
             v.set_frame(self.swarm_origin)

@@ -53,10 +53,14 @@ class TrimConfig:
     window: float = 0.1
     hold_off: float = 2.0
     still_tol: float = 0.005
+    damping: float = 0.0
+    vel_tau: float = 0.15
 
     def __post_init__(self):
         if not (math.isfinite(self.gain) and 0 <= self.gain <= 5 and math.isfinite(self.limit) and self.limit >= 0):
             raise ValueError("--trim-gain must be in 0..5 and --trim-limit >= 0")
+        if not (math.isfinite(self.damping) and 0 <= self.damping <= 5):
+            raise ValueError("--hold-damping must be in 0..5 s")
         if not (self.window > 0 and self.still_tol > 0 and math.isfinite(self.hold_off) and self.hold_off >= 0):
             raise ValueError("trim window and still_tol must be > 0, hold_off >= 0")
 
@@ -71,6 +75,8 @@ class HoldTrim:
         self._t = np.zeros(0)                    # sim s of the last position used (nan: none yet)
         self._still_at = np.zeros((0, 3))        # the point the target has stayed near, m
         self._still_since = np.zeros(0)          # since when, sim s
+        self._last_pos = np.zeros((0, 3))        # the last position used, m
+        self._vel = np.zeros((0, 3))             # velocity from the positions (not the EKF's), m/s
 
     def trim_of(self, sysid: int) -> np.ndarray:
         """The vehicle's trim, swarm NED m (3,); zeros for one never trimmed."""
@@ -88,6 +94,8 @@ class HoldTrim:
             self._t = np.concatenate([self._t, np.full(k, np.nan)])
             self._still_at = np.vstack([self._still_at, np.full((k, 3), np.nan)])
             self._still_since = np.concatenate([self._still_since, np.full(k, np.inf)])
+            self._last_pos = np.vstack([self._last_pos, np.full((k, 3), np.nan)])
+            self._vel = np.vstack([self._vel, np.zeros((k, 3))])
         return np.fromiter((self._row[s] for s in sysids), dtype=np.intp, count=len(sysids))
 
     def __call__(self, t: float, fleet, plan, targets: Targets):
@@ -109,15 +117,24 @@ class HoldTrim:
         f = np.flatnonzero(fleet.fresh[fr])
         if f.size:
             kf = k[f]
+            pos = fleet.pos_ned[fr[f]]
             dt = np.where(np.isnan(self._t[kf]), 0.0, t - self._t[kf])
             self._t[kf] = t
-            err = want[f] - fleet.pos_ned[fr[f]]
-            ok = ((dt > 0) & (dt < MAX_GAP_S) & (t - self._still_since[kf] >= c.hold_off)
-                  & (np.linalg.norm(err, axis=1) < c.window))
+            step = (dt > 0) & (dt < MAX_GAP_S)
+            vel = (pos - self._last_pos[kf]) / np.where(step, dt, 1.0)[:, None]
+            a = np.where(step, np.minimum(1.0, dt / c.vel_tau), 0.0)[:, None]
+            self._vel[kf] = np.where(step[:, None], self._vel[kf] + a * (vel - self._vel[kf]), 0.0)
+            self._last_pos[kf] = pos
+            err = want[f] - pos
+            ok = step & (t - self._still_since[kf] >= c.hold_off) & (np.linalg.norm(err, axis=1) < c.window)
             if ok.any():
                 g = kf[ok]
                 self._trim[g] = np.clip(self._trim[g] + c.gain * dt[ok, None] * err[ok], -c.limit, c.limit)
-        trims = self._trim[k]
+        trims = self._trim[k].copy()
+        if c.damping > 0 and plan.at_rest:
+            vel_want = np.vstack([targets.vel_ned, plan.vel_ned[None]]) if steer else targets.vel_ned
+            near = (np.linalg.norm(want - fleet.pos_ned[fr], axis=1) < c.window)[:, None]
+            trims -= np.where(near, c.damping * (self._vel[k] - vel_want), 0.0)
         n = len(targets.sysids)
         lead_sp = (plan.pos_ned + trims[n]) if steer else (plan.pos_ned if plan.steer_leader else None)
         return targets.replace(pos_ned=targets.pos_ned + trims[:n]), lead_sp

@@ -8,7 +8,12 @@ the anchor the followers' shape is placed around.
 Anchor (--anchor plan, default): the shape is placed around the leader's PLANNED position, and
 leader and followers get the same trajectory shifted by their offsets, so the shape holds
 while the leader moves. If the measured leader strays more than --anchor-slack m from its
-plan, the anchor follows it by the excess. --anchor measured places the shape around the
+plan, plus what the plan covers in --anchor-lag s at its present speed, the anchor follows it by
+the excess. The speed term is a leader trailing its plan, as every position loop does (ArduCopter's
+P of 1/s trails by about its speed x 1 s without acceleration feed-forward; quadswarm's agents 0.65 m
+at 1 m/s): that leader is flying its plan, and moving the followers' slots after it would bend the
+shape (measured on agents at 1 m/s: R_i 1.35-1.64 m with the slack alone, 1.47-1.52 m with it). A
+leader stopped or pushed off its path strays beyond it. --anchor measured places the shape around the
 measured leader, as the thesis's eq 5.5 reads. With a mission the plan is unknown, so the
 anchor is the measured leader.
 """
@@ -36,7 +41,7 @@ class PlanConfig:
     path_yaw : heading along the path, rad, or "follow" (along each leg)
     max_yaw_rate : rad/s
     mission : a mission file to upload to the leader and fly in AUTO (replaces the path)
-    anchor : "plan" | "measured";  anchor_slack : m
+    anchor : "plan" | "measured";  anchor_slack : m;  anchor_lag : s (see the module docstring)
     """
 
     waypoints: np.ndarray | None = None
@@ -49,6 +54,7 @@ class PlanConfig:
     mission: str | None = None
     anchor: str = "plan"
     anchor_slack: float = 0.5
+    anchor_lag: float = 1.0
 
     def __post_init__(self):
         object.__setattr__(self, "dwell", tuple(float(d) for d in self.dwell))
@@ -76,6 +82,8 @@ class PlanConfig:
             raise ValueError(f"--anchor must be plan or measured, got {self.anchor!r}")
         if not (math.isfinite(self.anchor_slack) and self.anchor_slack >= 0):
             raise ValueError("--anchor-slack must be >= 0")
+        if not (math.isfinite(self.anchor_lag) and self.anchor_lag >= 0):
+            raise ValueError("--anchor-lag must be >= 0")
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,8 +157,9 @@ class PathPlan(Observer):
             else:
                 dev = lead - anchor
                 dn = float(np.linalg.norm(dev))
-                if dn > self.cfg.anchor_slack:
-                    anchor = anchor + dev * (1 - self.cfg.anchor_slack / dn)
+                slack = self.cfg.anchor_slack + self.cfg.anchor_lag * float(np.linalg.norm(s.vel_ned))
+                if dn > slack:
+                    anchor = anchor + dev * (1 - slack / dn)
         return PlanSample(s.pos_ned, s.vel_ned, s.acc_ned, anchor, s.yaw, s.yaw_rate, s.waypoint, s.leg,
                           s.leg < 0 and s.yaw_rate == 0.0 and s.yaw_acc == 0.0, True, s.yaw_acc)
 

@@ -91,6 +91,7 @@ class VehicleLink:
         self.origin: Geodetic | None = None
         self.origin_source = None
         self.home: Geodetic | None = None
+        self.home_local = None           # HOME_POSITION's x, y, z: home in the vehicle's LOCAL_NED, m (3,)
         self.global_pos: Geodetic | None = None
         self.frame: FrameMap | None = None
         self.sensors_present = 0
@@ -250,9 +251,10 @@ class VehicleLink:
                 self.hub.on_origin(self)
         elif mid == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
             self.home = Geodetic.from_mavlink(m.latitude, m.longitude, m.altitude)
+            self.home_local = np.array((m.x, m.y, m.z))
             if self.origin_source in (None, "GLOBAL_POSITION_INT"):
                 # HOME_POSITION carries home in both frames, so the origin is home minus its local position
-                self.origin = self.geodesy.to_geodetic(-np.array((m.x, m.y, m.z)), self.home)
+                self.origin = self.geodesy.to_geodetic(-self.home_local, self.home)
                 self.origin_source = "HOME_POSITION"
                 self.hub.on_origin(self)
         elif mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:

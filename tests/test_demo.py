@@ -6,11 +6,14 @@ import math
 import os
 import subprocess
 import sys
+import threading
 
 import numpy as np
 import pytest
 
+from quadswarm.dialect import mavlink
 from quadswarm.gcs import demo
+from tests.agentproc import udp_listener
 
 SPEEDUP = 10
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -21,8 +24,8 @@ D = 1.5 * math.sqrt(3)
 def runs(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("demo"))
     scenario = demo.Scenario.load()
-    res = {m: demo.fly(scenario, m, out, log=lambda *_: None, speedup=SPEEDUP, dwell_first=15.0, dwell=12.0)
-           for m in ("geometric", "potential")}
+    res = {m: demo.fly(scenario, m, out, log=lambda *_: None, speedup=SPEEDUP, dwell_first=15.0, dwell=12.0,
+                       gcs_out="none") for m in ("geometric", "potential")}
     return res, out
 
 
@@ -71,16 +74,47 @@ def test_plots_from_the_demo_csv(runs):
 
 
 def test_demo_command_line(tmp_path):
-    """`quadswarm demo` end to end (short dwells to keep the suite quick): tables, plots, exit 0."""
-    p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--out-dir", str(tmp_path), "--dwell-first", "6",
-                        "--dwell", "4", "--speedup", "15"], cwd=REPO, capture_output=True, text=True, timeout=240)
+    """`quadswarm demo` end to end (short dwells to keep the suite quick): tables, plots, exit 0; every vehicle
+    streams to --gcs-out as to QGroundControl (here a port of the test's own, not 14550)."""
+    sock, port = udp_listener()
+    seen = {}                      # sysid -> message types heard by the stand-in ground station
+    stop = threading.Event()
+
+    def listen():
+        mav = mavlink.MAVLink(None)
+        mav.robust_parsing = True
+        sock.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                data = sock.recv(65536)
+            except OSError:
+                continue
+            for m in mav.parse_buffer(data) or []:
+                if m.get_type() != "BAD_DATA":
+                    seen.setdefault(m.get_srcSystem(), set()).add(m.get_type())
+
+    th = threading.Thread(target=listen, daemon=True)
+    th.start()
+    try:
+        p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--out-dir", str(tmp_path), "--dwell-first",
+                            "6", "--dwell", "4", "--speedup", "15", "--method", "geometric",
+                            "--gcs-out", f"udp:127.0.0.1:{port}"], cwd=REPO, capture_output=True, text=True,
+                           timeout=240)
+    finally:
+        stop.set()
+        th.join(2)
+        sock.close()
     assert p.returncode == 0, p.stderr[-2000:]
     assert "Table 6.1" in p.stdout and "Table 6.2" in p.stdout and "convergence time" in p.stdout
+    assert f"streams to udp:127.0.0.1:{port}" in p.stdout
     names = set(os.listdir(tmp_path))
-    assert {"run_geometric.csv", "run_potential.csv", "tables.txt", "run_geometric_R.png", "run_potential_d.png"} <= names
-    p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--speedup", "0"], cwd=REPO,
-                       capture_output=True, text=True, timeout=60)
-    assert p.returncode == 2 and p.stderr.count("\n") == 1
+    assert {"run_geometric.csv", "tables.txt", "run_geometric_R.png", "run_geometric_d.png"} <= names
+    assert sorted(seen) == [1, 2, 3, 4], seen
+    assert all({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE"} <= types for types in seen.values()), seen
+    for argv in (["--speedup", "0"], ["--gcs-out", "tcp:1.2.3.4:5"], ["--gcs-out", "udp:127.0.0.1:0"]):
+        p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", *argv], cwd=REPO,
+                           capture_output=True, text=True, timeout=60)
+        assert p.returncode == 2 and p.stderr.count("\n") == 1, (argv, p.stderr)
 
 
 @pytest.mark.fast

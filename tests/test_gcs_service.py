@@ -187,6 +187,33 @@ def test_fake_fleet_different_origins_swarm_frame():
         assert np.allclose(list(row["d"].values()), 1.5 * math.sqrt(3), atol=5e-3)
 
 
+def test_px4_vehicles_are_placed_on_wgs84():
+    """Vehicles announcing PX4 (HEARTBEAT autopilot 12) convert lat/lon on WGS-84 (the stand-in fleet's
+    GLOBAL_POSITION_INT then does too): with origins hundreds of metres apart, the formation is right in
+    lat/lon, where ArduPilot's sphere would misplace them by about a metre."""
+    from quadswarm.geodesy import WGS84
+    base = _free_base(4)
+    swarm = Geodetic(47.397742, 8.545594, 488.0)
+    origins = [swarm] + [Geodetic(round(g.lat, 7), round(g.lon, 7), round(g.alt, 3)) for g in (
+        WGS84.to_geodetic(p, swarm) for p in ([300.0, -200.0, 2.0], [-150.0, 400.0, -1.0], [250.0, 250.0, 0.0]))]
+    want = [(0, 0, 0), (-2, 1, 0), (-2, -1, 0), (1, 3, 0)]
+    from quadswarm.gcs.frames import FrameMap
+    starts = [FrameMap.between(o, swarm, WGS84).to_local(np.array(w, float)) for o, w in zip(origins, want)]
+    cfg = Config(links=LinkConfig(count=4, base_port=base, speedup_hint=10),
+                 plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[12.0]), run=RunConfig(quiet=True))
+    svc, res, fleet = _run_fake(cfg, dict(count=4, base_port=base, speedup=10, starts=starts, origins=origins,
+                                          autopilot=12))
+    assert all(svc.links[k].geodesy is WGS84 for k in (1, 2, 3, 4)), res.events
+    assert res.rows and np.allclose(res.rows[-1]["R"], 1.5, atol=3e-3), res.events
+    # where the vehicles are, from their own lat/lon (what a map shows)
+    g = [WGS84.to_ned(WGS84.to_geodetic(fleet.pos[k], origins[k]), swarm) for k in range(4)]
+    R = [np.linalg.norm(np.subtract(g[k], g[0])) for k in (1, 2, 3)]
+    assert np.allclose(R, 1.5, atol=3e-3), R
+    # the choice matters: on ArduPilot's sphere the followers' frames would sit about a metre off
+    assert min(np.linalg.norm(FrameMap.between(o, swarm, ARDUPILOT).offset - svc.links[k].frame.offset)
+               for k, o in zip((2, 3, 4), origins[1:])) > 0.5
+
+
 @pytest.mark.fast
 def test_tables_text_and_settle():
     rows = [{"wp": 0, "leader_plan": np.array([1, 0, -2.0]), "leader_pos": np.zeros(3), "followers": (2, 3, 4),
