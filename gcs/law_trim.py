@@ -134,7 +134,9 @@ class HoldTrim:
         if c.damping > 0 and plan.at_rest:
             vel_want = np.vstack([targets.vel_ned, plan.vel_ned[None]]) if steer else targets.vel_ned
             near = (np.linalg.norm(want - fleet.pos_ned[fr], axis=1) < c.window)[:, None]
-            trims -= np.where(near, c.damping * (self._vel[k] - vel_want), 0.0)
+            # horizontal only: a vertical velocity from positions carries the barometer's noise, and fed
+            # through the setpoint it shook ArduCopter by +-10 cm (measured)
+            trims[:, :2] -= np.where(near, c.damping * (self._vel[k, :2] - vel_want[:, :2]), 0.0)
         n = len(targets.sysids)
         lead_sp = (plan.pos_ned + trims[n]) if steer else (plan.pos_ned if plan.steer_leader else None)
         return targets.replace(pos_ned=targets.pos_ned + trims[:n]), lead_sp

@@ -6,6 +6,7 @@ Waits are on the service's sim clock, with a wall deadline.
 """
 import math
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -15,6 +16,7 @@ import numpy as np
 import pytest
 
 from quadswarm.gcs import flags, service, tables
+from quadswarm.gcs.bringup import BringupConfig
 from quadswarm.gcs.fakefleet import FakeFleet
 from quadswarm.gcs.hub import LinkConfig
 from quadswarm.gcs.law_approach import ApproachConfig
@@ -63,6 +65,10 @@ def wait_sim(svc, seconds, deadline):
     (["--count", "4", "--nope"], "unrecognized arguments"),
     (["--count", "4", "--anchor-slack", "-1"], "--anchor-slack"),
     (["--count", "4", "--takeoff-alt", "1:x"], "--takeoff-alt"),
+    (["--count", "4", "--tlog", "/nonexistent-folder/run.tlog"], "--tlog"),
+    (["--count", "4", "--tlog", "/tmp"], "--tlog"),
+    (["--count", "4", "--hold-damping", "-1"], "--hold-damping"),
+    (["--count", "4", "--anchor-lag", "-1"], "--anchor-lag"),
 ])
 @pytest.mark.fast
 def test_bad_flags_one_line_exit_2(argv, needle, capsys):
@@ -126,12 +132,12 @@ def test_the_demo_scenario_is_a_gcs_config_file(tmp_path, capsys):
     assert err.count("\n") == 1 and f"--config {bad}: unknown setting 'gcs.shape.sise'" in err, err
 
 
-def _run_fake(cfg, fleet_kw):
+def _run_fake(cfg, fleet_kw, out=None):
     fleet = FakeFleet(**fleet_kw)
     th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
     th.start()
     try:
-        svc = FormationService(cfg)
+        svc = FormationService(cfg, out=out)
         res = svc.run()
     finally:
         fleet.stop = True
@@ -212,6 +218,86 @@ def test_px4_vehicles_are_placed_on_wgs84():
     # the choice matters: on ArduPilot's sphere the followers' frames would sit about a metre off
     assert min(np.linalg.norm(FrameMap.between(o, swarm, ARDUPILOT).offset - svc.links[k].frame.offset)
                for k, o in zip((2, 3, 4), origins[1:])) > 0.5
+
+
+def test_tlog_holds_every_packet_seen_and_sent(tmp_path):
+    """--tlog: the MAVProxy/QGroundControl telemetry log, read back with pymavlink as MAVExplorer reads it."""
+    from pymavlink import mavutil
+    base = _free_base(3)
+    tlog = tmp_path / "run.tlog"
+    wall0 = time.time()
+    cfg = flags.config_from_argv(["--count", "3", "--base-port", str(base), "--speedup-hint", "10", "--shape", "line",
+                                  "--size", "2", "--path", "0,0,-2", "--dwell", "4", "--quiet", "--tlog", str(tlog)])
+    svc, res, _ = _run_fake(cfg, dict(count=3, base_port=base, speedup=10, starts=[(0, 0, 0), (-2, 1, 0), (-2, -1, 0)]))
+    wall1 = time.time()
+    assert res.rows and svc.hub.tlog.packets > 500
+    log = mavutil.mavlink_connection(str(tlog))
+    seen, stamps, masks, targets, n = {}, [], set(), set(), 0
+    while (m := log.recv_match()) is not None:
+        n += 1
+        seen.setdefault(m.get_srcSystem(), set()).add(m.get_type())
+        stamps.append(m._timestamp)
+        if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            masks.add(m.type_mask)
+            targets.add(m.target_system)
+    assert n == svc.hub.tlog.packets                         # every packet written is read back, none torn
+    assert sorted(seen) == [1, 2, 3, 255], seen
+    for k in (1, 2, 3):
+        assert {"HEARTBEAT", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "COMMAND_ACK"} <= seen[k], seen[k]
+    assert {"HEARTBEAT", "COMMAND_LONG", "SET_POSITION_TARGET_LOCAL_NED"} <= seen[255], seen[255]
+    assert targets == {1, 2, 3} and masks == {2048}             # position, velocity, acceleration and yaw
+    assert wall0 - 1 <= stamps[0] and stamps[-1] <= wall1 + 1 and np.all(np.diff(stamps) >= 0)
+
+
+def test_a_large_swarm_reports_a_summary():
+    """More than 8 followers: worst / median / best R_i and slot errors, the closest pair of the run
+    (recorded every tick, leader included) and the slowest settle, instead of a column per follower."""
+    import io
+    n = 21
+    base = _free_base(n)
+    side = 5
+    starts = [(2.5 * (k // side), 2.5 * (k % side), 0.0) for k in range(n)]
+    cfg = Config(links=LinkConfig(count=n, base_port=base, speedup_hint=10),
+                 bringup=BringupConfig(start_timeout=30), shape=ShapeConfig("grid", size=2.0),
+                 plan=PlanConfig(waypoints=np.array([[4, 4, -3], [6, 4, -3]], float), dwell=[10.0]),
+                 run=RunConfig(quiet=False))
+    buf = io.StringIO()
+    svc, res, _ = _run_fake(cfg, dict(count=n, base_port=base, speedup=10, starts=starts), out=buf)
+    text = buf.getvalue()
+    assert len(res.followers) == 20 and len(res.rows) == 2, res.events
+    assert "Summary (geometric): 20 followers" in text and "Table 6.1" not in text
+    assert "settle time to the slot within 5 cm: 20 of 20 followers, slowest" in text, text
+    # the closest pair: every tick, every vehicle (the leader too), equal to a brute-force search
+    dmin, pair, t_min = res.record.closest_pair()
+    brute = min((np.linalg.norm(k.pos[i] - k.pos[j]), k.t) for k in res.record.ticks
+                for i in range(len(k.pos)) for j in range(i + 1, len(k.pos)))
+    assert dmin == pytest.approx(brute[0]) and t_min == pytest.approx(brute[1])
+    assert 0.2 < dmin < 2.0          # the closest approach of the glides from the start grid onto the slots
+    assert f"closest pair of vehicles over the run: {dmin:.3f} m (sysids {pair[0]} and {pair[1]}" in text
+    # each waypoint's line: worst, median and best of |R_i - R_slot| and of the slot error, as the rows hold them
+    for row in res.rows:
+        e = np.abs(row["R_err"])
+        line = next(ln for ln in text.splitlines() if ln.startswith(tables.fmt_pos_alt(row["leader_plan"])))
+        nums = [float(x) for x in re.findall(r"\d+\.\d{4}", line)]
+        who = [int(x) for x in re.findall(r"sysid (\d+)", line)]
+        assert len(nums) == 6 and who[0] == row["followers"][int(np.argmax(e))], line
+        assert nums[:3] == pytest.approx([e.max(), np.median(e), e.min()], abs=1e-4), line
+        assert nums[3:] == pytest.approx([max(row["err"]), np.median(row["err"]), min(row["err"])], abs=1e-4)
+        assert e.max() < 0.01
+
+
+@pytest.mark.fast
+def test_closest_pair_matches_brute_force():
+    from quadswarm.gcs.record import closest_pair
+    rng = np.random.default_rng(3)
+    for n in (2, 10, 65, 200):          # the numpy path and the k-d tree path
+        pos = rng.uniform(-20, 20, (n, 3))
+        sysids = tuple(range(7, 7 + n))
+        d, pair = closest_pair(pos, sysids)
+        dd = np.linalg.norm(pos[:, None] - pos[None], axis=2) + np.eye(n) * 1e9
+        i, j = np.unravel_index(np.argmin(dd), dd.shape)
+        assert d == pytest.approx(dd[i, j]) and pair == tuple(sorted((sysids[i], sysids[j])))
+    assert closest_pair(np.zeros((1, 3)), (1,))[1] == ()
 
 
 @pytest.mark.fast
