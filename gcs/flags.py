@@ -81,6 +81,8 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     f.add_argument("--k-avoid", type=float, default=1.0, help="avoidance gain, m per m of intrusion")
     f.add_argument("--trim-gain", type=float, default=0.5,
                    help="1/s, integral on each vehicle's steady position error while at rest (0: off)")
+    f.add_argument("--trim-leader-gain", type=float, default=0.1,
+                   help="1/s, the leader's trim (it moves the whole formation onto the plan)")
     f.add_argument("--trim-limit", type=float, default=0.05, help="m, bound of that trim")
     f.add_argument("--hold-damping", type=float, default="0",
                    help="s: at rest each setpoint leads against the vehicle's velocity (from its positions) by this")
@@ -170,7 +172,7 @@ def config_from_args(a) -> Config:
     """Parsed flags -> a Config; raises ValueError with a one-line reason."""
     potential = PotentialConfig(a.k_att, a.k_rep, a.k_damp, a.pf_mode, a.pf_max_speed, a.pf_feedback)
     law = LawConfig(a.method, ApproachConfig(a.approach), potential, AvoidConfig(a.d_safe, a.k_avoid),
-                    TrimConfig(a.trim_gain, a.trim_limit, damping=a.hold_damping))
+                    TrimConfig(a.trim_gain, a.trim_leader_gain, a.trim_limit, damping=a.hold_damping))
     return Config(
         links=LinkConfig(a.count, a.base_port, a.host, tuple(a.url), a.speedup_hint),
         bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,

@@ -86,7 +86,8 @@ def test_four_arducopters_with_different_homes_hold_the_circle():
     t_wall = time.monotonic()
     with start_arducopters(binary, [_home(n, e) for n, e in offsets], port, speedup=SPEEDUP) as procs:
         svc, res = _fly([f"--url=udpin:127.0.0.1:{port}", "--expect=4", "--shape=circle", "--size=1.5",
-                         f"--path={LEG}", "--dwell=20", "--max-speed=1", "--max-accel=0.5", "--on-exit=land"])
+                         f"--path={LEG}", "--dwell=20", "--max-speed=1", "--max-accel=0.5", "--hold-damping=1",
+                         "--on-exit=land"])
         assert all(p.poll() is None for p in procs), "an ArduCopter died"
     t_wall = time.monotonic() - t_wall
     assert res.followers == (2, 3, 4) and len(res.rows) == 2, res.events
@@ -100,9 +101,9 @@ def test_four_arducopters_with_different_homes_hold_the_circle():
     trims = {s: svc.trim.trim_of(s) for s in (1, 2, 3, 4)}
     assert max(np.linalg.norm(trims[s][:2]) for s in trims) > 0.008, trims      # there was an offset to remove
     for s, offs in _hold_offsets(res, svc).items():
-        assert all(np.linalg.norm(o) < 0.005 for o in offs), (s, offs, trims[s])
+        assert all(np.linalg.norm(o) < 0.006 for o in offs), (s, offs, trims[s])
     for k, (eR, ed) in enumerate(_dwell_errors(res)):
-        assert eR < 0.006 and ed < 0.008, (k, res.rows[k]["R"], res.rows[k]["d"])
+        assert eR < 0.008 and ed < 0.010, (k, res.rows[k]["R"], res.rows[k]["d"])
     # the 1 m/s leg: acceleration fed forward, so the followers keep R_i within 0.1 m
     R, ticks = _leg_R(res, 0)
     speed = max(np.linalg.norm(k.pos[0] - p.pos[0]) / (k.t - p.t) for p, k in zip(ticks, ticks[1:]) if k.t > p.t)
@@ -129,8 +130,8 @@ def test_an_arducopter_leads_quadswarm_agents():
                 procs.append(subprocess.Popen(agent_cmd(
                     "agent", "--sysid", str(k), "--base-port", str(base), "--speedup", str(SPEEDUP),
                     "--out", f"udp:127.0.0.1:{port}", "--zenoh-connect", "none",
-                    "--origin", f"{agent_origin.lat:.9f},{agent_origin.lon:.9f},{agent_origin.alt:.3f}",
-                    "--start", ",".join(f"{v:.4f}" for v in start)), cwd=REPO, stdin=subprocess.DEVNULL))
+                    f"--origin={agent_origin.lat:.9f},{agent_origin.lon:.9f},{agent_origin.alt:.3f}",
+                    "--start=" + ",".join(f"{v:.4f}" for v in start)), cwd=REPO, stdin=subprocess.DEVNULL))
             svc, res = _fly([f"--url=udpin:127.0.0.1:{port}", "--expect=4", "--leader=1", "--shape=circle",
                              "--size=1.5", f"--path={LEG}", "--dwell=15", "--max-speed=1", "--max-accel=0.5"])
             assert acs[0].poll() is None and all(p.poll() is None for p in procs)

@@ -187,12 +187,18 @@ def test_trim_removes_every_vehicles_hold_offset_leader_included():
     _, _, pos = _hover(trim, bias, 30, vel=vel)          # 1.5 s: inside the hold-off, nothing integrated yet
     assert np.allclose(trim.trim_of(1), 0) and np.allclose(trim.trim_of(4), 0)
     trim = HoldTrim(cfg)
-    _, lead_sp, pos = _hover(trim, bias, 400, vel=vel)    # 20 s
+    _, lead_sp, pos = _hover(trim, bias, 400, vel=vel)    # 20 s: the shape is exact already ...
     want = np.vstack([LEADER, ShapeConfig().spec(3).targets(LEADER, 0.0)])
-    assert np.abs(pos - want).max() < 1e-4, pos - want    # every vehicle where it is wanted, to 0.1 mm
-    assert np.allclose(trim.trim_of(1), -bias[0], atol=1e-4) and np.allclose(trim.trim_of(4), -bias[3], atol=1e-4)
     R = np.linalg.norm(pos[1:] - pos[0], axis=1)
     assert np.allclose(R, 1.5, atol=1e-4), R
+    assert np.linalg.norm(pos[0] - LEADER) > 1e-3        # ... while the slower leader trim still moves them all
+    _, lead_sp, pos = _hover(HoldTrim(cfg), bias, 1600, vel=vel)    # 80 s
+    assert np.abs(pos - want).max() < 1e-4, pos - want    # every vehicle where it is wanted, to 0.1 mm
+    # the leader's trim is its offset; a follower's setpoint carries the leader's trim plus its own
+    trim = HoldTrim(cfg)
+    _hover(trim, bias, 1600, vel=vel)
+    assert np.allclose(trim.trim_of(1), -bias[0], atol=1e-4)
+    assert np.allclose(trim.trim_of(4) + trim.trim_of(1), -bias[3], atol=1e-4)
     # the limit bounds it per axis
     trim = HoldTrim(TrimConfig(gain=0.5, limit=0.01))
     _hover(trim, bias, 400)
@@ -211,10 +217,20 @@ def test_trim_integrates_only_holds_not_transients():
     assert all(np.allclose(trim.trim_of(s), 0) for s in (1, 2, 3, 4))
     # an error over the window (a vehicle still arriving): nothing for it, the others trimmed
     far = bias.copy()
+    far[1] = [0.0, 0.02, 0.0]                # follower 2 holds off its slot, not as the leader does
     far[2] = [0.3, 0, 0]
     trim = HoldTrim(TrimConfig())
     _hover(trim, far, 200)
     assert np.allclose(trim.trim_of(3), 0) and not np.allclose(trim.trim_of(2), 0)
+    # a vehicle still moving (arriving at 5 cm/s, by its positions): nothing, whatever velocity it reports
+    trim = HoldTrim(TrimConfig())
+    pos = np.vstack([LEADER, ShapeConfig().spec(3).targets(LEADER, 0.0)]) + [0.08, 0, 0]
+    for k in range(100):
+        t = 0.05 * k
+        fleet = snapshot(pos - [0.0025 * k, 0, 0], vel=np.zeros((4, 3)), t=t)
+        inp = LawInput.build(t, fleet, plan(), Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, fleet, plan()))
+        trim(t, fleet, plan(), GeometricLaw()(inp, None))
+    assert all(np.allclose(trim.trim_of(s), 0) for s in (1, 2, 3, 4))
     # a target still moving (a follower gliding onto its slot): its hold clock does not run
     sample = plan()
     fleet0 = circle_fleet(err=0.8)
@@ -229,13 +245,32 @@ def test_trim_integrates_only_holds_not_transients():
     assert np.allclose(trim.trim_of(2), 0)
 
 
+def test_hold_damping_leads_against_the_horizontal_velocity_from_positions():
+    trim = HoldTrim(TrimConfig(gain=0.0001, damping=1.0, vel_tau=0.01))
+    slots = ShapeConfig().spec(3).targets(LEADER, 0.0)
+    base = np.vstack([LEADER, slots])
+    formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, snapshot(base), plan())
+    v = np.array([0.01, -0.02, 0.03])            # every vehicle drifting at v, by its positions
+    for k in range(10):
+        t = 0.05 * k
+        fleet = snapshot(base + v * t, vel=np.zeros((4, 3)), t=t)      # the velocity they report: none
+        targets, lead_sp = trim(t, fleet, plan(), GeometricLaw()(LawInput.build(t, fleet, plan(), formation), None))
+    assert np.allclose(lead_sp - LEADER, [-0.01, 0.02, 0.0], atol=1e-4)           # horizontal only
+    assert np.allclose(targets.pos_ned - slots, [-0.01, 0.02, 0.0], atol=1e-4)
+    # not while the plan moves
+    targets, lead_sp = trim(0.5, fleet, plan(at_rest=False), GeometricLaw()(LawInput.build(0.5, fleet, plan(), formation),
+                                                                             None))
+    assert np.allclose(lead_sp, LEADER, atol=1e-4)
+
+
 def test_trim_leaves_an_unsteered_leader_alone():
     """A leader flying its own mission gets no setpoint, so no trim; the followers are still trimmed."""
     sample = plan()
     sample = PlanSample(sample.pos_ned, sample.vel_ned, sample.acc_ned, sample.anchor_ned, 0.0, 0.0, 0, -1, True, False)
     trim = HoldTrim(TrimConfig())
-    targets, lead_sp, _ = _hover(trim, np.tile([0.02, 0, 0], (4, 1)), 1, sample=sample)
-    assert lead_sp is None and 1 not in trim._row
+    bias = np.array([[0.02, 0, 0], [0.0, 0.01, 0], [0, 0, 0], [0, 0, 0]])
+    targets, lead_sp, _ = _hover(trim, bias, 100, sample=sample)
+    assert lead_sp is None and np.allclose(trim.trim_of(1), 0) and not np.allclose(trim.trim_of(2), 0)
 
 
 def test_potential_measured_is_one_period_of_the_field():

@@ -257,12 +257,13 @@ def test_a_large_swarm_reports_a_summary():
     base = _free_base(n)
     side = 5
     starts = [(2.5 * (k // side), 2.5 * (k % side), 0.0) for k in range(n)]
-    cfg = Config(links=LinkConfig(count=n, base_port=base, speedup_hint=10),
+    cfg = Config(links=LinkConfig(count=n, base_port=base, speedup_hint=5),
                  bringup=BringupConfig(start_timeout=30), shape=ShapeConfig("grid", size=2.0),
                  plan=PlanConfig(waypoints=np.array([[4, 4, -3], [6, 4, -3]], float), dwell=[10.0]),
                  run=RunConfig(quiet=False))
     buf = io.StringIO()
-    svc, res, _ = _run_fake(cfg, dict(count=n, base_port=base, speedup=10, starts=starts), out=buf)
+    # speedup 5: one process hosts all 21 stand-ins, and must keep up on a shared machine
+    svc, res, _ = _run_fake(cfg, dict(count=n, base_port=base, speedup=5, starts=starts), out=buf)
     text = buf.getvalue()
     assert len(res.followers) == 20 and len(res.rows) == 2, res.events
     assert "Summary (geometric): 20 followers" in text and "Table 6.1" not in text
