@@ -1,8 +1,8 @@
 """A stand-in fleet of MAVLink vehicles for testing and benchmarking the ground station.
 
 Not a simulator of the thesis's quadrotor (that is `quadswarm agent`): each vehicle is a
-point mass whose acceleration tracks the GUIDED setpoint (position + velocity
-feed-forward) as a critically damped second-order loop. It speaks the subset of the
+point mass whose acceleration tracks the GUIDED setpoint (position + velocity and
+acceleration feed-forward) as a critically damped second-order loop. It speaks the subset of the
 ArduCopter personality the GCS uses, over real UDP sockets (vehicle K on base_port+K-1,
 answering whoever sends it a datagram), so the GCS runs exactly the code path it runs
 against real agents. One process hosts N vehicles (vectorised), cheap enough for a
@@ -22,12 +22,16 @@ import time
 import numpy as np
 
 from quadswarm.dialect import mavlink
-from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN
+from quadswarm.geodesy import DEFAULT_ORIGIN, for_autopilot
 
 
 class FakeFleet:
+    """`count` point-mass vehicles, sysid sysid0.. on base_port + sysid - 1; `autopilot` is the HEARTBEAT
+    autopilot they announce (3 ArduPilot, 12 PX4), and their GLOBAL_POSITION_INT is their origin plus
+    their local position in that autopilot's geodesy (quadswarm.geodesy.for_autopilot)."""
+
     def __init__(self, count, base_port=15560, speedup=1.0, starts=None, origins=None, wn=2.0,
-                 host="127.0.0.1", sysid0=1):
+                 host="127.0.0.1", sysid0=1, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
         self.n = count
         self.speedup = float(speedup)
         self.wn = wn
@@ -36,12 +40,15 @@ class FakeFleet:
         self.vel = np.zeros((count, 3))
         self.sp_pos = self.pos.copy()
         self.sp_vel = np.zeros((count, 3))
+        self.sp_acc = np.zeros((count, 3))
         self.yaw = np.zeros(count)
         self.sp_yaw = np.zeros(count)
         self.mode = np.full(count, 5)    # LOITER
         self.armed = np.zeros(count, bool)
         self.flying = np.zeros(count, bool)
         self.origins = origins or [DEFAULT_ORIGIN] * count
+        self.autopilot = int(autopilot)
+        self.geodesy = for_autopilot(self.autopilot)
         self.socks, self.peers, self.mavs = [], [], []
         self.sysids = [sysid0 + k for k in range(count)]
         for k in range(count):
@@ -99,6 +106,7 @@ class FakeFleet:
                     self.sp_pos[k] = self.pos[k]
                     self.sp_pos[k, 2] = self.ground[k] - m.param7
                     self.sp_vel[k] = 0
+                    self.sp_acc[k] = 0
                     self.flying[k] = True
                     self._ack(k, c, 0)
                 else:
@@ -115,6 +123,7 @@ class FakeFleet:
                 if not mask & 7:
                     self.sp_pos[k] = (m.x, m.y, m.z)
                 self.sp_vel[k] = (0, 0, 0) if mask & 56 else (m.vx, m.vy, m.vz)
+                self.sp_acc[k] = (0, 0, 0) if mask & 448 else (m.afx, m.afy, m.afz)
                 if not mask & 1024:
                     self.sp_yaw[k] = m.yaw
                 self.flying[k] = True
@@ -131,7 +140,7 @@ class FakeFleet:
             mv = self.mavs[k]
             if mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
                 base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mavlink.MAV_MODE_FLAG_SAFETY_ARMED if self.armed[k] else 0)
-                msg = mv.heartbeat_encode(2, 3, base, int(self.mode[k]), 4 if self.armed[k] else 3)
+                msg = mv.heartbeat_encode(2, self.autopilot, base, int(self.mode[k]), 4 if self.armed[k] else 3)
             elif mid == mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
                 p, v = self.pos[k], self.vel[k]
                 msg = mv.local_position_ned_encode(tb, *p, *v)
@@ -139,8 +148,8 @@ class FakeFleet:
                 o = self.origins[k]
                 msg = mv.gps_global_origin_encode(int(round(o.lat * 1e7)), int(round(o.lon * 1e7)), int(round(o.alt * 1e3)))
             elif mid == mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-                g = ARDUPILOT.to_geodetic(self.pos[k], self.origins[k])
-                msg = mv.global_position_int_encode(tb, int(g.lat * 1e7), int(g.lon * 1e7), int(g.alt * 1e3),
+                g = self.geodesy.to_geodetic(self.pos[k], self.origins[k])
+                msg = mv.global_position_int_encode(tb, round(g.lat * 1e7), round(g.lon * 1e7), round(g.alt * 1e3),
                                                     int(-self.pos[k, 2] * 1e3), 0, 0, 0, 65535)
             elif mid == mavlink.MAVLINK_MSG_ID_SYS_STATUS:
                 msg = mv.sys_status_encode(0, 0, 0, 500, 12000, -1, -1, 0, 0, 0, 0, 0, 0)
@@ -157,7 +166,7 @@ class FakeFleet:
     def step(self, dt):
         wn = self.wn
         act = self.flying & self.armed
-        acc = wn * wn * (self.sp_pos - self.pos) + 2 * wn * (self.sp_vel - self.vel)
+        acc = wn * wn * (self.sp_pos - self.pos) + 2 * wn * (self.sp_vel - self.vel) + self.sp_acc
         acc[~act] = 0
         self.vel += acc * dt
         self.vel[~act] = 0
