@@ -146,14 +146,16 @@ def lqr_volts(prm, gain, s, xi, ref):
     """The LQR law u = U0 - K e on the 20-state error, clipped to [0, battery] (V).
 
     ``gain`` is K (4 x 20) flattened row-major; ``xi`` the four integral states (NED x, y, z, psi);
-    ``ref`` = (x, y, z, vx, vy, vz, psi, ax, ay, az) in NED. Errors, velocities, feed-forwards
+    ``ref`` = (x, y, z, vx, vy, vz, psi, ax, ay, az, jx, jy, jz) in NED (the jerk only moves the
+    reference, in run_steps). Errors, velocities, feed-forwards
     and the x/y integrals are taken in the heading frame (level, turned by psi), because the
     hover model the gain was designed on has psi = 0 and x-dot = u.
 
     The reference acceleration is fed forward as the steady state that carries it: the tilt
     that points the thrust (du = -g dtheta, dv = g dphi on the hover model, exact here via atan),
     and the collective rotor speed and voltage for the thrust magnitude m |a - g| (the LQR
-    alone would let the altitude sag by the thrust lost to tilt).
+    alone would let the altitude sag by the thrust lost to tilt); the reference jerk as the roll
+    and pitch rates that turn that tilt, so a tilt that ramps is flown, not trailed.
     """
     psi = s[10]
     cps, sps = math.cos(psi), math.sin(psi)
@@ -165,7 +167,16 @@ def lqr_volts(prm, gain, s, xi, ref):
     g = prm[P_G]
     lift = g - ref[9]  # specific thrust needed along the vertical, m/s^2 (NED: az > 0 is down)
     th_ff = -math.atan2(afx, lift)
-    ph_ff = math.atan2(afy, math.sqrt(lift * lift + afx * afx))
+    rl = math.sqrt(lift * lift + afx * afx)
+    ph_ff = math.atan2(afy, rl)
+    # ... and the jerk as the rates that turn that tilt (the time derivatives of th_ff and ph_ff)
+    jfx = cps * ref[10] + sps * ref[11]
+    jfy = -sps * ref[10] + cps * ref[11]
+    thd_ff = -(jfx * lift + afx * ref[12]) / (rl * rl)
+    rld = (afx * jfx - lift * ref[12]) / rl
+    phd_ff = (jfy * rl - afy * rld) / (afy * afy + rl * rl)
+    p_ff = phd_ff
+    q_ff = math.cos(ph_ff) * thd_ff
     whov = prm[P_WHOV]
     slope = prm[P_G1] + whov * (2.0 * prm[P_G2] + 3.0 * prm[P_G3] * whov)
     thrust_ff = 0.25 * prm[P_M] * (math.sqrt(afx * afx + afy * afy + lift * lift) - g)
@@ -180,7 +191,7 @@ def lqr_volts(prm, gain, s, xi, ref):
     vhy = cph * s[3] - sph * s[5]
     vhz = -sth * s[1] + cth * w1
     e = (cps * ex + sps * ey, vhx - vfx, -sps * ex + cps * ey, vhy - vfy,
-         s[4] - ref[2], vhz - ref[5], s[6] - ph_ff, s[7], s[8] - th_ff, s[9], _wrap(psi - ref[6]),
+         s[4] - ref[2], vhz - ref[5], s[6] - ph_ff, s[7] - p_ff, s[8] - th_ff, s[9] - q_ff, _wrap(psi - ref[6]),
          s[11], s[12] - w_ff, s[13] - w_ff, s[14] - w_ff, s[15] - w_ff,
          cps * xi[0] + sps * xi[1], -sps * xi[0] + cps * xi[1], xi[2], xi[3])
     vmax = prm[P_VBAT]
@@ -211,9 +222,9 @@ def _integrate(xi, gain_dt, err, band, xi_max):
 def run_steps(prm, gain, kint, s, xi, ref, n, dt, armed, landed, ground_z, xi_max):
     """Advance n physics steps of dt seconds: LQR at every step, RK4 with the input held.
 
-    ``kint`` = (k1, k2, k3, k4) of eq 4.9. The reference moves along its velocity and
-    acceleration feed-forward (ref[3:6], ref[7:10]) so a moving target is tracked smoothly
-    inside one call. Ground
+    ``kint`` = (k1, k2, k3, k4) of eq 4.9. The reference moves along its velocity, acceleration
+    and jerk feed-forward (ref[3:6], ref[7:10], ref[10:13]: the exact cubic of a constant jerk), so
+    a jerk-limited reference is tracked smoothly inside one call. Ground
     contact at NED z = ground_z: a landed vehicle stays put (no sinking, no bouncing) until its
     thrust exceeds LIFTOFF_MARGIN weights; a descending one touches down and stops. Integrators
     freeze on the ground, learn only at rest inside INTEG_BAND_* and are clamped to +-xi_max (anti-windup).
@@ -252,7 +263,9 @@ def run_steps(prm, gain, kint, s, xi, ref, n, dt, armed, landed, ground_z, xi_ma
                      s[12], s[13], s[14], s[15])
                 landed = True
         h2 = 0.5 * dt * dt
-        ref = (ref[0] + dt * ref[3] + h2 * ref[7], ref[1] + dt * ref[4] + h2 * ref[8],
-               ref[2] + dt * ref[5] + h2 * ref[9], ref[3] + dt * ref[7], ref[4] + dt * ref[8],
-               ref[5] + dt * ref[9], ref[6], ref[7], ref[8], ref[9])
+        h3 = dt * h2 / 3.0
+        ref = (ref[0] + dt * ref[3] + h2 * ref[7] + h3 * ref[10], ref[1] + dt * ref[4] + h2 * ref[8] + h3 * ref[11],
+               ref[2] + dt * ref[5] + h2 * ref[9] + h3 * ref[12], ref[3] + dt * ref[7] + h2 * ref[10],
+               ref[4] + dt * ref[8] + h2 * ref[11], ref[5] + dt * ref[9] + h2 * ref[12], ref[6],
+               ref[7] + dt * ref[10], ref[8] + dt * ref[11], ref[9] + dt * ref[12], ref[10], ref[11], ref[12])
     return s, xi, ref, landed, volts

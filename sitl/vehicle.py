@@ -54,7 +54,7 @@ class Vehicle:
         s[0], s[2], s[4], s[10] = float(pos_ned[0]), float(pos_ned[1]), self.ground_z, float(yaw)
         self._s = tuple(s)
         self._xi = (0.0, 0.0, 0.0, 0.0)
-        self._ref = (s[0], s[2], s[4], 0.0, 0.0, 0.0, float(yaw), 0.0, 0.0, 0.0)
+        self._ref = (s[0], s[2], s[4], 0.0, 0.0, 0.0, float(yaw), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         self._volts = (0.0, 0.0, 0.0, 0.0)
 
     # -- commands -------------------------------------------------------------------------
@@ -68,15 +68,17 @@ class Vehicle:
         self.armed = False
 
     def set_reference(self, pos_ned, vel_ned=(0.0, 0.0, 0.0), yaw: float = 0.0,
-                      acc_ned=(0.0, 0.0, 0.0)) -> None:
-        """Position target (m), velocity (m/s) and acceleration (m/s^2) feed-forward, heading (rad).
+                      acc_ned=(0.0, 0.0, 0.0), jerk_ned=(0.0, 0.0, 0.0)) -> None:
+        """Position target (m), velocity (m/s), acceleration (m/s^2) and jerk (m/s^3) feed-forward,
+        heading (rad).
 
-        All NED. Between calls the reference moves along ``vel_ned`` and ``acc_ned``; the
-        controller flies the tilt and thrust that the acceleration needs.
+        All NED. Between calls the reference moves along ``vel_ned``, ``acc_ned`` and ``jerk_ned``
+        (the exact cubic); the controller flies the tilt and thrust that the acceleration needs.
         """
         self._ref = (float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]),
                      float(vel_ned[0]), float(vel_ned[1]), float(vel_ned[2]), float(yaw),
-                     float(acc_ned[0]), float(acc_ned[1]), float(acc_ned[2]))
+                     float(acc_ned[0]), float(acc_ned[1]), float(acc_ned[2]),
+                     float(jerk_ned[0]), float(jerk_ned[1]), float(jerk_ned[2]))
 
     def advance(self, duration: float) -> None:
         """Integrate ``round(duration / dt)`` physics steps (at least one)."""
@@ -119,6 +121,18 @@ class Vehicle:
         return float(d[0]), float(d[2]), float(d[4])
 
     @property
+    def acc_ned(self) -> tuple[float, float, float]:
+        """NED acceleration (m/s^2): gravity plus the rotors' thrust along the body z axis (the model has no drag)."""
+        if self.landed:
+            return 0.0, 0.0, 0.0
+        s, p = self._s, self.params
+        f = sum(max(0.0, p.thrust(w)) for w in s[12:16]) / p.mass
+        sph, cph, sth, cth = math.sin(s[6]), math.cos(s[6]), math.sin(s[8]), math.cos(s[8])
+        sps, cps = math.sin(s[10]), math.cos(s[10])
+        # R_nb times (0, 0, -f): the third column of eq 3.1
+        return (-f * (sph * sps + cph * sth * cps), -f * (-sph * cps + cph * sth * sps), p.gravity - f * cph * cth)
+
+    @property
     def euler(self) -> tuple[float, float, float]:
         """(roll, pitch, yaw), rad."""
         s = self._s
@@ -139,7 +153,8 @@ class Vehicle:
 
     @property
     def reference(self) -> tuple[float, ...]:
-        """(x, y, z, vx, vy, vz, yaw, ax, ay, az) the controller tracks now (NED, m, m/s, rad, m/s^2)."""
+        """(x, y, z, vx, vy, vz, yaw, ax, ay, az, jx, jy, jz) the controller tracks now (NED, m, m/s, rad,
+        m/s^2, m/s^3)."""
         return tuple(float(x) for x in self._ref)
 
     @property

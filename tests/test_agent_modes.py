@@ -16,6 +16,7 @@ from quadswarm.sitl.autopilot.modes.auto import ItemPhase, LandPhase
 from quadswarm.sitl.autopilot.modes.base import Mode
 from quadswarm.sitl.autopilot.modes.rtl import RtlPhase
 from quadswarm.sitl.autopilot.modes.template import Template
+from quadswarm.sitl.autopilot.scurve import stop_distance
 from quadswarm.sitl.state import LandedState
 from quadswarm.sitl.vehicle import Vehicle
 
@@ -107,7 +108,10 @@ def test_loiter_and_brake_stop_from_the_vehicles_own_motion(number, cls):
     assert ap.set_mode(number).ok and isinstance(ap.mode, cls)
     assert ap.core.ref_pos_ned == list(v.pos_ned)                      # the brake starts where it is
     stop = ap.core.target.pos_ned[0]
-    assert stop == pytest.approx(v.pos_ned[0] + speed * speed / 4.0)   # v^2 / 2a at WPNAV_ACCEL 2 m/s^2
+    # the quickest jerk-limited stop from its own velocity and acceleration: v^2 / 2a + v a / 2j at cruise
+    # (WPNAV_ACCEL 2 m/s^2, PSC_JERK_XY 5 m/s^3)
+    assert stop == pytest.approx(v.pos_ned[0] + stop_distance(speed, v.acc_ned[0], 2.0, 5.0))
+    assert stop == pytest.approx(v.pos_ned[0] + speed * speed / 4.0 + speed * 2.0 / 10.0, abs=0.05)
     step(ap, 10)
     assert abs(v.pos_ned[0] - stop) < 0.1 and abs(v.vel_ned[0]) < 0.05
 

@@ -161,7 +161,7 @@ def test_compiled_kernel_matches_pure_python():
     prm = IDENTIFIED.as_tuple()
     s = tuple(hover_point(IDENTIFIED)[0])
     args = (g.flat(), (1.0, 1.0, 1.0, 1.0), s, (0.0,) * 4,
-            (1.0, 2.0, -3.0, 0.5, 0.0, 0.0, 0.3, 0.2, -0.1, 0.0), 500, 0.002, True, False, 0.0, 5.0)
+            (1.0, 2.0, -3.0, 0.5, 0.0, 0.0, 0.3, 0.2, -0.1, 0.0, 1.5, -0.5, 0.2), 500, 0.002, True, False, 0.0, 5.0)
     fast = kernel.run_steps(np.array(prm), np.array(args[0]), *args[1:])
     slow = kernel.run_steps.py_func(prm, *args)
     assert np.array(fast[0]) == pytest.approx(np.array(slow[0]), rel=1e-9, abs=1e-9)

@@ -1,22 +1,31 @@
-"""The position-control core every flight mode flies through: reference shaping toward a target.
+"""The position-control core every flight mode flies through: jerk-limited reference shaping toward a target.
 
 The LQR under it is a position controller: a step in its reference tips the vehicle over. So
 no mode ever steps the reference. A mode sets a *target* (a point, which may itself move at a
-velocity); each wake-up the core moves a *reference* point toward it at limited horizontal,
-climb and descent speeds and accelerations (WPNAV_* parameters, ArduCopter's cm units) and
-hands the vehicle that reference with its velocity and acceleration as feed-forward, scaled by
-PSC_VEL_FF (a velocity-only target is flown with the full feed-forward).
+velocity and an acceleration); each wake-up the core moves a *reference* (position, velocity,
+acceleration) toward it along an S-curve (`scurve.py`): the jerk is limited (PSC_JERK_XY,
+PSC_JERK_Z, m/s^3), the acceleration (WPNAV_ACCEL, WPNAV_ACCEL_Z) and the speed (WPNAV_SPEED,
+WPNAV_SPEED_UP, WPNAV_SPEED_DN, ArduCopter's cm units), and the reference stops exactly on the
+target, moving with it if it moves. The vehicle gets the reference with its velocity,
+acceleration and jerk as feed-forward (times PSC_VEL_FF, 1 by default): the acceleration never
+steps, so the tilt that carries it is flown, not chased, and the vehicle stays on its reference.
+
+Horizontally the reference closes the distance along the line to the target (`jerk_to_point`
+in the target's frame) and damps any velocity across that line (`jerk_to_velocity`); the vertical
+axis is its own (climb and descent speeds differ). A velocity-only target (GUIDED velocity
+control) is flown by `jerk_to_velocity` alone: the reference's velocity S-curves to the command.
 
 On-board neighbour avoidance lives here, so it acts on whatever target any mode flies: with
 `neighbours` set (the Zenoh neighbour table, `set_avoidance`) and AVD_ENABLE on, each step the
-velocity the reference wants gets the repulsion of eqs 6.5-6.8 and is braked and sidestepped
-(`sitl.avoidance`), before the speed and acceleration limits. The mode's own target is never
-moved, so the vehicle returns to it when the neighbour has gone. The geometry is the reference's:
-it is what the core steers, and a vehicle trails its reference, so references kept apart keep
-their vehicles at least as far apart while they close. While landing only the horizontal terms
-act (a neighbour never holds a landing vehicle up).
+velocity the reference wants (toward the target: the speed from which it can still stop there)
+gets the repulsion of eqs 6.5-6.8 and is braked and sidestepped (`sitl.avoidance`); when that
+changes it, the reference S-curves to the avoiding velocity instead of the target. The mode's own
+target is never moved, so the vehicle returns to it when the neighbour has gone. The geometry is
+the reference's: it is what the core steers, and a vehicle trails its reference, so references
+kept apart keep their vehicles at least as far apart while they close. While landing only the
+horizontal terms act (a neighbour never holds a landing vehicle up).
 
-Frames: NED, swarm frame, m, m/s, m/s^2; yaw in rad.
+Frames: NED, swarm frame, m, m/s, m/s^2, m/s^3; yaw in rad.
 """
 from __future__ import annotations
 
@@ -24,6 +33,7 @@ import math
 from dataclasses import dataclass, field
 
 from .. import avoidance
+from .scurve import advance, jerk_to_point, jerk_to_velocity, stop_distance, stop_speed
 
 POS_LIMIT_M = 100_000.0       # a target farther than this from the origin is refused
 ALT_LIMIT_M = 10_000.0
@@ -36,21 +46,37 @@ def wrap_pi(a: float) -> float:
 
 @dataclass
 class Target:
-    """Where the reference is steered: a point that may itself move at vel_ned (feed-forward)."""
+    """Where the reference is steered: a point that may itself move at vel_ned and accelerate at acc_ned."""
     pos_ned: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     vel_ned: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
     yaw: float = 0.0
     yaw_rate: float = 0.0       # rad/s, turns yaw
     vel_only: bool = False      # velocity control: no position of its own, it rides with the reference
+    acc_ned: list = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The shaping limits for one step (SI units): horizontal speed, acceleration, jerk; climb and
+    descent speed; vertical acceleration and jerk."""
+    speed_h: float
+    accel_h: float
+    jerk_h: float
+    speed_up: float
+    speed_dn: float
+    accel_z: float
+    jerk_z: float
 
 
 class PositionControl:
-    """The reference (ref_pos_ned, ref_vel_ned, ref_yaw) and the target it pursues."""
+    """The reference (ref_pos_ned, ref_vel_ned, ref_acc_ned, ref_yaw) and the target it pursues."""
 
     def __init__(self, params, pos_ned, yaw: float):
         self.p = params
         self.ref_pos_ned = list(pos_ned)
         self.ref_vel_ned = [0.0, 0.0, 0.0]
+        self.ref_acc_ned = [0.0, 0.0, 0.0]
+        self.ref_jerk_ned = [0.0, 0.0, 0.0]     # over the last step
         self.ref_yaw = yaw
         self.target = Target(list(pos_ned), [0.0, 0.0, 0.0], yaw, 0.0)
         self.neighbours: list = []          # [(sysid, pos_ned, vel_ned, range)], swarm frame
@@ -62,28 +88,43 @@ class PositionControl:
         self.sysid = sysid
         self.neighbours = neighbours
 
+    def limits(self, speed_h: float | None = None) -> Limits:
+        p = self.p
+        return Limits(p["WPNAV_SPEED"] / 100.0 if speed_h is None else speed_h, p["WPNAV_ACCEL"] / 100.0,
+                      p["PSC_JERK_XY"], p["WPNAV_SPEED_UP"] / 100.0, p["WPNAV_SPEED_DN"] / 100.0,
+                      p["WPNAV_ACCEL_Z"] / 100.0, p["PSC_JERK_Z"])
+
     def hold_at(self, pos_ned, yaw=None) -> None:
         """A fixed target at pos_ned (and yaw, if given): the reference glides there and stops."""
         tgt = self.target
         tgt.pos_ned = [float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2])]
         tgt.vel_ned = [0.0, 0.0, 0.0]
+        tgt.acc_ned = [0.0, 0.0, 0.0]
         tgt.vel_only = False
         tgt.yaw_rate = 0.0
         if yaw is not None:
             tgt.yaw = yaw
 
-    def reset(self, pos_ned, vel_ned) -> None:
+    def reset(self, pos_ned, vel_ned, acc_ned=(0.0, 0.0, 0.0)) -> None:
         """Put the reference where the vehicle is and moves, so a brake starts from the real motion."""
-        self.ref_pos_ned = list(pos_ned)
-        self.ref_vel_ned = list(vel_ned)
+        self.ref_pos_ned = [float(x) for x in pos_ned]
+        self.ref_vel_ned = [float(x) for x in vel_ned]
+        self.ref_acc_ned = [float(x) for x in acc_ned]
 
     def stopping_point(self) -> list:
-        """Where the reference comes to rest if it brakes now at the acceleration limits."""
-        a = self.p["WPNAV_ACCEL"] / 100.0
-        az = self.p["WPNAV_ACCEL_Z"] / 100.0
+        """Where the reference comes to rest if it brakes now at the acceleration and jerk limits
+        (horizontally along its velocity, vertically on its own)."""
+        lim = self.limits()
         vx, vy, vz = self.ref_vel_ned
+        ax, ay, az = self.ref_acc_ned
         rp = self.ref_pos_ned
-        return [rp[0] + vx * abs(vx) / (2 * a), rp[1] + vy * abs(vy) / (2 * a), rp[2] + vz * abs(vz) / (2 * az)]
+        s = math.hypot(vx, vy)
+        if s > 1e-9:
+            d = stop_distance(s, (ax * vx + ay * vy) / s, lim.accel_h, lim.jerk_h)
+            n, e = rp[0] + d * vx / s, rp[1] + d * vy / s
+        else:
+            n, e = rp[0] + stop_distance(0.0, ax, lim.accel_h, lim.jerk_h), rp[1] + stop_distance(0.0, ay, lim.accel_h, lim.jerk_h)
+        return [n, e, rp[2] + stop_distance(vz, az, lim.accel_z, lim.jerk_z)]
 
     def reached(self, radius: float, pos_ned) -> bool:
         """The reference has arrived at the target and pos_ned (the vehicle) is within radius of it."""
@@ -97,42 +138,68 @@ class PositionControl:
         """Landing: the target sinks at speed (m/s), just ahead of the reference, never far below the ground."""
         tgt = self.target
         tgt.vel_ned = [0.0, 0.0, speed]
+        tgt.acc_ned = [0.0, 0.0, 0.0]
         tgt.pos_ned[2] = min(max(tgt.pos_ned[2], self.ref_pos_ned[2]), ground_z + 0.3)
 
     def step(self, dt: float, speed_h: float, ground_z: float, flying: bool, landing: bool):
         """Advance target and reference by dt; returns the vehicle's reference for the interval.
 
         speed_h: horizontal speed limit (m/s); landing: the target sinks and the reference may follow
-        it below the ground's clamp. Returns (pos_ned, vel_ned, yaw, acc_ned) for Vehicle.set_reference.
+        it below the ground's clamp. Returns (pos_ned, vel_ned, yaw, acc_ned, jerk_ned) for
+        Vehicle.set_reference: the reference at the start of the interval and the constant jerk
+        that carries it to the end, exactly as this core integrates it.
         """
         tgt = self.target
-        vel_only = tgt.vel_only
-        if vel_only:
+        if tgt.vel_only:
             # velocity control shapes the velocity alone: the target rides with the reference, so
             # the lag its own acceleration builds is not chased back at a higher speed
             tgt.pos_ned = list(self.ref_pos_ned)
-        vel_before = tuple(self.ref_vel_ned)
-        self._shape(dt, speed_h, flying, landing)
-        # the target moves along its own velocity (target and reference both at t + dt next)
-        tp = tgt.pos_ned
-        tv = tgt.vel_ned
-        if tv[0] or tv[1] or tv[2]:
-            tp[0] += tv[0] * dt
-            tp[1] += tv[1] * dt
-            tp[2] = min(tp[2] + tv[2] * dt, ground_z) if not landing else tp[2] + tv[2] * dt
+        lim = self.limits(speed_h)
+        jerk = self._shape(dt, lim, flying, landing)
+        self.ref_jerk_ned = list(jerk)
+        ff = self.p["PSC_VEL_FF"]
+        rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
+        reference = ((rp[0], rp[1], rp[2]), (rv[0] * ff, rv[1] * ff, rv[2] * ff), self.ref_yaw,
+                     (ra[0] * ff, ra[1] * ff, ra[2] * ff), (jerk[0] * ff, jerk[1] * ff, jerk[2] * ff))
+        for i in range(3):
+            rp[i], rv[i], ra[i] = advance(rp[i], rv[i], ra[i], jerk[i], dt)
+        # the target moves along its own velocity and acceleration (target and reference both at t + dt)
+        tp, tv, ta = tgt.pos_ned, tgt.vel_ned, tgt.acc_ned
+        if tv[0] or tv[1] or tv[2] or ta[0] or ta[1] or ta[2]:
+            for i in range(3):
+                tp[i] += dt * (tv[i] + 0.5 * ta[i] * dt)
+                tv[i] += ta[i] * dt
+            if not landing:
+                tp[2] = min(tp[2], ground_z)
         if tgt.yaw_rate:
             tgt.yaw = wrap_pi(tgt.yaw + tgt.yaw_rate * dt)
-        # Over the coming interval the reference's velocity ramps from vel_before to ref_vel at a
-        # constant acceleration: the vehicle gets exactly that motion as feed-forward, so its own
-        # reference and this one stay together.
-        ff = 1.0 if vel_only else self.p["PSC_VEL_FF"]   # a velocity command is flown as asked
-        rp, rv = self.ref_pos_ned, self.ref_vel_ned
-        acc = [(rv[i] - vel_before[i]) / dt for i in range(3)]
-        reference = ((rp[0], rp[1], rp[2]), (vel_before[0] * ff, vel_before[1] * ff, vel_before[2] * ff),
-                     self.ref_yaw, (acc[0] * ff, acc[1] * ff, acc[2] * ff))
-        for i in range(3):
-            rp[i] += 0.5 * (vel_before[i] + rv[i]) * dt
+        self._snap(dt, lim)
+        slew = math.radians(self.p["ATC_SLEW_YAW"] / 100.0) * dt
+        dyaw = wrap_pi(tgt.yaw - self.ref_yaw)
+        self.ref_yaw = wrap_pi(self.ref_yaw + max(-slew, min(slew, dyaw)))
         return reference
+
+    def _snap(self, dt: float, lim: Limits) -> None:
+        """The last step of an S-curve: within one step's jerk of the target's motion, the reference
+        takes it exactly (the residue is at most J dt^3 m, J dt^2 m/s, J dt m/s^2)."""
+        tgt = self.target
+        rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
+        tp, tv, ta = tgt.pos_ned, tgt.vel_ned, tgt.acc_ned
+        if self.avoiding:
+            return
+        jh, jz = lim.jerk_h * dt, lim.jerk_z * dt
+        if tgt.vel_only:
+            if (abs(rv[0] - tv[0]) + abs(rv[1] - tv[1]) <= jh * dt and abs(ra[0] - ta[0]) + abs(ra[1] - ta[1]) <= jh
+                    and math.hypot(tv[0], tv[1]) <= lim.speed_h):
+                rv[0], rv[1], ra[0], ra[1] = tv[0], tv[1], ta[0], ta[1]
+            if abs(rv[2] - tv[2]) <= jz * dt and abs(ra[2] - ta[2]) <= jz and -lim.speed_up <= tv[2] <= lim.speed_dn:
+                rv[2], ra[2] = tv[2], ta[2]
+            return
+        if (abs(rp[0] - tp[0]) + abs(rp[1] - tp[1]) <= jh * dt * dt and abs(rv[0] - tv[0]) + abs(rv[1] - tv[1]) <= jh * dt
+                and abs(ra[0] - ta[0]) + abs(ra[1] - ta[1]) <= jh):
+            rp[0], rp[1], rv[0], rv[1], ra[0], ra[1] = tp[0], tp[1], tv[0], tv[1], ta[0], ta[1]
+        if abs(rp[2] - tp[2]) <= jz * dt * dt and abs(rv[2] - tv[2]) <= jz * dt and abs(ra[2] - ta[2]) <= jz:
+            rp[2], rv[2], ra[2] = tp[2], tv[2], ta[2]
 
     def _avoid_settings(self):
         p = self.p
@@ -140,65 +207,111 @@ class PositionControl:
             return None
         return avoidance.AvoidSettings(p["AVD_DIST"], p["AVD_K_REP"], p["AVD_BRAKE_ACC"] / 100.0, p["AVD_SIDESTEP"])
 
-    def _shape(self, dt: float, vh: float, flying: bool, landing: bool) -> None:
-        """Speed- and acceleration-limited pursuit of the (moving) target by the reference."""
-        p = self.p
-        a = p["WPNAV_ACCEL"] / 100.0
-        az = p["WPNAV_ACCEL_Z"] / 100.0
-        up = p["WPNAV_SPEED_UP"] / 100.0
-        dn = p["WPNAV_SPEED_DN"] / 100.0
+    def _shape(self, dt: float, lim: Limits, flying: bool, landing: bool):
+        """The jerk (NED, m/s^3) for the next dt: S-curves to the target, or to the avoiding velocity."""
         tgt = self.target
-        tp, tv, rp, rv = tgt.pos_ned, tgt.vel_ned, self.ref_pos_ned, self.ref_vel_ned
-        avd = self._avoid_settings() if flying else None
+        tp, tv, ta = tgt.pos_ned, tgt.vel_ned, tgt.acc_ned
+        rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
+        vh, ah, jh = lim.speed_h, lim.accel_h, lim.jerk_h
+        # landing: the target already sinks at the landing speed, the reference must not outrun it
+        dn = lim.speed_dn if not landing else tv[2]
+        if tgt.vel_only:
+            wx, wy, wz = tv
+            w = math.hypot(wx, wy)
+            if w > vh:
+                wx, wy = wx * vh / w, wy * vh / w
+            wz = max(-lim.speed_up, min(dn, wz))
+            jx, jy = jerk_to_velocity(wx - rv[0], wy - rv[1], ra[0] - ta[0], ra[1] - ta[1], ah, jh, dt)
+            jz = jerk_to_velocity(wz - rv[2], 0.0, ra[2] - ta[2], 0.0, lim.accel_z, lim.jerk_z, dt)[0]
+        else:
+            jx, jy = self._to_point_h(dt, lim)
+            jz = self._to_point_z(dt, lim, dn)
         self.avoiding = False
-        # horizontal
+        avd = self._avoid_settings() if flying else None
+        if avd is None:
+            return jx, jy, jz
+        # avoidance acts on the velocity the reference wants (toward the target, or the command)
+        if tgt.vel_only:
+            want = (wx, wy, wz)
+        else:
+            want = self._wanted_velocity(lim, dn)
+        (wx, wy, wz_avd), withheld = avoidance.limit_velocity(rp, self.sysid, want, self.neighbours, avd, tp)
+        rep = avoidance.repulsion(rp, self.sysid, self.neighbours, avd)
+        if withheld <= 0.0 and rep == (0.0, 0.0, 0.0):
+            return jx, jy, jz
+        # The avoiding velocity is flown at the acceleration limit with no jerk limit: it depends on
+        # where the reference is (braking ~ sqrt(r - d), repulsion ~ d - r), and the lag of a
+        # jerk-limited velocity would turn that loop into a limit cycle. The acceleration is
+        # constant over the step (the reference's acceleration state jumps to it; zero jerk).
+        self.avoiding = True
+        wx, wy, wz_avd = wx + rep[0], wy + rep[1], wz_avd + rep[2]
+        w = math.hypot(wx, wy)
+        if w > vh:
+            wx, wy = wx * vh / w, wy * vh / w
+        bx, by = (wx - rv[0]) / dt, (wy - rv[1]) / dt
+        b = math.hypot(bx, by)
+        if b > ah:
+            bx, by = bx * ah / b, by * ah / b
+        ra[0], ra[1] = bx, by
+        jz_out = jz
+        if not landing:
+            wz = max(-lim.speed_up, min(dn, wz_avd))
+            ra[2] = max(-lim.accel_z, min(lim.accel_z, (wz - rv[2]) / dt))
+            jz_out = 0.0
+        return 0.0, 0.0, jz_out
+
+    def _to_point_h(self, dt: float, lim: Limits):
+        """Horizontal jerk toward the (moving) target: along the line to it, the S-curve to the point;
+        across it, the relative velocity damped to zero."""
+        tgt = self.target
+        tp, tv, ta = tgt.pos_ned, tgt.vel_ned, tgt.acc_ned
+        rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
+        ex, ey = tp[0] - rp[0], tp[1] - rp[1]
+        ux, uy = rv[0] - tv[0], rv[1] - tv[1]          # velocity and acceleration relative to the target
+        bx, by = ra[0] - ta[0], ra[1] - ta[1]
+        if ex == 0.0 and ey == 0.0 and ux == 0.0 and uy == 0.0 and bx == 0.0 and by == 0.0:
+            return 0.0, 0.0
+        d = math.hypot(ex, ey)
+        if d > 1e-9:
+            nx, ny = ex / d, ey / d
+        else:
+            s = math.hypot(ux, uy) or math.hypot(bx, by)
+            nx, ny = (-ux / s, -uy / s) if math.hypot(ux, uy) > 0.0 else (-bx / s, -by / s)
+        c, ca = ux * nx + uy * ny, bx * nx + by * ny              # along the line (closing)
+        q, qa = uy * nx - ux * ny, by * nx - bx * ny              # across it (to the left)
+        tva = tv[0] * nx + tv[1] * ny
+        ja = jerk_to_point(d, c, ca, lim.speed_h - tva, lim.speed_h + tva, lim.accel_h, lim.jerk_h, dt)
+        jq = jerk_to_velocity(-q, 0.0, qa, 0.0, lim.accel_h, lim.jerk_h, dt)[0] if (q or qa) else 0.0
+        return ja * nx - jq * ny, ja * ny + jq * nx
+
+    def _to_point_z(self, dt: float, lim: Limits, dn: float) -> float:
+        tgt = self.target
+        ez = tgt.pos_ned[2] - self.ref_pos_ned[2]
+        uz = self.ref_vel_ned[2] - tgt.vel_ned[2]
+        bz = self.ref_acc_ned[2] - tgt.acc_ned[2]
+        if ez == 0.0 and uz == 0.0 and bz == 0.0:
+            return 0.0
+        tvz = tgt.vel_ned[2]
+        return jerk_to_point(ez, uz, bz, dn - tvz, lim.speed_up + tvz, lim.accel_z, lim.jerk_z, dt)
+
+    def _wanted_velocity(self, lim: Limits, dn: float):
+        """The velocity the reference would like now: the target's, plus the speed toward it from which
+        it can still stop there (what the avoidance terms brake and turn)."""
+        tgt = self.target
+        tp, tv = tgt.pos_ned, tgt.vel_ned
+        rp = self.ref_pos_ned
         ex, ey = tp[0] - rp[0], tp[1] - rp[1]
         d = math.hypot(ex, ey)
         wx, wy = tv[0], tv[1]
         if d > 1e-6:
-            s = min(vh, math.sqrt(2.0 * a * d), d / dt)
+            s = min(lim.speed_h, stop_speed(d, lim.accel_h, lim.jerk_h))
             wx += ex / d * s
             wy += ey / d * s
         w = math.hypot(wx, wy)
-        if w > vh:
-            wx, wy = wx * vh / w, wy * vh / w
-        # vertical (NED: negative is up)
+        if w > lim.speed_h:
+            wx, wy = wx * lim.speed_h / w, wy * lim.speed_h / w
         ez = tp[2] - rp[2]
         wz = tv[2]
         if abs(ez) > 1e-6:
-            lim = dn if ez > 0 else up
-            s = min(lim, math.sqrt(2.0 * az * abs(ez)), abs(ez) / dt)
-            wz += math.copysign(s, ez)
-        # landing: the target already sinks at the landing speed, the reference must not outrun it
-        wz_max = dn if not landing else tv[2]
-        wz = max(-up, min(wz_max, wz))
-        if avd is not None:
-            (wx, wy, wz_avd), withheld = avoidance.limit_velocity(
-                rp, self.sysid, (wx, wy, wz), self.neighbours, avd, tp)
-            rep = avoidance.repulsion(rp, self.sysid, self.neighbours, avd)
-            wx, wy, wz_avd = wx + rep[0], wy + rep[1], wz_avd + rep[2]
-            if withheld > 0.0 or rep != (0.0, 0.0, 0.0):
-                self.avoiding = True
-                w = math.hypot(wx, wy)
-                if w > vh:
-                    wx, wy = wx * vh / w, wy * vh / w
-                if not landing:
-                    wz = max(-up, min(wz_max, wz_avd))
-        dvx, dvy = wx - rv[0], wy - rv[1]
-        dv = math.hypot(dvx, dvy)
-        if dv > a * dt:
-            dvx, dvy = dvx * a * dt / dv, dvy * a * dt / dv
-        rv[0] += dvx
-        rv[1] += dvy
-        dvz = wz - rv[2]
-        if abs(dvz) > az * dt:
-            dvz = math.copysign(az * dt, dvz)
-        rv[2] += dvz
-        # snap when there (kills the last millimetre of chatter)
-        if d < 1e-3 and abs(ez) < 1e-3 and not (tv[0] or tv[1] or tv[2]) and \
-                abs(rv[0]) + abs(rv[1]) + abs(rv[2]) < a * dt:
-            rp[0], rp[1], rp[2] = tp[0], tp[1], tp[2]
-            rv[0] = rv[1] = rv[2] = 0.0
-        slew = math.radians(p["ATC_SLEW_YAW"] / 100.0) * dt
-        dyaw = wrap_pi(tgt.yaw - self.ref_yaw)
-        self.ref_yaw = wrap_pi(self.ref_yaw + max(-slew, min(slew, dyaw)))
+            wz += math.copysign(min(dn if ez > 0 else lim.speed_up, stop_speed(abs(ez), lim.accel_z, lim.jerk_z)), ez)
+        return wx, wy, max(-lim.speed_up, min(dn, wz))

@@ -14,7 +14,7 @@ progress in `pop_mission_events()`.
 
 Rooms: modes/ (one class per flight mode), control.py (the position-control core they all fly
 through), mission.py, params.py, battery.py, failsafe.py. The vehicle is read through a narrow
-interface (pos_ned, vel_ned, euler, landed, ground_z, t, power_w, arm/disarm/armed, set_reference).
+interface (pos_ned, vel_ned, acc_ned, euler, landed, ground_z, t, power_w, arm/disarm/armed, set_reference).
 """
 from __future__ import annotations
 
@@ -109,8 +109,7 @@ class Autopilot:
         """Reference and target where the vehicle is, at rest."""
         core, v = self.core, self.vehicle
         pos = v.pos_ned
-        core.ref_pos_ned = list(pos)
-        core.ref_vel_ned = [0.0, 0.0, 0.0]
+        core.reset(pos, (0.0, 0.0, 0.0))
         core.ref_yaw = v.euler[2]
         core.hold_at(list(pos), core.ref_yaw)
 
@@ -118,8 +117,7 @@ class Autopilot:
         """Reference and target on the ground below the vehicle."""
         core, v = self.core, self.vehicle
         p = v.pos_ned
-        core.ref_pos_ned = [p[0], p[1], v.ground_z]
-        core.ref_vel_ned = [0.0, 0.0, 0.0]
+        core.reset((p[0], p[1], v.ground_z), (0.0, 0.0, 0.0))
         core.hold_at(core.ref_pos_ned, core.ref_yaw)
 
     def begin_takeoff(self, alt: float) -> None:

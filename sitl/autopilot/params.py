@@ -39,10 +39,12 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
              "the 12 deg the thesis trusts its linear model to; ArduCopter's 250 reaches 14 deg)"),
     ParamDef("WPNAV_ACCEL_Z", 100, 50, 500, "f", "vertical acceleration limit, cm/s^2"),
     ParamDef("WPNAV_RADIUS", 200, 5, 1000, "f", "waypoint acceptance radius, cm"),
-    ParamDef("PSC_VEL_FF", 0.5, 0, 1, "f", "share of the shaped reference's velocity and acceleration passed "
-             "to the LQR as feed-forward. 0.5: gentle (20 m move: 10.6 deg peak tilt, no speed overshoot) but "
-             "trails its reference by up to 3.7 m at 5 m/s; 1: trails by 0.16 m, with a 6 % speed overshoot "
-             "and a 19 deg tilt transient where the shaped acceleration steps"),
+    ParamDef("PSC_JERK_XY", 5.0, 0.5, 100, "f", "horizontal jerk limit of the shaped reference, m/s^3 (ArduCopter's "
+             "name and default): the acceleration, and the tilt carrying it, ramps at most this fast"),
+    ParamDef("PSC_JERK_Z", 5.0, 0.5, 100, "f", "vertical jerk limit of the shaped reference, m/s^3 (ArduCopter's name and default)"),
+    ParamDef("PSC_VEL_FF", 1.0, 0, 1, "f", "share of the shaped reference's velocity, acceleration and jerk passed "
+             "to the LQR as feed-forward. 1: the vehicle flies the S-curve itself and stays on it; below 1 it "
+             "trails its reference (0.5: 3.7 m behind at 5 m/s) and the position loop closes the rest"),
     ParamDef("ATC_SLEW_YAW", 6000, 500, 18000, "f", "yaw slew rate limit, cdeg/s"),
     ParamDef("LAND_SPEED", 50, 30, 200, "f", "final descent speed, cm/s"),
     ParamDef("LAND_SPEED_HIGH", 0, 0, 500, "f", "descent speed above LAND_ALT_LOW, cm/s (0: WPNAV_SPEED_DN)"),

@@ -72,7 +72,7 @@ def hold_where_flying(ap) -> None:
     ground the target stays on the ground (LOITER and BRAKE enter so)."""
     core = ap.core
     if ap.flying:
-        core.reset(ap.vehicle.pos_ned, ap.vehicle.vel_ned)
+        core.reset(ap.vehicle.pos_ned, ap.vehicle.vel_ned, ap.vehicle.acc_ned)
         core.hold_at(core.stopping_point(), core.ref_yaw)
     else:
         core.hold_at(core.ref_pos_ned, core.ref_yaw)

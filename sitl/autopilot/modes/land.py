@@ -15,5 +15,5 @@ class Land(Mode):
         ap = self.ap
         core = ap.core
         if ap.flying:
-            core.reset(ap.vehicle.pos_ned, ap.vehicle.vel_ned)
+            core.reset(ap.vehicle.pos_ned, ap.vehicle.vel_ned, ap.vehicle.acc_ned)
         core.hold_at(core.stopping_point(), core.ref_yaw)
