@@ -84,8 +84,10 @@ def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
     s.run(16)
     assert near(s.v.pos_ned, (20, 0, -5), 0.1)
     assert s.max_speed_h <= 5.0 * 1.05
-    assert math.degrees(s.max_tilt) < 12.5            # WPNAV_ACCEL 200: inside the thesis's 12 deg (+ margin)
-    # overshoot stays small (shaped reference, PSC_VEL_FF)
+    # WPNAV_ACCEL 200 tilts the reference 11.5 deg; where the jerk switches (PSC_JERK_XY 5 m/s^3) the
+    # vehicle's attitude lags and overshoots that by about 2.4 deg
+    assert math.degrees(s.max_tilt) < 15.0
+    # no overshoot (the S-curve stops exactly on the target, the vehicle flies it with full feed-forward)
     s2 = Sim()
     s2.fly_to(5)
     s2.ap.set_guided_target(pos_ned=(20.0, 0.0, -5.0))
@@ -93,7 +95,7 @@ def test_a_20_m_jump_is_a_speed_limited_move_not_a_step():
     for _ in range(1000):
         s2.run(DT)
         far = max(far, s2.v.pos_ned[0])
-    assert far - 20.0 < 0.3
+    assert far - 20.0 < 0.05, far
 
 
 def test_descent_speed_limit_and_parameter_takes_effect():

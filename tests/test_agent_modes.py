@@ -108,10 +108,10 @@ def test_loiter_and_brake_stop_from_the_vehicles_own_motion(number, cls):
     assert ap.set_mode(number).ok and isinstance(ap.mode, cls)
     assert ap.core.ref_pos_ned == list(v.pos_ned)                      # the brake starts where it is
     stop = ap.core.target.pos_ned[0]
-    # the quickest jerk-limited stop from its own velocity and acceleration: v^2 / 2a + v a / 2j at cruise
-    # (WPNAV_ACCEL 2 m/s^2, PSC_JERK_XY 5 m/s^3)
-    assert stop == pytest.approx(v.pos_ned[0] + stop_distance(speed, v.acc_ned[0], 2.0, 5.0))
-    assert stop == pytest.approx(v.pos_ned[0] + speed * speed / 4.0 + speed * 2.0 / 10.0, abs=0.05)
+    # the quickest jerk-limited stop from its own velocity and acceleration (WPNAV_ACCEL 2 m/s^2, PSC_JERK_XY
+    # 5 m/s^3, released at half of it): v^2 / 2a, plus the ramps of the braking acceleration
+    assert stop == pytest.approx(v.pos_ned[0] + stop_distance(speed, v.acc_ned[0], 2.0, 5.0, 2.5))
+    assert speed * speed / 4.0 < stop - v.pos_ned[0] < speed * speed / 4.0 + speed * 2.0 / 5.0
     step(ap, 10)
     assert abs(v.pos_ned[0] - stop) < 0.1 and abs(v.vel_ned[0]) < 0.05
 

@@ -33,7 +33,7 @@ import math
 from dataclasses import dataclass, field
 
 from .. import avoidance
-from .scurve import advance, jerk_to_point, jerk_to_velocity, stop_distance, stop_speed
+from .scurve import RELEASE, advance, jerk_to_point, jerk_to_velocity, stop_distance, stop_speed
 
 POS_LIMIT_M = 100_000.0       # a target farther than this from the origin is refused
 ALT_LIMIT_M = 10_000.0
@@ -66,6 +66,14 @@ class Limits:
     speed_dn: float
     accel_z: float
     jerk_z: float
+
+    @property
+    def release_h(self) -> float:
+        return RELEASE * self.jerk_h
+
+    @property
+    def release_z(self) -> float:
+        return RELEASE * self.jerk_z
 
 
 class PositionControl:
@@ -120,11 +128,12 @@ class PositionControl:
         rp = self.ref_pos_ned
         s = math.hypot(vx, vy)
         if s > 1e-9:
-            d = stop_distance(s, (ax * vx + ay * vy) / s, lim.accel_h, lim.jerk_h)
+            d = stop_distance(s, (ax * vx + ay * vy) / s, lim.accel_h, lim.jerk_h, lim.release_h)
             n, e = rp[0] + d * vx / s, rp[1] + d * vy / s
         else:
-            n, e = rp[0] + stop_distance(0.0, ax, lim.accel_h, lim.jerk_h), rp[1] + stop_distance(0.0, ay, lim.accel_h, lim.jerk_h)
-        return [n, e, rp[2] + stop_distance(vz, az, lim.accel_z, lim.jerk_z)]
+            n = rp[0] + stop_distance(0.0, ax, lim.accel_h, lim.jerk_h, lim.release_h)
+            e = rp[1] + stop_distance(0.0, ay, lim.accel_h, lim.jerk_h, lim.release_h)
+        return [n, e, rp[2] + stop_distance(vz, az, lim.accel_z, lim.jerk_z, lim.release_z)]
 
     def reached(self, radius: float, pos_ned) -> bool:
         """The reference has arrived at the target and pos_ned (the vehicle) is within radius of it."""
@@ -221,8 +230,8 @@ class PositionControl:
             if w > vh:
                 wx, wy = wx * vh / w, wy * vh / w
             wz = max(-lim.speed_up, min(dn, wz))
-            jx, jy = jerk_to_velocity(wx - rv[0], wy - rv[1], ra[0] - ta[0], ra[1] - ta[1], ah, jh, dt)
-            jz = jerk_to_velocity(wz - rv[2], 0.0, ra[2] - ta[2], 0.0, lim.accel_z, lim.jerk_z, dt)[0]
+            jx, jy = jerk_to_velocity(wx - rv[0], wy - rv[1], ra[0] - ta[0], ra[1] - ta[1], ah, jh, dt, lim.release_h)
+            jz = jerk_to_velocity(wz - rv[2], 0.0, ra[2] - ta[2], 0.0, lim.accel_z, lim.jerk_z, dt, lim.release_z)[0]
         else:
             jx, jy = self._to_point_h(dt, lim)
             jz = self._to_point_z(dt, lim, dn)
@@ -280,8 +289,8 @@ class PositionControl:
         c, ca = ux * nx + uy * ny, bx * nx + by * ny              # along the line (closing)
         q, qa = uy * nx - ux * ny, by * nx - bx * ny              # across it (to the left)
         tva = tv[0] * nx + tv[1] * ny
-        ja = jerk_to_point(d, c, ca, lim.speed_h - tva, lim.speed_h + tva, lim.accel_h, lim.jerk_h, dt)
-        jq = jerk_to_velocity(-q, 0.0, qa, 0.0, lim.accel_h, lim.jerk_h, dt)[0] if (q or qa) else 0.0
+        ja = jerk_to_point(d, c, ca, lim.speed_h - tva, lim.speed_h + tva, lim.accel_h, lim.jerk_h, dt, lim.release_h)
+        jq = jerk_to_velocity(-q, 0.0, qa, 0.0, lim.accel_h, lim.jerk_h, dt, lim.release_h)[0] if (q or qa) else 0.0
         return ja * nx - jq * ny, ja * ny + jq * nx
 
     def _to_point_z(self, dt: float, lim: Limits, dn: float) -> float:
@@ -292,7 +301,7 @@ class PositionControl:
         if ez == 0.0 and uz == 0.0 and bz == 0.0:
             return 0.0
         tvz = tgt.vel_ned[2]
-        return jerk_to_point(ez, uz, bz, dn - tvz, lim.speed_up + tvz, lim.accel_z, lim.jerk_z, dt)
+        return jerk_to_point(ez, uz, bz, dn - tvz, lim.speed_up + tvz, lim.accel_z, lim.jerk_z, dt, lim.release_z)
 
     def _wanted_velocity(self, lim: Limits, dn: float):
         """The velocity the reference would like now: the target's, plus the speed toward it from which
@@ -304,7 +313,7 @@ class PositionControl:
         d = math.hypot(ex, ey)
         wx, wy = tv[0], tv[1]
         if d > 1e-6:
-            s = min(lim.speed_h, stop_speed(d, lim.accel_h, lim.jerk_h))
+            s = min(lim.speed_h, stop_speed(d, lim.accel_h, lim.jerk_h, lim.release_h))
             wx += ex / d * s
             wy += ey / d * s
         w = math.hypot(wx, wy)
@@ -313,5 +322,5 @@ class PositionControl:
         ez = tp[2] - rp[2]
         wz = tv[2]
         if abs(ez) > 1e-6:
-            wz += math.copysign(min(dn if ez > 0 else lim.speed_up, stop_speed(abs(ez), lim.accel_z, lim.jerk_z)), ez)
+            wz += math.copysign(min(dn if ez > 0 else lim.speed_up, stop_speed(abs(ez), lim.accel_z, lim.jerk_z, lim.release_z)), ez)
         return wx, wy, max(-lim.speed_up, min(dn, wz))

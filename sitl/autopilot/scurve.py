@@ -13,9 +13,9 @@ interval, so a target that moves or jumps is simply the next interval's problem)
   braking point the jerk found keeps the reference on the braking curve, which ends exactly at
   the point with zero velocity and acceleration. No overshoot by construction, and near-minimum
   time: a rest-to-rest move is the textbook seven-phase S-curve.
-- **to a velocity** (`jerk_to_velocity`, a vector): the acceleration whose jerk-limited release
-  closes the velocity error exactly, sqrt(2 J |dv|) along the error (linear close to zero), and the
-  jerk that moves toward it.
+- **to a velocity** (`jerk_to_velocity`, a vector): along the velocity error, the largest
+  acceleration whose release at the jerk limit still lands exactly on the velocity (about
+  sqrt(2 J |dv|)), and the jerk that moves toward it; any acceleration across the error is taken out.
 
 A moving target is pursued in its own frame: the caller passes position, velocity and
 acceleration relative to it, so the reference ends on the target moving with it.
@@ -27,56 +27,77 @@ from __future__ import annotations
 import math
 
 _ROOT_ITERS = 8         # regula falsi steps on the braking boundary (each one stop_distance)
+# An acceleration is built at the full jerk and released onto its end (a velocity, a stop) at this
+# share of it. The thesis airframe's attitude trails a changing tilt by about 80 ms; released at
+# the full jerk, a velocity step of (1, 2) m/s overshoots 2.1 % (0.5 m/s: 16 %), at half 0 % (3 %).
+RELEASE = 0.5
 
 
-def stop_distance(v: float, a: float, accel: float, jerk: float) -> float:
+def stop_distance(v: float, a: float, accel: float, jerk: float, release: float = 0.0) -> float:
     """Displacement (m, signed) of the quickest stop from velocity v (m/s) and acceleration a (m/s^2)
-    to v = a = 0, with |acceleration| <= accel and |jerk| <= jerk.
+    to v = a = 0, with |acceleration| <= accel, |jerk| <= jerk, and the last release of the braking
+    acceleration at `release` m/s^3 (<= jerk; 0: jerk).
 
-    The stop: jerk toward the braking acceleration -ap, hold it, release at the jerk limit so that
-    velocity and acceleration reach zero together (ap = accel, or less for a short stop)."""
+    The stop: jerk toward the braking acceleration -ap, hold it, release it so that velocity and
+    acceleration reach zero together (ap = accel, or less for a short stop). Already braking harder
+    than that needs, the first phase eases the braking at the full jerk."""
+    jr = release if 0.0 < release < jerk else jerk
     if v + a * abs(a) / (2.0 * jerk) < 0.0:      # releasing the acceleration alone would reverse: mirror
         v, a, sign = -v, -a, -1.0
     else:
         sign = 1.0
-    ap2 = jerk * v + 0.5 * a * a
+    kj, kr = 0.5 / jerk, 0.5 / jr
+    ap2 = (v + a * a * kj) / (kj + kr)
     ap = math.sqrt(ap2) if ap2 > 0.0 else 0.0
     t2 = 0.0
-    if ap > accel:
-        ap = accel
-        t2 = max(0.0, (v + (0.5 * a * a - accel * accel) / jerk) / accel)
-    t1 = (a + ap) / jerk
-    t3 = ap / jerk
-    x = t1 * (v + t1 * (0.5 * a - jerk * t1 / 6.0))
-    v1 = v + t1 * (a - 0.5 * jerk * t1)
+    if ap >= -a:                                  # build the braking at the full jerk
+        if ap > accel:
+            ap = accel
+            t2 = max(0.0, (v + (a * a - ap * ap) * kj - ap * ap * kr) / ap)
+        j1 = -jerk
+        t1 = (a + ap) / jerk
+    else:                                         # braking too hard for a gentle release: ease it first
+        ap2 = (v - a * a * kj) / (kr - kj)
+        ap = math.sqrt(ap2) if ap2 > 0.0 else 0.0
+        j1 = jerk
+        t1 = (-a - ap) / jerk
+    t3 = ap / jr
+    x = t1 * (v + t1 * (0.5 * a + j1 * t1 / 6.0))
+    v1 = v + t1 * (a + 0.5 * j1 * t1)
     x += t2 * (v1 - 0.5 * ap * t2)
     v2 = v1 - ap * t2
-    x += t3 * (v2 + t3 * (jerk * t3 / 6.0 - 0.5 * ap))
+    x += t3 * (v2 + t3 * (jr * t3 / 6.0 - 0.5 * ap))
     return sign * x
 
 
-def stop_speed(d: float, accel: float, jerk: float) -> float:
+def stop_speed(d: float, accel: float, jerk: float, release: float = 0.0) -> float:
     """The highest speed (m/s) from which a stop at zero acceleration fits in distance d (m):
-    the inverse of stop_distance(v, 0)."""
+    the inverse of stop_distance(v, 0) (bisection; it is only needed while avoiding)."""
     if d <= 0.0:
         return 0.0
-    if d <= accel ** 3 / (jerk * jerk):           # the braking never reaches accel: v^1.5 / sqrt(J) = d
-        return (d * d * jerk) ** (1.0 / 3.0)
-    h = accel * accel / (2.0 * jerk)              # v^2 / 2A + v A / 2J = d
-    return -h + math.sqrt(h * h + 2.0 * accel * d)
+    lo, hi = 0.0, math.sqrt(2.0 * accel * d) + 1e-9       # the jerk only lengthens a stop
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        if stop_distance(mid, 0.0, accel, jerk, release) <= d:
+            lo = mid
+        else:
+            hi = mid
+    return lo
 
 
 def jerk_to_point(x: float, v: float, a: float, v_fwd: float, v_back: float, accel: float, jerk: float,
-                  dt: float) -> float:
+                  dt: float, release: float = 0.0) -> float:
     """The jerk (m/s^3) for the next dt s that brings a reference to a point x m ahead on one axis.
 
     v, a: the reference's velocity and acceleration relative to the point's own (the point moves);
-    v_fwd / v_back: speed limits toward + / - for that relative velocity. The jerk is the largest
-    (toward the point) after which the reference can still stop on it and level off at the speed
-    limit; on the braking curve it is found by regula falsi. An unavoidable overshoot (the point
-    jumped closer than a stop needs) gets the full braking jerk."""
+    v_fwd / v_back: speed limits toward + / - for that relative velocity; release: the jerk the
+    plan releases an acceleration at (onto the point, onto the speed limit; 0: jerk). The jerk is
+    the largest (toward the point) after which the reference can still stop on it and level off at
+    the speed limit; on the braking curve it is found by regula falsi. An unavoidable overshoot (the
+    point jumped closer than a stop needs) gets the full braking jerk."""
+    jr = release if 0.0 < release < jerk else jerk
     # Which way to go: toward the point from where the reference would stop now.
-    if x - stop_distance(v, a, accel, jerk) < 0.0:
+    if x - stop_distance(v, a, accel, jerk, jr) < 0.0:
         x, v, a = -x, -v, -a
         v_fwd, v_back = v_back, v_fwd
         sign = -1.0
@@ -90,8 +111,8 @@ def jerk_to_point(x: float, v: float, a: float, v_fwd: float, v_back: float, acc
         """How much room is left after dt under jerk j (>= 0: it can still stop and keep the speed limit)."""
         a1 = a + j * dt
         v1 = v0 + j * h2
-        peak = v1 + a1 * a1 / (2.0 * jerk) if a1 > 0.0 else v1
-        return min(x0 - j * h3 - stop_distance(v1, a1, accel, jerk), (v_fwd - peak) * dt)
+        peak = v1 + a1 * a1 / (2.0 * jr) if a1 > 0.0 else v1
+        return min(x0 - j * h3 - stop_distance(v1, a1, accel, jerk, jr), (v_fwd - peak) * dt)
 
     hi = min(jerk, (accel - a) / dt)
     lo = max(-jerk, (-accel - a) / dt)
@@ -120,30 +141,43 @@ def jerk_to_point(x: float, v: float, a: float, v_fwd: float, v_back: float, acc
     return sign * lo
 
 
-def accel_for_velocity(dv: float, jerk: float, k: float) -> float:
-    """The acceleration (magnitude, m/s^2) whose release at the jerk limit closes a velocity error
-    dv >= 0 (m/s): sqrt(2 J dv), and k dv close to zero (a smooth end, no chatter; k in 1/s)."""
-    lin = jerk / (k * k)
-    if dv <= lin:
-        return k * dv
-    return math.sqrt(2.0 * jerk * (dv - 0.5 * lin))
+def _jerk_to_speed(e: float, a: float, accel: float, jerk: float, dt: float, release: float) -> float:
+    """One axis: the jerk for the next dt that closes a velocity error e (m/s) from acceleration a
+    (m/s^2) as fast as the limits allow without overshoot: the largest acceleration a1 at the end
+    of the step from which a release at `release` m/s^3 still lands on the velocity,
+    e - a dt/2 - a1 dt/2 >= a1^2 / 2 release. Past that (the acceleration is already too large for
+    a gentle release) it releases at the full jerk."""
+    if e - a * abs(a) / (2.0 * release) < 0.0:     # too much acceleration for the release: mirror
+        return -_jerk_to_speed(-e, -a, accel, jerk, dt, release)
+    rest = e - 0.5 * a * dt
+    h = 0.5 * release * dt
+    a1 = -h + math.sqrt(h * h + 2.0 * release * rest) if rest > 0.0 else 0.0
+    a1 = min(a1, accel)
+    return max(-jerk, min(jerk, (a1 - a) / dt))
 
 
-def jerk_to_velocity(dvx: float, dvy: float, ax: float, ay: float, accel: float, jerk: float, dt: float):
+def jerk_to_velocity(dvx: float, dvy: float, ax: float, ay: float, accel: float, jerk: float, dt: float,
+                     release: float = 0.0):
     """The jerk vector (m/s^3) for the next dt s toward a velocity dvx, dvy (m/s) away from the
-    reference's (relative to a target that may accelerate: ax, ay relative too). One axis: dvy = ay = 0."""
-    k = 0.5 / dt
+    reference's (ax, ay: its acceleration, relative to the target's own if that accelerates). Along
+    the error the velocity S-curves onto the target (`_jerk_to_speed`); an acceleration across it
+    is taken out. One axis: dvy = ay = 0."""
     e = math.hypot(dvx, dvy)
     if e > 1e-12:
-        s = min(accel, accel_for_velocity(e, jerk, k)) / e
-        wx, wy = dvx * s, dvy * s
+        nx, ny = dvx / e, dvy / e
     else:
-        wx = wy = 0.0
-    jx, jy = (wx - ax) / dt, (wy - ay) / dt
+        s = math.hypot(ax, ay)
+        if s == 0.0:
+            return 0.0, 0.0
+        nx, ny = -ax / s, -ay / s
+    along = ax * nx + ay * ny
+    ja = _jerk_to_speed(e, along, accel, jerk, dt, release if 0.0 < release < jerk else jerk)
+    px, py = ax - along * nx, ay - along * ny          # across the error: back to zero
+    jx, jy = -px / dt, -py / dt
     n = math.hypot(jx, jy)
     if n > jerk:
         jx, jy = jx * jerk / n, jy * jerk / n
-    return jx, jy
+    return ja * nx + jx, ja * ny + jy
 
 
 def advance(p: float, v: float, a: float, j: float, dt: float):
