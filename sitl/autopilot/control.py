@@ -283,9 +283,14 @@ class PositionControl:
         d = math.hypot(ex, ey)
         if d > 1e-9:
             nx, ny = ex / d, ey / d
+        elif ux or uy:                                 # on the target but moving: brake along the motion
+            s = math.hypot(ux, uy)
+            nx, ny = -ux / s, -uy / s
+        elif bx or by:
+            s = math.hypot(bx, by)
+            nx, ny = -bx / s, -by / s
         else:
-            s = math.hypot(ux, uy) or math.hypot(bx, by)
-            nx, ny = (-ux / s, -uy / s) if math.hypot(ux, uy) > 0.0 else (-bx / s, -by / s)
+            nx, ny = (ex / d, ey / d) if d > 0.0 else (1.0, 0.0)
         c, ca = ux * nx + uy * ny, bx * nx + by * ny              # along the line (closing)
         q, qa = uy * nx - ux * ny, by * nx - bx * ny              # across it (to the left)
         tva = tv[0] * nx + tv[1] * ny

@@ -200,11 +200,11 @@ class Autopilot:
             return Outcome.denied(f"Takeoff: not in GUIDED ({self.mode.name})")
         return self.mode.takeoff(alt)
 
-    def set_guided_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None) -> Outcome:
+    def set_guided_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None, acc_ned=None) -> Outcome:
         """GUIDED target, local NED (see Guided.set_target)."""
         if not isinstance(self.mode, Guided):
             return Outcome.rejected("setpoint ignored: not in GUIDED")
-        return self.mode.set_target(pos_ned, vel_ned, yaw, yaw_rate)
+        return self.mode.set_target(pos_ned, vel_ned, yaw, yaw_rate, acc_ned)
 
     def set_heading(self, yaw: float, relative: bool = False, clockwise: bool = True) -> Outcome:
         """GUIDED heading, rad (CONDITION_YAW)."""

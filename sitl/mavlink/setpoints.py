@@ -1,13 +1,17 @@
 """Offboard / GUIDED setpoints: SET_POSITION_TARGET_LOCAL_NED and SET_POSITION_TARGET_GLOBAL_INT.
 
 type_mask bits (POSITION_TARGET_TYPEMASK): 1/2/4 ignore x/y/z, 8/16/32 ignore vx/vy/vz,
-64/128/256 ignore acceleration (acceleration and force are not used), 1024 ignore yaw,
-2048 ignore yaw rate. Frames as ArduCopter interprets them:
+64/128/256 ignore afx/afy/afz, 1024 ignore yaw, 2048 ignore yaw rate (512, force, is not used).
+The acceleration is the target's own, flown as feed-forward as ArduCopter does: a position with a
+velocity and an acceleration is a point of the ground station's planned path, moving along it
+until the next setpoint; a velocity with an acceleration ramps the commanded velocity; an
+acceleration alone ramps the velocity from the one flown now. Frames as ArduCopter interprets them:
 
-- LOCAL_NED (1): position relative to the swarm origin, velocity NED;
+- LOCAL_NED (1): position relative to the swarm origin, velocity and acceleration NED;
 - LOCAL_OFFSET_NED (7): position relative to the vehicle's current position, NED axes;
-- BODY_NED (8) and BODY_OFFSET_NED (9): position offset from the current position and velocity
-  in the heading frame (x forward, y right); BODY_OFFSET_NED also makes yaw relative to the heading.
+- BODY_NED (8) and BODY_OFFSET_NED (9): position offset from the current position, velocity and
+  acceleration in the heading frame (x forward, y right); BODY_OFFSET_NED also makes yaw relative
+  to the heading.
 - global: GLOBAL_INT (5) / GLOBAL (0) altitude AMSL, GLOBAL_RELATIVE_ALT(_INT) (6 / 3) above home.
 
 A setpoint with any used field not finite or out of range is refused with a STATUSTEXT
@@ -28,6 +32,7 @@ from .service import Service
 
 IGNORE_POS = 0b111
 IGNORE_VEL = 0b111000
+IGNORE_ACC = 0b111000000
 IGNORE_YAW = 1024
 IGNORE_YAW_RATE = 2048
 
@@ -63,6 +68,7 @@ class SetpointService(Service):
         is_global = msg.get_type() == "SET_POSITION_TARGET_GLOBAL_INT"
         use_pos = (mask & IGNORE_POS) != IGNORE_POS
         use_vel = (mask & IGNORE_VEL) != IGNORE_VEL
+        use_acc = (mask & IGNORE_ACC) != IGNORE_ACC
         use_yaw = not mask & IGNORE_YAW
         use_rate = not mask & IGNORE_YAW_RATE
         vals = []
@@ -70,6 +76,8 @@ class SetpointService(Service):
             vals += [msg.alt] if is_global else [msg.x, msg.y, msg.z]
         if use_vel:
             vals += [msg.vx, msg.vy, msg.vz]
+        if use_acc:
+            vals += [msg.afx, msg.afy, msg.afz]
         if use_yaw:
             vals.append(msg.yaw)
         if use_rate:
@@ -85,7 +93,7 @@ class SetpointService(Service):
         yaw_now = st.euler[2]
         c, s = math.cos(yaw_now), math.sin(yaw_now)
         body = frame in (M.MAV_FRAME_BODY_NED, M.MAV_FRAME_BODY_OFFSET_NED)
-        pos_ned = vel_ned = yaw = rate = None
+        pos_ned = vel_ned = acc_ned = yaw = rate = None
         if use_pos:
             if is_global:
                 lat, lon = msg.lat_int / 1e7, msg.lon_int / 1e7
@@ -106,11 +114,18 @@ class SetpointService(Service):
             if body and not is_global:
                 vx, vy = c * vx - s * vy, s * vx + c * vy
             vel_ned = (vx if not mask & 8 else 0.0, vy if not mask & 16 else 0.0, vz if not mask & 32 else 0.0)
+        if use_acc:
+            ax, ay, az = (msg.afx if not mask & 64 else 0.0, msg.afy if not mask & 128 else 0.0,
+                          msg.afz if not mask & 256 else 0.0)
+            if body and not is_global:
+                ax, ay = c * ax - s * ay, s * ax + c * ay
+            acc_ned = (ax, ay, az)
         if use_yaw:
             yaw = msg.yaw + (yaw_now if frame == M.MAV_FRAME_BODY_OFFSET_NED and not is_global else 0.0)
         if use_rate:
             rate = msg.yaw_rate
-        done = self.host.autopilot.set_guided_target(pos_ned=pos_ned, vel_ned=vel_ned, yaw=yaw, yaw_rate=rate)
+        done = self.host.autopilot.set_guided_target(pos_ned=pos_ned, vel_ned=vel_ned, yaw=yaw, yaw_rate=rate,
+                                                     acc_ned=acc_ned)
         if done.result is Result.TEMPORARILY_REJECTED:
             self._note(done.reason)
         elif not done.ok:

@@ -1,8 +1,10 @@
 """GUIDED (4): flown by a ground station's setpoints, takeoff and heading commands (offboard).
 
-A position setpoint is held until the next one; a setpoint with a velocity (or a yaw rate)
-lapses GUID_TIMEOUT s after the last one arrived: the vehicle brakes and holds, as ArduCopter
-does when a stream stops. Setpoints are refused unless flying (take off first).
+A position setpoint is held until the next one; a setpoint with a velocity, an acceleration (or a
+yaw rate) lapses GUID_TIMEOUT s after the last one arrived: the vehicle brakes and holds, as
+ArduCopter does when a stream stops. The acceleration is the target's own (feed-forward): the
+target point, or the commanded velocity, moves with it until the next setpoint. Setpoints are
+refused unless flying (take off first).
 """
 from __future__ import annotations
 
@@ -15,6 +17,7 @@ from ..results import ACCEPTED, Outcome
 from .base import Mode
 
 VEL_LIMIT = 100.0        # m/s: anything faster is a bad value, not a command
+ACC_LIMIT = 100.0        # m/s^2: likewise
 YAW_LIMIT = 100.0        # rad and rad/s
 
 
@@ -36,9 +39,12 @@ class Guided(Mode):
     def update(self, dt: float) -> None:
         ap = self.ap
         tgt = ap.core.target
-        tv = tgt.vel_ned
-        if (tv[0] or tv[1] or tv[2] or tgt.yaw_rate) and ap.t - self.setpoint_t > ap.params["GUID_TIMEOUT"]:
+        tv, ta = tgt.vel_ned, tgt.acc_ned
+        if (tv[0] or tv[1] or tv[2] or ta[0] or ta[1] or ta[2] or tgt.yaw_rate) and \
+                ap.t - self.setpoint_t > ap.params["GUID_TIMEOUT"]:
             tgt.vel_ned = [0.0, 0.0, 0.0]     # the setpoint stream stopped: brake and hold
+            tgt.acc_ned = [0.0, 0.0, 0.0]
+            tgt.vel_only = False
             tgt.yaw_rate = 0.0
             tgt.pos_ned = ap.core.stopping_point()
             tgt.pos_ned[2] = min(tgt.pos_ned[2], ap.vehicle.ground_z)
@@ -53,9 +59,9 @@ class Guided(Mode):
         ap.say(f"Takeoff to {alt:.1f} m")
         return ACCEPTED
 
-    def set_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None) -> Outcome:
-        """pos_ned (m): an axis given as None keeps the present target's; vel_ned (m/s); yaw (rad),
-        yaw_rate (rad/s). None: not given. Local NED, swarm frame."""
+    def set_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None, acc_ned=None) -> Outcome:
+        """pos_ned (m): an axis given as None keeps the present target's; vel_ned (m/s); acc_ned (m/s^2);
+        yaw (rad), yaw_rate (rad/s). None: not given. Local NED, swarm frame."""
         ap = self.ap
         if not ap.flying:
             return Outcome.rejected("setpoint ignored: not flying (take off first)")
@@ -64,23 +70,33 @@ class Guided(Mode):
         if pos is not None:
             tp = tgt.pos_ned
             pos = tuple(tp[i] if pos[i] is None else pos[i] for i in range(3))
-        for vec in (pos, vel):
+        acc = acc_ned
+        for vec in (pos, vel, acc):
             if vec is not None and not all(math.isfinite(c) for c in vec):
                 return Outcome.denied("Setpoint refused: not finite")
         if pos is not None and (max(abs(pos[0]), abs(pos[1])) > POS_LIMIT_M or abs(pos[2]) > ALT_LIMIT_M):
             return Outcome.denied("Setpoint refused: out of range")
         if vel is not None and max(abs(c) for c in vel) > VEL_LIMIT:
             return Outcome.denied("Setpoint refused: velocity out of range")
+        if acc is not None and max(abs(c) for c in acc) > ACC_LIMIT:
+            return Outcome.denied("Setpoint refused: acceleration out of range")
         for x in (yaw, yaw_rate):
             if x is not None and (not math.isfinite(x) or abs(x) > YAW_LIMIT):
                 return Outcome.denied("Setpoint refused: bad yaw")
         if pos is not None:
             tgt.pos_ned = [pos[0], pos[1], min(pos[2], ap.vehicle.ground_z)]
-        elif vel is not None:
+        elif vel is not None or acc is not None:
             # velocity control: the target starts where the reference is and moves at vel
             tgt.pos_ned = list(ap.core.ref_pos_ned)
-        tgt.vel_ned = list(vel) if vel is not None else [0.0, 0.0, 0.0]
-        tgt.vel_only = pos is None and vel is not None
+        if vel is not None:
+            tgt.vel_ned = list(vel)
+        elif pos is None and acc is not None:
+            # an acceleration alone ramps the velocity flown now (the commanded one, if velocity-controlled)
+            tgt.vel_ned = list(tgt.vel_ned if tgt.vel_only else ap.core.ref_vel_ned)
+        else:
+            tgt.vel_ned = [0.0, 0.0, 0.0]
+        tgt.acc_ned = list(acc) if acc is not None else [0.0, 0.0, 0.0]
+        tgt.vel_only = pos is None and (vel is not None or acc is not None)
         self.setpoint_t = ap.t
         if yaw is not None:
             tgt.yaw = wrap_pi(yaw)
