@@ -1,4 +1,4 @@
-"""MAVSDK (pip `mavsdk`, the native binding) flies an agent: health, arm, takeoff, offboard, hold, land.
+"""MAVSDK (pip `mavsdk`, the native binding) flies an agent: health, arm, takeoff, offboard, hold, land; a mission.
 
 Skipped where mavsdk is not installed (it is not a declared test dependency). MAVSDK's own
 timers run on wall time, so the agent runs at a modest speedup here.
@@ -68,5 +68,45 @@ def test_mavsdk_health_takeoff_offboard_hold_land():
             _until(lambda: not tel.armed(), 40, "landed and disarmed")
             p = tel.position_velocity_ned().position
             assert abs(p.down_m) < 0.05
+        finally:
+            m.destroy()
+
+
+def test_mavsdk_mission_plugin_upload_is_accepted_and_flown():
+    """MAVSDK's mission plugin sends NaN wherever its MissionItem leaves a field unset (yaw, the landing's
+    abort altitude and mode, DO_CHANGE_SPEED's reserved z): the agent accepts the upload, flies it in
+    AUTO from MAVSDK's start_mission, reports progress, and lands at the end. The plugin sends its first
+    item as seq 0, which ArduPilot (and this agent) keeps for home: the plan starts at the launch point."""
+    from mavsdk import ComponentType, Configuration, Mavsdk
+    from mavsdk.plugins.action.action import Action
+    from mavsdk.plugins.mission.mission import Mission, MissionItem, MissionPlan
+    from mavsdk.plugins.telemetry.telemetry import Telemetry
+
+    from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN
+    with start_agents(1, speedup="5") as fleet:
+        m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            m.add_any_connection(f"udpout://127.0.0.1:{fleet.port(1)}")
+            system = m.first_autopilot(15.0)
+            assert system is not None
+            mission, act, tel = Mission(system), Action(system), Telemetry(system)
+            items = []
+            for n, e, action in ((0.0, 0.0, None), (5.0, 0.0, None), (5.0, 5.0, MissionItem.VehicleAction.LAND)):
+                p = ARDUPILOT.to_geodetic((n, e, 0.0), DEFAULT_ORIGIN)
+                items.append(MissionItem(latitude_deg=p.lat, longitude_deg=p.lon, relative_altitude_m=4.0,
+                                         is_fly_through=False, speed_m_s=3.0, vehicle_action=action))
+            mission.upload_mission(MissionPlan(items))          # raises MissionError unless accepted
+            _until(lambda: tel.health().is_armable, 15, "armable")
+            act.set_takeoff_altitude(4.0)
+            act.arm()
+            act.takeoff()
+            _until(lambda: tel.position().relative_altitude_m > 3.8, 20, "takeoff to 4 m")
+            mission.start_mission()
+            _until(lambda: not tel.armed(), 60, "mission flown, landed and disarmed")
+            _until(mission.is_mission_finished, 10, "MAVSDK: mission finished")
+            progress = mission.mission_progress()
+            assert progress.current == progress.total == 3
+            p = tel.position_velocity_ned().position
+            assert abs(p.north_m - 5.0) < 0.3 and abs(p.east_m - 5.0) < 0.3 and abs(p.down_m) < 0.05
         finally:
             m.destroy()

@@ -4,10 +4,16 @@ DO_SET_MISSION_CURRENT 224; and the autopilot's progress as MISSION_CURRENT and 
 
 ArduPilot conventions: item 0 is home (execution starts at 1; a download answers item 0 with the
 current home); an empty mission answers MISSION_COUNT 0. Fence and rally lists are empty: their
-downloads answer count 0 and their non-empty uploads are refused (MAV_MISSION_UNSUPPORTED). An
-upload whose items the autopilot can not fly (command or frame unsupported, values not finite or
-out of range) is refused as a whole with the MISSION_ACK error and a STATUSTEXT; the previous
-mission stays.
+downloads answer count 0 and their non-empty uploads are refused (MAV_MISSION_UNSUPPORTED).
+
+As ground stations upload them: a float field may be NaN and MISSION_ITEM_INT's x/y INT32_MAX to
+mean "optional, use the default" (NaN yaw: keep the heading; NaN or INT32_MAX position: here), and
+fields a command leaves empty carry anything; `autopilot/mission.py: COMMAND_FIELDS` says which is
+which per command. An upload with an item the autopilot can not fly (command or frame unsupported,
+a required field NaN, a value infinite or out of range) is refused as a whole: the MISSION_ACK names
+the field (MAV_MISSION_INVALID_PARAM1..7) and a STATUSTEXT says "Mission refused: item N <field>
+<why> (<meaning>)", e.g. "item 1 z NaN (altitude)"; the previous mission stays. A download gives the items back as uploaded (NaN,
+and INT32_MAX for a NaN x/y in MISSION_ITEM_INT).
 
 Retransmission of a lost MISSION_REQUEST runs on wall time (it is about the network, not the
 flight): re-request after 0.5 s, give up after 10 tries.
@@ -30,6 +36,10 @@ MAX_ITEMS = 720
 RETRY_S = 0.5
 MAX_RETRIES = 10
 LOCAL_SCALE = 1e4      # MISSION_ITEM_INT x/y in a local frame: metres * 1e4
+INT32_MAX = 2**31 - 1  # MISSION_ITEM_INT x/y: "not given" (the item's field is NaN)
+INVALID_PARAM = {1: M.MAV_MISSION_INVALID_PARAM1, 2: M.MAV_MISSION_INVALID_PARAM2, 3: M.MAV_MISSION_INVALID_PARAM3,
+                 4: M.MAV_MISSION_INVALID_PARAM4, 5: M.MAV_MISSION_INVALID_PARAM5_X,
+                 6: M.MAV_MISSION_INVALID_PARAM6_Y, 7: M.MAV_MISSION_INVALID_PARAM7}
 MISSION = M.MAV_MISSION_TYPE_MISSION
 ITEM_RESULT = {ItemProblem.UNSUPPORTED_COMMAND: M.MAV_MISSION_UNSUPPORTED,
                ItemProblem.UNSUPPORTED_FRAME: M.MAV_MISSION_UNSUPPORTED_FRAME,
@@ -39,10 +49,10 @@ ITEM_RESULT = {ItemProblem.UNSUPPORTED_COMMAND: M.MAV_MISSION_UNSUPPORTED,
 def item_from_msg(msg, is_int: bool) -> MissionItem:
     x, y = msg.x, msg.y
     if is_int:
-        if msg.frame in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_ENU, M.MAV_FRAME_LOCAL_OFFSET_NED):
-            x, y = x / LOCAL_SCALE, y / LOCAL_SCALE
-        else:
-            x, y = x / 1e7, y / 1e7
+        scale = LOCAL_SCALE if msg.frame in (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_ENU,
+                                             M.MAV_FRAME_LOCAL_OFFSET_NED) else 1e7
+        x = math.nan if x == INT32_MAX else x / scale
+        y = math.nan if y == INT32_MAX else y / scale
     return MissionItem(msg.seq, msg.frame, msg.command, msg.param1, msg.param2, msg.param3,
                        msg.param4, float(x), float(y), float(msg.z), msg.autocontinue)
 
@@ -107,7 +117,8 @@ class MissionService(Service):
         if refusal is not None:
             self._up = None
             self.host.statustext(Severity.WARNING, f"Mission refused: item {item.seq} {refusal.reason}")
-            self._ack(up.peer, ITEM_RESULT[refusal.problem], MISSION)
+            result = INVALID_PARAM.get(refusal.param) if refusal.problem is ItemProblem.INVALID else None
+            self._ack(up.peer, result or ITEM_RESULT[refusal.problem], MISSION)
             return
         up.items.append(item)
         up.last, up.tries = time.monotonic(), 0
@@ -149,9 +160,10 @@ class MissionService(Service):
         current = 1 if seq == st.mission_seq else 0
         if as_int:
             scale = LOCAL_SCALE if frame == M.MAV_FRAME_LOCAL_NED else 1e7
+            xi = INT32_MAX if not math.isfinite(x) else int(round(x * scale))
+            yi = INT32_MAX if not math.isfinite(y) else int(round(y * scale))
             mav.mission_item_int_send(peer[0], peer[1], seq, frame, it.command, current, it.autocontinue,
-                                      it.param1, it.param2, it.param3, it.param4,
-                                      int(round(x * scale)), int(round(y * scale)), z, MISSION)
+                                      it.param1, it.param2, it.param3, it.param4, xi, yi, z, MISSION)
         else:
             mav.mission_item_send(peer[0], peer[1], seq, frame, it.command, current, it.autocontinue,
                                   it.param1, it.param2, it.param3, it.param4, x, y, z, MISSION)

@@ -2,7 +2,9 @@
 
 Items: NAV_TAKEOFF, NAV_WAYPOINT (param1 hold s, param2 acceptance radius m), NAV_LOITER_TIME
 (param1 s), NAV_LOITER_UNLIM, NAV_LAND (at a location: fly over it first), NAV_RETURN_TO_LAUNCH
-(the RTL sequence), and DO_CHANGE_SPEED (param2 m/s) between them. Each flown item is reported
+(the RTL sequence), and DO_CHANGE_SPEED (param2 m/s; -1 no change, -2 back to the default) between
+them. Fields left at NaN (MISSION_ITEM_INT: x/y INT32_MAX) take their defaults (mission.py:
+COMMAND_FIELDS): no hold, WPNAV_RADIUS, the current position or altitude; the heading is kept. Each flown item is reported
 reached (MISSION_ITEM_REACHED); after the last one the vehicle holds where it stops. A landing
 item ends the mission with the touchdown's disarm. Starting AUTO on the ground takes off first.
 A mission replaced while AUTO flies keeps flying the item in progress; the next item comes from
@@ -15,7 +17,8 @@ import enum
 from quadswarm.dialect import COPTER_MODES
 
 from ..mission import (DO_CHANGE_SPEED, NAV_COMMANDS, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RTL,
-                       NAV_TAKEOFF, NAV_WAYPOINT, item_position_ned, takeoff_altitude)
+                       NAV_TAKEOFF, NAV_WAYPOINT, acceptance_radius, has_location, hold_time, item_position_ned,
+                       takeoff_altitude)
 from ..results import Severity
 from ...state import LandedState
 from .base import Mode
@@ -96,6 +99,8 @@ class Auto(Mode):
             it = m.items[seq]
             if it.command == DO_CHANGE_SPEED and it.param2 > 0:
                 ap.change_speed(it.param2)
+            elif it.command == DO_CHANGE_SPEED and it.param2 == -2.0:
+                ap.change_speed(None)
             m.reached(seq)
             seq += 1
         if seq >= len(m.items):
@@ -122,7 +127,7 @@ class Auto(Mode):
             core.hold_at([pos[0], pos[1], min(pos[2], ap.vehicle.ground_z)])
         elif it.command == NAV_LAND:
             pos = self._position(it)
-            approach = pos is not None and (it.x != 0.0 or it.y != 0.0)
+            approach = pos is not None and has_location(it)
             self.leg = LandItem(approach)
             core.hold_at([pos[0], pos[1], core.ref_pos_ned[2]] if approach else core.stopping_point())
         elif it.command == NAV_RTL:
@@ -162,11 +167,11 @@ class Auto(Mode):
                 ap.mission.reached(seq)
                 self.start_item(seq + 1)
         elif it.command in (NAV_WAYPOINT, NAV_LOITER_TIME):
-            r = radius if it.command == NAV_LOITER_TIME or it.param2 <= 0 else it.param2
+            r = acceptance_radius(it, radius)
             if self.phase is ItemPhase.FLY and reached(r, pos):
                 self.phase = ItemPhase.HOLD
                 ap.mission.reached(seq)
-                self.hold_until = ap.t + max(it.param1, 0.0)
+                self.hold_until = ap.t + hold_time(it)
             if self.phase is ItemPhase.HOLD and ap.t >= self.hold_until:
                 self.start_item(seq + 1)
         elif it.command == NAV_LOITER_UNLIM:
