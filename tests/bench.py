@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import importlib
 
-SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs")
+SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_peer")
 
 
 def main() -> None:

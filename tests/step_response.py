@@ -230,11 +230,14 @@ class MavVehicle:
         self.wait_sim(6.0)
         return self.position()
 
-    def fly_step(self, kind: str = "position", record_s: float = 10.0, wall_timeout: float = 180.0) -> StepFigures:
-        """From the hover, the step; figures on the vehicle's own clock (time_boot_ms)."""
+    def fly_step(self, kind: str = "position", record_s: float = 10.0, wall_timeout: float = 180.0,
+                 sign: float = 1.0) -> StepFigures:
+        """From the hover, the step (sign -1: the same step back); figures on the vehicle's own clock
+        (time_boot_ms)."""
         M = self.M
         here = self.position()
-        rec = StepRecorder(kind, here[:2], hover_d=here[2])
+        step = (sign * STEP_NE[0], sign * STEP_NE[1])
+        rec = StepRecorder(kind, here[:2], step, hover_d=here[2])
         t0 = None
 
         def note(m):
@@ -248,10 +251,10 @@ class MavVehicle:
         self.on_message = note
         if kind == "position":
             mask = 0b0000_1111_1111_1000          # position only (ignore velocity, acceleration, yaw, yaw rate)
-            args = (here[0] + STEP_NE[0], here[1] + STEP_NE[1], here[2], 0, 0, 0)
+            args = (here[0] + step[0], here[1] + step[1], here[2], 0, 0, 0)
         else:
             mask = 0b0000_1111_1100_0111          # velocity only
-            args = (0, 0, 0, STEP_NE[0], STEP_NE[1], 0)
+            args = (0, 0, 0, step[0], step[1], 0)
         t0 = self.t_boot
 
         def send():
