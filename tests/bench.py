@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import importlib
 
-SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_zenoh")
+SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_zenoh",
+          "tests.bench_peer")
 
 
 def main() -> None:

@@ -14,7 +14,7 @@ progress in `pop_mission_events()`.
 
 Rooms: modes/ (one class per flight mode), control.py (the position-control core they all fly
 through), mission.py, params.py, battery.py, failsafe.py. The vehicle is read through a narrow
-interface (pos_ned, vel_ned, euler, landed, ground_z, t, power_w, arm/disarm/armed, set_reference).
+interface (pos_ned, vel_ned, acc_ned, euler, landed, ground_z, t, power_w, arm/disarm/armed, set_reference).
 """
 from __future__ import annotations
 
@@ -109,8 +109,7 @@ class Autopilot:
         """Reference and target where the vehicle is, at rest."""
         core, v = self.core, self.vehicle
         pos = v.pos_ned
-        core.ref_pos_ned = list(pos)
-        core.ref_vel_ned = [0.0, 0.0, 0.0]
+        core.reset(pos, (0.0, 0.0, 0.0))
         core.ref_yaw = v.euler[2]
         core.hold_at(list(pos), core.ref_yaw)
 
@@ -118,8 +117,7 @@ class Autopilot:
         """Reference and target on the ground below the vehicle."""
         core, v = self.core, self.vehicle
         p = v.pos_ned
-        core.ref_pos_ned = [p[0], p[1], v.ground_z]
-        core.ref_vel_ned = [0.0, 0.0, 0.0]
+        core.reset((p[0], p[1], v.ground_z), (0.0, 0.0, 0.0))
         core.hold_at(core.ref_pos_ned, core.ref_yaw)
 
     def begin_takeoff(self, alt: float) -> None:
@@ -202,11 +200,11 @@ class Autopilot:
             return Outcome.denied(f"Takeoff: not in GUIDED ({self.mode.name})")
         return self.mode.takeoff(alt)
 
-    def set_guided_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None) -> Outcome:
+    def set_guided_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None, acc_ned=None) -> Outcome:
         """GUIDED target, local NED (see Guided.set_target)."""
         if not isinstance(self.mode, Guided):
             return Outcome.rejected("setpoint ignored: not in GUIDED")
-        return self.mode.set_target(pos_ned, vel_ned, yaw, yaw_rate)
+        return self.mode.set_target(pos_ned, vel_ned, yaw, yaw_rate, acc_ned)
 
     def set_heading(self, yaw: float, relative: bool = False, clockwise: bool = True) -> Outcome:
         """GUIDED heading, rad (CONDITION_YAW)."""
