@@ -33,15 +33,25 @@ import math
 from dataclasses import dataclass, field
 
 from .. import avoidance
-from .scurve import RELEASE, advance, jerk_to_point, jerk_to_velocity, stop_distance, stop_speed
+from .scurve import (LINEAR_RATE, RELEASE, advance, jerk_to_point, jerk_to_velocity, linear_to_point, linear_to_velocity,
+                     stop_distance, stop_speed)
 
 POS_LIMIT_M = 100_000.0       # a target farther than this from the origin is refused
+# The reference takes the target's motion exactly once within this of it (m, m/s, m/s^2): the last
+# micrometres of the linear law's approach (a jump the vehicle can not feel)
+SNAP = (1e-5, 1e-4, 1e-3)
+ARRIVED_M = 0.01              # the reference counts as arrived (reached()) this close to the target
 ALT_LIMIT_M = 10_000.0
 MAX_SPEED_H = 20.0            # m/s: the most a speed change (DO_CHANGE_SPEED) may ask for
 
 
 def wrap_pi(a: float) -> float:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _clamp2(x: float, y: float, limit: float):
+    n = math.hypot(x, y)
+    return (x * limit / n, y * limit / n) if n > limit else (x, y)
 
 
 @dataclass
@@ -90,6 +100,7 @@ class PositionControl:
         self.neighbours: list = []          # [(sysid, pos_ned, vel_ned, range)], swarm frame
         self.sysid = 0
         self.avoiding = False               # the last step was changed by a neighbour
+        self._linear = [False, False]       # horizontal, vertical: on the linear law (close to the target)
 
     def set_avoidance(self, sysid: int, neighbours: list) -> None:
         """The neighbours to keep clear of, as `NeighbourTable.near` lists them."""
@@ -138,7 +149,7 @@ class PositionControl:
     def reached(self, radius: float, pos_ned) -> bool:
         """The reference has arrived at the target and pos_ned (the vehicle) is within radius of it."""
         tp, rp = self.target.pos_ned, self.ref_pos_ned
-        if abs(tp[0] - rp[0]) + abs(tp[1] - rp[1]) + abs(tp[2] - rp[2]) > 1e-3:
+        if math.dist(tp, rp) > ARRIVED_M:
             return False
         dx, dy, dz = pos_ned[0] - tp[0], pos_ned[1] - tp[1], pos_ned[2] - tp[2]
         return dx * dx + dy * dy + dz * dz <= radius * radius
@@ -189,26 +200,33 @@ class PositionControl:
         return reference
 
     def _snap(self, dt: float, lim: Limits) -> None:
-        """The last step of an S-curve: within one step's jerk of the target's motion, the reference
-        takes it exactly (the residue is at most J dt^3 m, J dt^2 m/s, J dt m/s^2)."""
+        """The end of the approach: within SNAP of the target's motion, the reference takes it exactly."""
         tgt = self.target
         rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
         tp, tv, ta = tgt.pos_ned, tgt.vel_ned, tgt.acc_ned
         if self.avoiding:
             return
-        jh, jz = lim.jerk_h * dt, lim.jerk_z * dt
+        sp, sv, sa = SNAP
         if tgt.vel_only:
-            if (abs(rv[0] - tv[0]) + abs(rv[1] - tv[1]) <= jh * dt and abs(ra[0] - ta[0]) + abs(ra[1] - ta[1]) <= jh
+            if (abs(rv[0] - tv[0]) + abs(rv[1] - tv[1]) <= sv and abs(ra[0] - ta[0]) + abs(ra[1] - ta[1]) <= sa
                     and math.hypot(tv[0], tv[1]) <= lim.speed_h):
                 rv[0], rv[1], ra[0], ra[1] = tv[0], tv[1], ta[0], ta[1]
-            if abs(rv[2] - tv[2]) <= jz * dt and abs(ra[2] - ta[2]) <= jz and -lim.speed_up <= tv[2] <= lim.speed_dn:
+            if abs(rv[2] - tv[2]) <= sv and abs(ra[2] - ta[2]) <= sa and -lim.speed_up <= tv[2] <= lim.speed_dn:
                 rv[2], ra[2] = tv[2], ta[2]
             return
-        if (abs(rp[0] - tp[0]) + abs(rp[1] - tp[1]) <= jh * dt * dt and abs(rv[0] - tv[0]) + abs(rv[1] - tv[1]) <= jh * dt
-                and abs(ra[0] - ta[0]) + abs(ra[1] - ta[1]) <= jh):
+        if (abs(rp[0] - tp[0]) + abs(rp[1] - tp[1]) <= sp and abs(rv[0] - tv[0]) + abs(rv[1] - tv[1]) <= sv
+                and abs(ra[0] - ta[0]) + abs(ra[1] - ta[1]) <= sa):
             rp[0], rp[1], rv[0], rv[1], ra[0], ra[1] = tp[0], tp[1], tv[0], tv[1], ta[0], ta[1]
-        if abs(rp[2] - tp[2]) <= jz * dt * dt and abs(rv[2] - tv[2]) <= jz * dt and abs(ra[2] - ta[2]) <= jz:
+        if abs(rp[2] - tp[2]) <= sp and abs(rv[2] - tv[2]) <= sv and abs(ra[2] - ta[2]) <= sa:
             rp[2], rv[2], ra[2] = tp[2], tv[2], ta[2]
+
+    def _near(self, axis: int, r: float, j: float, jerk: float) -> bool:
+        """Is the linear law in charge of this axis group (0 horizontal, 1 vertical)? Close to the target
+        (r m, the linear law's jerk j within the limit), with a margin of 2 to stay once there."""
+        k = 2.0 if self._linear[axis] else 1.0
+        near = r <= k * jerk / LINEAR_RATE ** 3 and j <= k * jerk
+        self._linear[axis] = near
+        return near
 
     def _avoid_settings(self):
         p = self.p
@@ -230,8 +248,20 @@ class PositionControl:
             if w > vh:
                 wx, wy = wx * vh / w, wy * vh / w
             wz = max(-lim.speed_up, min(dn, wz))
-            jx, jy = jerk_to_velocity(wx - rv[0], wy - rv[1], ra[0] - ta[0], ra[1] - ta[1], ah, jh, dt, lim.release_h)
-            jz = jerk_to_velocity(wz - rv[2], 0.0, ra[2] - ta[2], 0.0, lim.accel_z, lim.jerk_z, dt, lim.release_z)[0]
+            capped = w > vh                       # a command beyond the speed limit: held at the limit
+            bx, by = ra[0] - (0.0 if capped else ta[0]), ra[1] - (0.0 if capped else ta[1])
+            ex, ey = wx - rv[0], wy - rv[1]
+            lx, ly = linear_to_velocity(ex, bx), linear_to_velocity(ey, by)
+            if self._near(0, math.hypot(ex, ey) * LINEAR_RATE, math.hypot(lx, ly), jh):
+                jx, jy = _clamp2(lx, ly, jh)
+            else:
+                jx, jy = jerk_to_velocity(ex, ey, bx, by, ah, jh, dt, lim.release_h)
+            ez, bz = wz - rv[2], ra[2] - ta[2]
+            lz = linear_to_velocity(ez, bz)
+            if self._near(1, abs(ez) * LINEAR_RATE, abs(lz), lim.jerk_z):
+                jz = max(-lim.jerk_z, min(lim.jerk_z, lz))
+            else:
+                jz = jerk_to_velocity(ez, 0.0, bz, 0.0, lim.accel_z, lim.jerk_z, dt, lim.release_z)[0]
         else:
             jx, jy = self._to_point_h(dt, lim)
             jz = self._to_point_z(dt, lim, dn)
@@ -281,6 +311,9 @@ class PositionControl:
         if ex == 0.0 and ey == 0.0 and ux == 0.0 and uy == 0.0 and bx == 0.0 and by == 0.0:
             return 0.0, 0.0
         d = math.hypot(ex, ey)
+        lx, ly = linear_to_point(ex, ux, bx), linear_to_point(ey, uy, by)
+        if self._near(0, d, math.hypot(lx, ly), lim.jerk_h):
+            return _clamp2(lx, ly, lim.jerk_h)
         if d > 1e-9:
             nx, ny = ex / d, ey / d
         elif ux or uy:                                 # on the target but moving: brake along the motion
@@ -305,6 +338,9 @@ class PositionControl:
         bz = self.ref_acc_ned[2] - tgt.acc_ned[2]
         if ez == 0.0 and uz == 0.0 and bz == 0.0:
             return 0.0
+        lz = linear_to_point(ez, uz, bz)
+        if self._near(1, abs(ez), abs(lz), lim.jerk_z):
+            return max(-lim.jerk_z, min(lim.jerk_z, lz))
         tvz = tgt.vel_ned[2]
         return jerk_to_point(ez, uz, bz, dn - tvz, lim.speed_up + tvz, lim.accel_z, lim.jerk_z, dt, lim.release_z)
 

@@ -24,7 +24,7 @@ from quadswarm.geodesy import DEFAULT_ORIGIN, Geodetic
 
 from ..state import LandedState
 from .battery import Battery
-from .control import ALT_LIMIT_M, MAX_SPEED_H, PositionControl
+from .control import ALT_LIMIT_M, ARRIVED_M, MAX_SPEED_H, PositionControl
 from .failsafe import GcsFailsafe
 from .mission import Mission
 from .modes import MODE_CLASSES, Auto, Guided
@@ -299,7 +299,7 @@ class Autopilot:
         """Takeoff done, touchdown: the land detector. True once it has ended this flight."""
         v, tgt_z = self.vehicle, self.core.target.pos_ned[2]
         if self.landed_state == LandedState.TAKEOFF and not landing:
-            if abs(tgt_z - v.pos_ned[2]) < 0.3 and self.core.ref_pos_ned[2] == tgt_z:
+            if abs(tgt_z - v.pos_ned[2]) < 0.3 and abs(self.core.ref_pos_ned[2] - tgt_z) < ARRIVED_M:
                 self.landed_state = LandedState.IN_AIR
         elif self.landed_state == LandedState.LANDING and not landing:
             self.landed_state = LandedState.IN_AIR

@@ -35,8 +35,9 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("WPNAV_SPEED", 500, 20, 2000, "f", "horizontal speed limit, cm/s"),
     ParamDef("WPNAV_SPEED_UP", 250, 10, 1000, "f", "climb speed limit, cm/s"),
     ParamDef("WPNAV_SPEED_DN", 150, 10, 500, "f", "descent speed limit, cm/s"),
-    ParamDef("WPNAV_ACCEL", 200, 50, 500, "f", "horizontal acceleration limit, cm/s^2 (200 keeps the tilt under "
-             "the 12 deg the thesis trusts its linear model to; ArduCopter's 250 reaches 14 deg)"),
+    ParamDef("WPNAV_ACCEL", 200, 50, 500, "f", "horizontal acceleration limit, cm/s^2 (200 tilts the reference "
+             "11.5 deg, inside the 12 deg the thesis trusts its linear model to, and the vehicle peaks ~2.4 deg above "
+             "that where the jerk switches; ArduCopter's 250 tilts 14 deg)"),
     ParamDef("WPNAV_ACCEL_Z", 100, 50, 500, "f", "vertical acceleration limit, cm/s^2"),
     ParamDef("WPNAV_RADIUS", 200, 5, 1000, "f", "waypoint acceptance radius, cm"),
     ParamDef("PSC_JERK_XY", 5.0, 0.5, 100, "f", "horizontal jerk limit of the shaped reference, m/s^3 (ArduCopter's "

@@ -20,7 +20,11 @@ interval, so a target that moves or jumps is simply the next interval's problem)
 A moving target is pursued in its own frame: the caller passes position, velocity and
 acceleration relative to it, so the reference ends on the target moving with it.
 
-Pure float arithmetic, no allocation; `Shaper` limits are m/s, m/s^2, m/s^3.
+Close to the end of either (a small step, a jittering setpoint) the laws are linear instead
+(`linear_to_point`, `linear_to_velocity`, critically damped at LINEAR_RATE): a minimum-time law would
+fly a millimetre at full jerk.
+
+Pure float arithmetic, no allocation; limits are m/s, m/s^2, m/s^3.
 """
 from __future__ import annotations
 
@@ -31,6 +35,11 @@ _ROOT_ITERS = 8         # regula falsi steps on the braking boundary (each one s
 # share of it. The thesis airframe's attitude trails a changing tilt by about 80 ms; released at
 # the full jerk, a velocity step of (1, 2) m/s overshoots 2.1 % (0.5 m/s: 16 %), at half 0 % (3 %).
 RELEASE = 0.5
+# Close to its end (a small step, a setpoint that jitters by millimetres, a target moving by little)
+# a minimum-time S-curve would still bang the jerk from limit to limit: a 1 mm change flown at full
+# jerk tips the vehicle and moves it centimetres. There the laws are linear instead, critically damped
+# at this rate (1/s): the reference's acceleration scales with the error, a millimetre stays a millimetre.
+LINEAR_RATE = 6.0
 
 
 def stop_distance(v: float, a: float, accel: float, jerk: float, release: float = 0.0) -> float:
@@ -178,6 +187,18 @@ def jerk_to_velocity(dvx: float, dvy: float, ax: float, ay: float, accel: float,
     if n > jerk:
         jx, jy = jx * jerk / n, jy * jerk / n
     return ja * nx + jx, ja * ny + jy
+
+
+def linear_to_point(e: float, u: float, b: float, rate: float = LINEAR_RATE) -> float:
+    """The linear law near a point, one axis: the jerk that closes e (m to go) with the relative velocity u
+    and acceleration b as a triple pole at -rate (no overshoot): rate^3 e - 3 rate^2 u - 3 rate b."""
+    return rate * (rate * (rate * e - 3.0 * u) - 3.0 * b)
+
+
+def linear_to_velocity(e: float, b: float, rate: float = LINEAR_RATE) -> float:
+    """The linear law near a velocity, one axis: the jerk that closes the velocity error e (m/s) with
+    the relative acceleration b as a double pole at -rate: rate^2 e - 2 rate b."""
+    return rate * (rate * e - 2.0 * b)
 
 
 def advance(p: float, v: float, a: float, j: float, dt: float):
