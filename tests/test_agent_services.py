@@ -169,7 +169,7 @@ def test_a_mission_item_refusal_answers_with_its_own_mission_result():
     a = InProcessAgent()
     rel = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
     for bad, result in (((rel, 183, 5.0), M.MAV_MISSION_UNSUPPORTED), ((11, 16, 5.0), M.MAV_MISSION_UNSUPPORTED_FRAME),
-                        ((rel, 16, math.nan), M.MAV_MISSION_INVALID)):
+                        ((rel, 16, math.inf), M.MAV_MISSION_INVALID_PARAM7)):
         frame, command, alt = bad
         a.send("mission_count", 1, 1, 2, 0)
         a.handle()
