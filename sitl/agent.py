@@ -29,6 +29,7 @@ import time
 from quadswarm.cli import parse_args_with_config, usage_error
 
 from .autopilot import Autopilot, Params, Severity
+from .board import SlotWriter
 from .clock import Pacer
 from .config import AgentConfig, build_parser, config_from_args
 from .mavlink import build_services
@@ -38,14 +39,16 @@ from .mavlink.service import overrides
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
+from .swarm_clock import Lockstep
 from .zenoh_plane import NeighbourLink, PlaneSettings, ZenohPlane
 
 IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.next_dt)
 
 
 class Agent:
-    def __init__(self, cfg: AgentConfig, vehicle=None, transport=None):
-        """vehicle, transport: the agent builds its own (the physics, a UDP socket) unless given."""
+    def __init__(self, cfg: AgentConfig, vehicle=None, transport=None, board=None):
+        """vehicle, transport: the agent builds its own (the physics, a UDP socket) unless given;
+        board: the spawn's shared board (`board.py`), where the agent writes its slot every wake-up."""
         self.cfg = cfg
         self.params = Params()
         self.params.force("SYSID_THISMAV", cfg.sysid)
@@ -65,9 +68,23 @@ class Agent:
                                                    [parse_endpoint(o) for o in cfg.outs])
         uid = int.from_bytes(hashlib.blake2b(
             f"{socket.gethostname()}:{cfg.port}:{cfg.sysid}:{cfg.start_ned}".encode(), digest_size=8).digest(), "little")
-        self.state = VehicleState(cfg.sysid, uid, cfg.origin, int(time.time() * 1e6))
-        self.pacer = Pacer(cfg.speedup, vehicle.t)
+        epoch = cfg.epoch
+        if epoch is not None:
+            # lockstep: every agent starts at 0 and the first ones wait at the barrier for the last fork
+            if not cfg.lockstep:
+                vehicle.start_clock(epoch.first_step(self.dt, vehicle.dt))
+            self.state = VehicleState(cfg.sysid, uid, cfg.origin, epoch.unix_us)
+            self.pacer = Pacer(cfg.speedup, 0.0, epoch.monotonic())
+        else:
+            self.state = VehicleState(cfg.sysid, uid, cfg.origin, int(time.time() * 1e6))
+            self.pacer = Pacer(cfg.speedup, vehicle.t)
+        self.slot = SlotWriter(board, cfg.sysid) if board is not None else None
+        if cfg.lockstep and self.slot is None:
+            raise ValueError("lockstep needs the swarm's board (spawn --lockstep)")
+        self.lockstep = Lockstep(self.slot) if cfg.lockstep else None
         self._refresh_state()
+        if self.slot is not None:
+            self.slot.write(vehicle.t, self.state.pos_ned, self.state.vel_ned)
         self.host = Host(self.transport.mav, self.state, self.ap, self.params, self.set_param)
         self.registry = Registry(cfg.sysid, lambda text: self.host.statustext(Severity.ERROR, text))
         mavlink_services = build_services(self.host, self.registry, self.dt)
@@ -121,7 +138,7 @@ class Agent:
         """Sim seconds the next wake-up integrates: --wake-ms, or while idle up to IDLE_WAKE_S but never
         longer than the fastest enabled telemetry stream's or the Zenoh plane's interval (rates hold on
         the ground too)."""
-        if not self.idle():
+        if not self.idle() or self.lockstep is not None:    # lockstep: every agent on one grid
             return self.dt
         fastest = self.streams.fastest_interval()
         if self.neighbour_link is not None:     # the plane publishes on the ground too
@@ -141,13 +158,23 @@ class Agent:
         for s in self.services:
             s.tick()
         self.transport.flush()
+        if self.slot is not None:
+            self.slot.write(v.t, self.state.pos_ned, self.state.vel_ned)
+
+    def serve(self, timeout_s: float) -> None:
+        """Wait up to timeout_s for datagrams and answer them."""
+        if self.transport.wait_readable(timeout_s):
+            self.receive()
+            self.transport.flush()
 
     def run(self) -> None:
         """Run until ``self.running`` is cleared (signal) or --duration sim seconds have passed."""
-        end_t = self.cfg.duration if self.cfg.duration > 0 else math.inf
         v, pacer, transport = self.vehicle, self.pacer, self.transport
+        end_t = v.t + self.cfg.duration if self.cfg.duration > 0 else math.inf
         perf = time.perf_counter
         while self.running and v.t < end_t - 1e-9:
+            if self.lockstep is not None:
+                self.lockstep.wait(v.t, self.serve)
             w0 = perf()
             # paced: datagrams were handled while waiting for this tick, no need to look again
             self.wake(self.next_dt(), look=not pacer.paced)
@@ -155,13 +182,15 @@ class Agent:
             # sleep until the next tick in poll(): a datagram that arrives meanwhile is handled at
             # once (replies and ACKs go out without waiting for the tick; physics waits for it)
             while delay > 0:
-                if not transport.wait_readable(int(delay * 1000.0) + 1):
+                if not transport.wait_readable(delay):
                     break
                 self.receive()
                 transport.flush()
                 delay = pacer.delay(v.t)
 
     def close(self) -> None:
+        if self.slot is not None:
+            self.slot.stop()
         if self.neighbour_link is not None:
             self.neighbour_link.close()
         self.transport.close()
@@ -170,6 +199,12 @@ class Agent:
 def run_config(cfg: AgentConfig, install_signals: bool = True) -> int:
     """Build and run one agent; returns an exit code. Used by `main` and by spawn's forked children."""
     try:
+        if cfg.clock == "zenoh" and cfg.epoch is None:
+            from .clock_zenoh import fetch
+            cfg.epoch = fetch(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config)
+            if cfg.epoch.speedup != cfg.speedup:
+                raise ValueError(f"the swarm clock runs at speedup {cfg.epoch.speedup:g}, this agent at "
+                                 f"{cfg.speedup:g}: give --speedup {cfg.epoch.speedup:g}")
         agent = Agent(cfg)
     except ValueError as e:
         print(f"quadswarm agent: error: {e}", file=sys.stderr)

@@ -1,10 +1,10 @@
 """Sim time against wall time: when the next wake-up is due, and how busy the agent is.
 
-Sim time is the vehicle's own (`Vehicle.t`, counted from boot); the agent integrates it in
-wake-ups and `Pacer` says how long to wait before the next one so that sim time runs at
-`speedup` x wall time (inf: never wait). Falling more than a second behind drops the debt
-rather than bursting to catch up. A swarm clock (one epoch for every agent, lockstep) replaces
-this pacing when it lands.
+Sim time is the vehicle's own (`Vehicle.t`: counted from boot, or from the swarm's epoch, see
+`swarm_clock.py`); the agent integrates it in wake-ups and `Pacer` says how long to wait before
+the next one so that sim time runs at `speedup` x wall time from (wall0, sim0) (inf: never wait).
+Falling more than a second behind drops the debt rather than bursting to catch up: an overloaded
+agent then lags the swarm's epoch for good, which is what lockstep prevents.
 """
 from __future__ import annotations
 
@@ -17,10 +17,11 @@ LOAD_WINDOW_WAKES = 500    # flat out: ... over this many wake-ups
 
 
 class Pacer:
-    def __init__(self, speedup: float, sim_t0: float):
+    def __init__(self, speedup: float, sim_t0: float, wall0: float | None = None):
+        """wall0: the time.monotonic() at which sim time was sim_t0 (default: now)."""
         self.speedup = speedup
         self.paced = math.isfinite(speedup)
-        self.wall0 = time.monotonic()
+        self.wall0 = time.monotonic() if wall0 is None else wall0
         self.sim0 = sim_t0
         self.load_permille = 0       # share of wall time spent awake, per mille, over the last window
         self._busy = 0.0

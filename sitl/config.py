@@ -16,6 +16,7 @@ from quadswarm.geodesy import DEFAULT_ORIGIN, Geodetic
 from .autopilot.control import POS_LIMIT_M
 from .mavlink.udp import parse_endpoint
 from .neighbours import check_swarm_name
+from .swarm_clock import SwarmEpoch
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 DEFAULT_BASE_PORT = 14560
@@ -41,6 +42,9 @@ class AgentConfig:
     swarm: str = "local"                 # the Zenoh key space: quadswarm/<swarm>/...
     zenoh_connect: tuple = (DEFAULT_ENDPOINT,)   # empty: no Zenoh plane
     zenoh_config: str | None = None      # JSON5 file of any Zenoh setting
+    clock: str = "local"                 # local: own boot, or the epoch below; zenoh: fetch the swarm's epoch
+    epoch: SwarmEpoch | None = None      # the swarm clock's epoch (spawn sets it before forking)
+    lockstep: bool = False               # wait at the board's barrier every wake-up (spawn --lockstep)
 
     def __post_init__(self):
         if self.port is None:
@@ -71,6 +75,9 @@ def add_time_flags(g) -> None:
                    help="sim milliseconds integrated per wake-up, a multiple of 2 (streams run at up to "
                         "1000/MS Hz: 40 gives 25 Hz, 20 gives 50 Hz)")
     g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds, 0 runs on")
+    g.add_argument("--clock", default="local", choices=("local", "zenoh"),
+                   help="local: sim time from this process's start (spawn: one epoch for all its agents); "
+                        "zenoh: join the swarm clock served on quadswarm/SWARM/clock (quadswarm clock, spawn --clock zenoh)")
 
 
 def add_zenoh_flags(g) -> None:
@@ -173,5 +180,7 @@ def config_from_args(a) -> AgentConfig:
     check_time(a)
     swarm, connect, zconf = parse_zenoh(a)
     bind = "0.0.0.0" if a.listen_all else a.bind
+    if a.clock == "zenoh" and not connect:
+        raise ValueError("--clock zenoh needs a Zenoh router (--zenoh-connect)")
     return AgentConfig(a.sysid, port, a.base_port, bind, outs, start_ned, a.yaw, origin, speedup, a.params,
-                       a.wake_ms, a.duration, swarm, connect, zconf)
+                       a.wake_ms, a.duration, swarm, connect, zconf, clock=a.clock)

@@ -35,6 +35,7 @@ from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, parse
 from .agent import single_threaded_numerics
 from .config import (AgentConfig, add_network_flags, add_origin_flag, add_time_flags, add_zenoh_flags, check_time,
                      parse_origin, parse_outs, parse_zenoh)
+from .spawn_clock import SpawnClock, add_clock_flags
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 PROG = "quadswarm spawn"
@@ -53,7 +54,9 @@ def build_parser() -> Parser:
     g = p.add_argument_group("vehicles")
     add_origin_flag(g)
     g.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
-    add_time_flags(p.add_argument_group("time"))
+    g = p.add_argument_group("time")
+    add_time_flags(g)
+    add_clock_flags(g)
     g = p.add_argument_group("neighbour plane (Zenoh)")
     add_zenoh_flags(g)
     g.add_argument("--router", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
@@ -183,7 +186,7 @@ def _close_inherited_sockets() -> None:
             pass
 
 
-def _child(cfg: AgentConfig, parent_pid: int) -> None:
+def _child(cfg: AgentConfig, parent_pid: int, board) -> None:
     """Runs in the forked child; never returns."""
     code = 1
     try:
@@ -194,7 +197,7 @@ def _child(cfg: AgentConfig, parent_pid: int) -> None:
         if os.getppid() != parent_pid:            # the parent died between fork and prctl
             os._exit(1)
         from .agent import Agent
-        agent = Agent(cfg)
+        agent = Agent(cfg, board=board)
 
         def stop(signum, frame):
             agent.running = False
@@ -269,6 +272,9 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args_with_config(parser, argv)
     try:
         configs, router = configs_from_args(a)
+        if a.clock == "zenoh" and not configs[0].zenoh_connect:
+            raise ValueError("--clock zenoh serves the clock over Zenoh: it needs --router or --zenoh-connect")
+        clock = SpawnClock(len(configs), configs[0].speedup, a.lockstep, a.board)
     except ValueError as e:
         return usage_error(PROG, str(e))
     first = configs[0]
@@ -296,12 +302,15 @@ def main(argv: list[str] | None = None) -> int:
     gc.freeze()
     children: dict[int, AgentConfig] = {}
     me = os.getpid()
+    clock.start()
+    clock_pid = clock.serve_over_zenoh(swarm, connect, zenoh_config) if a.clock == "zenoh" and connect else None
     for cfg in configs:
         if stop_requested:
             break
+        cfg = clock.prepare(cfg)
         pid = os.fork()
         if pid == 0:
-            _child(cfg, me)
+            _child(cfg, me, clock.board)
         children[pid] = cfg
     gc.unfreeze()
 
@@ -335,6 +344,7 @@ def main(argv: list[str] | None = None) -> int:
             cfg = live.pop(pid, None)
             if cfg is None:
                 continue
+            clock.gone(cfg.sysid)
             if a.duration > 0 and os.WIFEXITED(status) and os.waitstatus_to_exitcode(status) == 0:
                 continue                    # finished its --duration
             print(f"{PROG}: error: agent sysid {cfg.sysid} (pid {pid}, port {cfg.port}) died: {_describe(status)}",
@@ -342,9 +352,11 @@ def main(argv: list[str] | None = None) -> int:
             exit_code = 1
             break
     finally:
-        if router_pid is not None:
-            live[router_pid] = None
+        for pid in (router_pid, clock_pid):
+            if pid is not None:
+                live[pid] = None
         _stop_all(live)
+        clock.close()
     return exit_code
 
 

@@ -90,6 +90,13 @@ class Vehicle:
             raise ValueError(f"Vehicle steps at a fixed {self.dt} s; use advance() for other durations")
         self.step_n(1)
 
+    def start_clock(self, steps: int) -> None:
+        """Begin sim time at a given physics step (the swarm clock's grid) instead of 0; before any step."""
+        if self._steps:
+            raise RuntimeError("the clock has already run")
+        self._steps = steps
+        self.t = steps * self.dt
+
     def step_n(self, n: int) -> None:
         self._s, self._xi, self._ref, self.landed, self._volts = kernel.run_steps(
             self._prm, self._K, self._kint, self._s, self._xi, self._ref, n, self.dt,

@@ -14,6 +14,7 @@ MAVLink signing, when it lands, belongs here: `mav` (outgoing) and the parser (i
 """
 from __future__ import annotations
 
+import math
 import select
 import socket
 import time
@@ -83,9 +84,12 @@ class UdpTransport:
                 pass
 
     # -- receiving
-    def wait_readable(self, timeout_ms: int) -> bool:
-        """Block up to timeout_ms for a datagram (0: just look). Doubles as the agent's sleep."""
-        return bool(self._poller.poll(timeout_ms))
+    def wait_readable(self, timeout_s: float) -> bool:
+        """Block up to timeout_s for a datagram (0: just look). Doubles as the agent's sleep; below a
+        millisecond (poll's resolution) it waits in select, which has microseconds."""
+        if 0 < timeout_s < 0.001:
+            return bool(select.select((self.sock,), (), (), timeout_s)[0])
+        return bool(self._poller.poll(math.ceil(timeout_s * 1000.0)))
 
     def _reset_parser(self) -> None:
         rx = self._rx

@@ -1,0 +1,104 @@
+"""One clock for a swarm: a shared epoch, and lockstep on demand.
+
+Shared epoch (`SwarmEpoch`). Without it each agent counts sim time from its own boot, and a spawn's
+forks start over about a second of wall time: at --speedup 20 their clocks sat ~18 s of sim time
+apart. With it, sim time is swarm time: an agent started at any moment begins at the sim time the
+epoch says (rounded up to the wake grid, so every agent wakes at the same sim instants), and its
+time_boot_ms, SYSTEM_TIME and Zenoh `t` agree with every other agent's. `spawn` takes the epoch
+just before it forks; a standalone agent gets one with `--clock zenoh` from the swarm's clock
+(`quadswarm clock`, or a spawn with `--clock zenoh`). CLOCK_MONOTONIC is per host, so the epoch
+travels as Unix time (microseconds) and each host turns it into its own monotonic time.
+
+Lockstep (`Lockstep`, `spawn --lockstep`). Paced agents still run at whatever rate the scheduler
+gives them: overloaded, they drift apart. In lockstep an agent does not start a wake-up until every
+live agent of the board has reached its sim time: no agent advances past the slowest, whatever the
+speedup (`max` included, then the swarm runs as fast as its slowest member). It is the barrier of
+ArduPilot's shared-memory lockstep proposal, without a coordinator: each agent reads every slot of
+the shared board (`board.py`). An agent that stops writing (killed, frozen by SIGSTOP, stuck) is
+out of the barrier after `stall_s` wall seconds, so one agent can never freeze the swarm; one that
+comes back is waited for again. While waiting the agent keeps answering MAVLink.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass
+
+from .board import SlotWriter
+
+STALL_S = 1.0          # wall s without a write after which an agent is out of the barrier
+SPIN_S = 0.005         # wall s the barrier yields the CPU before it sleeps
+
+
+@dataclass(frozen=True)
+class SwarmEpoch:
+    """The instant sim time 0 of the swarm: unix_us (Unix time, microseconds) and speedup."""
+
+    unix_us: int
+    speedup: float
+
+    @classmethod
+    def now(cls, speedup: float) -> "SwarmEpoch":
+        return cls(int(time.time() * 1e6), speedup)
+
+    def monotonic(self) -> float:
+        """The epoch on this host's time.monotonic() scale."""
+        return self.unix_us / 1e6 - (time.time() - time.monotonic())
+
+    def sim_now(self) -> float:
+        """Swarm sim time now, s (paced: (now - epoch) x speedup; flat out there is no wall relation: 0)."""
+        if not math.isfinite(self.speedup):
+            return 0.0
+        return max(0.0, (time.monotonic() - self.monotonic()) * self.speedup)
+
+    def first_step(self, wake_s: float, step_s: float) -> int:
+        """The physics step an agent starting now begins at: the next point of the wake grid."""
+        return int(math.ceil(self.sim_now() / wake_s - 1e-9)) * round(wake_s / step_s)
+
+    def to_json(self) -> dict:
+        return {"epoch_unix_us": self.unix_us, "speedup": "max" if math.isinf(self.speedup) else self.speedup}
+
+    @classmethod
+    def from_json(cls, d: dict) -> "SwarmEpoch":
+        us, sp = d["epoch_unix_us"], d["speedup"]
+        speedup = math.inf if sp == "max" else float(sp)
+        if not (isinstance(us, int) and us > 0 and speedup > 0):
+            raise ValueError("bad swarm clock")
+        return cls(us, speedup)
+
+
+class Lockstep:
+    """One agent's side of the barrier: its slot's writer on the shared board."""
+
+    def __init__(self, writer: SlotWriter, stall_s: float = STALL_S):
+        self.board, self.writer, self.stall_s = writer.board, writer, stall_s
+        self.me = writer.sysid - 1
+        self.waits = 0                  # wake-ups that had to wait for a slower agent
+
+    def ready(self, t: float) -> bool:
+        """Every other live agent has reached sim time t (s)."""
+        b = self.board
+        live = b.live(self.stall_s)
+        live[self.me] = False
+        return not live.any() or float(b.slots["t"][live].min()) >= t - 1e-9
+
+    def wait(self, t: float, serve) -> None:
+        """Block until `ready(t)`; serve(timeout_s) handles datagrams while it waits (it may return early).
+
+        It yields the CPU rather than sleeping for the first SPIN_S: the agent it waits for is runnable,
+        and a sleep's wake-up latency (50-100 us and more on a loaded machine) would be paid once per
+        wake-up of the whole swarm. Past SPIN_S (a stalled agent) it sleeps in millisecond waits."""
+        if self.ready(t):
+            return
+        self.waits += 1
+        spin_until = time.monotonic() + SPIN_S
+        while True:
+            self.writer.touch()
+            if time.monotonic() < spin_until:
+                os.sched_yield()
+                serve(0.0)
+            else:
+                serve(0.001)
+            if self.ready(t):
+                return

@@ -1,0 +1,40 @@
+"""A spawn whose board a test or bench reads (`spawn --board FILE`), the way a tool reads it."""
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import time
+
+from quadswarm.sitl.board import Board
+from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
+
+
+@contextlib.contextmanager
+def spawned(tmp_path, count, speedup, *extra, timeout=30.0):
+    """Yields (spawn process, its board, base port) once every agent has run; stops it on exit."""
+    path = os.path.join(str(tmp_path), "swarm.board")
+    base = free_port_block(count)
+    proc = subprocess.Popen(agent_cmd("spawn", f"--count={count}", f"--speedup={speedup}", f"--base-port={base}",
+                                      "--out=none", "--zenoh-connect=none", "--router=none", "--quiet",
+                                      f"--board={path}", *extra), cwd=REPO, stdin=subprocess.DEVNULL)
+    try:
+        board = _open(path, proc, timeout)
+        yield proc, board, base
+        board.close()
+    finally:
+        stop_process(proc)
+    assert not os.path.exists(path), "spawn left its board file behind"
+
+
+def _open(path, proc, timeout=30.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, "spawn exited"
+        with contextlib.suppress(FileNotFoundError, ValueError):
+            board = Board.open(path)
+            if (board.slots["t"] > 0).all():           # every agent has run
+                return board
+            board.close()
+        time.sleep(0.05)
+    raise AssertionError("the agents never all ran")

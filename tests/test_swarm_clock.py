@@ -1,0 +1,130 @@
+"""The swarm clock: one epoch for a spawn (and for agents that join it over Zenoh), lockstep.
+
+Agents are real processes; the board (`spawn --board FILE`) is read the way a tool reads it. Lockstep
+assertions are exact by construction (no agent may pass the slowest), so they hold on a loaded machine;
+paced ones carry the load in their tolerance and say so.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+
+from quadswarm.sitl.swarm_clock import SwarmEpoch
+from tests.agentproc import REPO, Gcs, agent_cmd, free_port_block, router, stop_process
+from tests.swarmboard import spawned
+
+WAKE_S = 0.04            # the default --wake-ms
+
+
+def _advance(board, sysids, beyond, timeout=30.0):
+    """Wait until every listed agent's sim time passed `beyond` (s)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if all(board.slots["t"][k - 1] > beyond for k in sysids):
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"agents {sysids} did not pass t = {beyond}: {board.slots['t']}")
+
+
+def test_lockstep_flat_out_keeps_every_agent_within_one_wake(tmp_path):
+    with spawned(tmp_path, 4, "max", "--lockstep") as (_, board, _base):
+        skews = []
+        t0 = float(board.slots["t"].min())
+        while float(board.slots["t"].min()) < t0 + 20.0:         # 20 s of sim time, flat out
+            skews.append(board.skew())
+        assert len(skews) > 100
+        # no agent passes the slowest: the lead is at most the one wake-up it is integrating
+        assert max(skews) <= WAKE_S + 1e-9, max(skews)
+
+
+def test_a_frozen_agent_leaves_the_barrier_and_is_waited_for_again(tmp_path):
+    with spawned(tmp_path, 3, "max", "--lockstep") as (_, board, _base):
+        pid = int(board.slots["pid"][2])
+        os.kill(pid, signal.SIGSTOP)
+        try:
+            frozen = float(board.slots["t"][2])
+            # the others stop at the barrier, then drop it after STALL_S (1 s wall) and fly on
+            _advance(board, (1, 2), frozen + 5.0)
+            assert board.slots["t"][2] == frozen
+        finally:
+            os.kill(pid, signal.SIGCONT)
+        # back: it is the slowest, runs free until it has caught up, and the barrier holds again
+        lead = float(board.slots["t"][:2].max())
+        _advance(board, (3,), lead)
+        deadline = time.monotonic() + 10
+        skews = []
+        while time.monotonic() < deadline and len(skews) < 200:
+            skews.append(board.skew())
+        assert max(skews[-50:]) <= WAKE_S + 1e-9, skews[-50:]
+
+
+def test_paced_spawn_shares_one_epoch(tmp_path):
+    # paced at 5x, each agent's clock runs from the spawn's epoch: their sim times agree to a wake-up
+    # or two (plus what the machine's load delays a write), where their own boots were ~1 s of wall
+    # time, 5 s of sim time, apart before the swarm clock
+    with spawned(tmp_path, 4, 5) as (_, board, _base):
+        time.sleep(0.5)
+        skews = [board.skew() for _ in range(200)]
+        skews.sort()
+        assert skews[len(skews) // 2] <= 2 * WAKE_S + 1e-9, skews[len(skews) // 2]
+
+
+def test_an_agent_joins_the_swarm_clock_over_zenoh():
+    speedup = 10
+    with router() as endpoint:
+        clock = subprocess.Popen(agent_cmd("clock", "--swarm=clocktest", f"--zenoh-connect={endpoint}",
+                                           f"--speedup={speedup}"), cwd=REPO, stdin=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True)
+        procs, gcss = [], []
+        try:
+            line = clock.stderr.readline()
+            assert "epoch" in line, line
+            epoch = int(line.split("epoch ")[1].split()[0])
+            time.sleep(1.0)
+            base = free_port_block(2)
+            for k in (1, 2):
+                procs.append(subprocess.Popen(agent_cmd(
+                    "agent", f"--sysid={k}", f"--base-port={base}", f"--speedup={speedup}", "--out=none",
+                    f"--zenoh-connect={endpoint}", "--swarm=clocktest", "--clock=zenoh"), cwd=REPO,
+                    stdin=subprocess.DEVNULL))
+                time.sleep(1.0)                     # the second starts 1 s (10 s of sim time) later
+            gcss = [Gcs(base + k - 1, sysid=k) for k in (1, 2)]
+            for g in gcss:
+                g.wait_heartbeat()
+            # SYSTEM_TIME: time_unix_usec - time_boot_ms is the epoch, the same for both
+            for g in gcss:
+                m = g.wait("SYSTEM_TIME", timeout=10)
+                assert abs((m.time_unix_usec - m.time_boot_ms * 1000) - epoch) < 2000, (m, epoch)
+            # and their sim clocks agree at one instant, though one booted 10 s of sim time later
+            for g in gcss:
+                g.drain(0.3)
+            assert abs(gcss[0].sim_time - gcss[1].sim_time) < 1.0, (gcss[0].sim_time, gcss[1].sim_time)
+            assert gcss[1].sim_time > 2 * speedup * 0.9        # it did not start at 0
+        finally:
+            for g in gcss:
+                g.close()
+            for p in procs:
+                stop_process(p)
+            stop_process(clock)
+
+
+def test_clock_flag_errors_are_one_line():
+    out = subprocess.run(agent_cmd("agent", "--clock=zenoh", "--zenoh-connect=none"), cwd=REPO,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--clock zenoh needs a Zenoh router" in out.stderr and "Traceback" not in out.stderr
+    out = subprocess.run(agent_cmd("spawn", "--count=2", "--clock=zenoh", "--router=none", "--zenoh-connect=none"),
+                         cwd=REPO, capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2 and "--clock zenoh" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_epoch_grid_and_json_round_trip():
+    e = SwarmEpoch(int((time.time() - 3.0) * 1e6), 10.0)
+    step = e.first_step(WAKE_S, 0.002)
+    assert step % 20 == 0 and 29.9 <= step * 0.002 <= 31.0       # 3 s wall at 10x, on the 40 ms grid
+    assert SwarmEpoch.from_json(e.to_json()) == e
+    with pytest.raises(ValueError):
+        SwarmEpoch.from_json({"epoch_unix_us": -1, "speedup": 1})
