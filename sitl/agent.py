@@ -70,9 +70,6 @@ class Agent:
             f"{socket.gethostname()}:{cfg.port}:{cfg.sysid}:{cfg.start_ned}".encode(), digest_size=8).digest(), "little")
         epoch = cfg.epoch
         if epoch is not None:
-            # lockstep: every agent starts at 0 and the first ones wait at the barrier for the last fork
-            if not cfg.lockstep:
-                vehicle.start_clock(epoch.first_step(self.dt, vehicle.dt))
             self.state = VehicleState(cfg.sysid, uid, cfg.origin, epoch.unix_us)
             self.pacer = Pacer(cfg.speedup, 0.0, epoch.monotonic())
         else:
@@ -170,6 +167,10 @@ class Agent:
     def run(self) -> None:
         """Run until ``self.running`` is cleared (signal) or --duration sim seconds have passed."""
         v, pacer, transport = self.vehicle, self.pacer, self.transport
+        if self.cfg.epoch is not None and self.lockstep is None and v.t == 0.0:
+            # on the swarm's time from the first wake-up (in lockstep every agent starts at 0 and the first
+            # ones wait at the barrier for the last fork)
+            v.start_clock(self.cfg.epoch.first_step(self.dt, v.dt))
         end_t = v.t + self.cfg.duration if self.cfg.duration > 0 else math.inf
         perf = time.perf_counter
         while self.running and v.t < end_t - 1e-9:
@@ -202,6 +203,8 @@ def run_config(cfg: AgentConfig, install_signals: bool = True) -> int:
         if cfg.clock == "zenoh" and cfg.epoch is None:
             from .clock_zenoh import fetch
             cfg.epoch = fetch(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config)
+            from .spawn import warm_up
+            warm_up()              # the kernel's first compile would otherwise put it a debt behind the epoch
             if cfg.epoch.speedup != cfg.speedup:
                 raise ValueError(f"the swarm clock runs at speedup {cfg.epoch.speedup:g}, this agent at "
                                  f"{cfg.speedup:g}: give --speedup {cfg.epoch.speedup:g}")

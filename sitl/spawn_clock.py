@@ -24,7 +24,7 @@ def add_clock_flags(g) -> None:
                         "is dropped after 1 s of wall time); with --speedup max the swarm runs as fast as its slowest")
     g.add_argument("--board", metavar="FILE",
                    help="keep the agents' shared board in this file (e.g. /dev/shm/swarm.board) for tools to read: "
-                        "each agent's sim time, position and liveness (default: anonymous memory)")
+                        "each agent's sim time, position and liveness (without it: anonymous memory)")
 
 
 class SpawnClock:

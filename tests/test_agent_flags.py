@@ -15,10 +15,10 @@ pytestmark = pytest.mark.fast
 @pytest.mark.parametrize("build, groups, with_defaults", [
     (build_parser, ("identity and network:", "vehicle:", "time:", "neighbour plane (Zenoh):"),
      ("--sysid", "--port", "--base-port", "--bind", "--out", "--start", "--yaw", "--origin", "--speedup",
-      "--wake-ms", "--duration", "--swarm", "--zenoh-connect")),
+      "--wake-ms", "--duration", "--clock", "--swarm", "--zenoh-connect")),
     (spawn.build_parser, ("swarm:", "network:", "vehicles:", "time:", "neighbour plane (Zenoh):", "output:"),
      ("--layout", "--spacing", "--base-port", "--bind", "--out", "--origin", "--speedup", "--wake-ms", "--duration",
-      "--swarm", "--zenoh-connect", "--router")),
+      "--clock", "--swarm", "--zenoh-connect", "--router")),
 ])
 def test_help_groups_the_flags_and_shows_each_default_once(build, groups, with_defaults):
     text = build().format_help()

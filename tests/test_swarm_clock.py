@@ -63,14 +63,21 @@ def test_a_frozen_agent_leaves_the_barrier_and_is_waited_for_again(tmp_path):
 
 
 def test_paced_spawn_shares_one_epoch(tmp_path):
-    # paced at 5x, each agent's clock runs from the spawn's epoch: their sim times agree to a wake-up
-    # or two (plus what the machine's load delays a write), where their own boots were ~1 s of wall
-    # time, 5 s of sim time, apart before the swarm clock
-    with spawned(tmp_path, 4, 5) as (_, board, _base):
-        time.sleep(0.5)
-        skews = [board.skew() for _ in range(200)]
-        skews.sort()
-        assert skews[len(skews) // 2] <= 2 * WAKE_S + 1e-9, skews[len(skews) // 2]
+    # every agent's SYSTEM_TIME says the same epoch (time_unix_usec - time_boot_ms), to the millisecond of
+    # time_boot_ms' resolution; their own boots, forked one after another, were milliseconds apart
+    with spawned(tmp_path, 4, 5) as (_, board, base):
+        gcss = [Gcs(base + k - 1, sysid=k) for k in (1, 2, 3, 4)]
+        try:
+            epochs = [(m.time_unix_usec - m.time_boot_ms * 1000) for m in (g.wait("SYSTEM_TIME", timeout=15)
+                                                                           for g in gcss)]
+        finally:
+            for g in gcss:
+                g.close()
+        assert max(epochs) - min(epochs) <= 1000, epochs
+        # and their sim times agree at one instant: within a wake-up or two when the machine keeps up (the
+        # median bound is loose, 0.5 s, for a loaded machine; the README has the measured skew)
+        skews = sorted(board.skew() for _ in range(200))
+        assert skews[len(skews) // 2] <= 0.5, skews[len(skews) // 2]
 
 
 def test_an_agent_joins_the_swarm_clock_over_zenoh():
@@ -99,10 +106,15 @@ def test_an_agent_joins_the_swarm_clock_over_zenoh():
             for g in gcss:
                 m = g.wait("SYSTEM_TIME", timeout=10)
                 assert abs((m.time_unix_usec - m.time_boot_ms * 1000) - epoch) < 2000, (m, epoch)
-            # and their sim clocks agree at one instant, though one booted 10 s of sim time later
+            # and their sim clocks agree with the swarm's time now, though one booted 10 s of sim time later:
+            # each ATTITUDE's time_boot_ms against (arrival - epoch) x speedup (the difference is the
+            # message's latency and the pacing, tens of ms of sim time; without the epoch it would be 10 s)
+            lags = []
             for g in gcss:
-                g.drain(0.3)
-            assert abs(gcss[0].sim_time - gcss[1].sim_time) < 1.0, (gcss[0].sim_time, gcss[1].sim_time)
+                g.drain(0.2)
+                m = g.wait("ATTITUDE", timeout=10)
+                lags.append((time.time() * 1e6 - epoch) / 1e6 * speedup - m.time_boot_ms / 1000.0)
+            assert abs(lags[0] - lags[1]) < 1.0 and all(-0.1 < lag < 2.0 for lag in lags), lags
             assert gcss[1].sim_time > 2 * speedup * 0.9        # it did not start at 0
         finally:
             for g in gcss:
