@@ -12,9 +12,11 @@ the server answers ``{"id": n, ...}`` (``"error"`` set on failure) and announces
 that ends as ``{"event": "exit", "pid": p, "how": "killed by SIGKILL"}`` on its stdout.
 
 Nothing outlives the test process: the server runs in a session of its own (so a terminal's
-Ctrl-C reaches only the test process, which stops its swarms), and it kills every child when
-its stdin closes (the test process exited or died). Every child asks for SIGKILL when the server
-dies (PR_SET_PDEATHSIG), which, unlike SIGTERM, also ends an agent a test left paused (SIGSTOP).
+Ctrl-C reaches only the test process, which stops its swarms), and it kills and reaps every child
+when its stdin closes (the test process exited or died: the kernel closes the pipe). Every child
+asks for SIGKILL if the server itself dies (PR_SET_PDEATHSIG), which, unlike SIGTERM, also ends an
+agent a test left paused (SIGSTOP); the server does not ask that of its parent, so that it is the
+one to reap them (an orphan's zombie waits for PID 1, which in a container may never come).
 """
 from __future__ import annotations
 
@@ -172,7 +174,6 @@ def serve_stdio() -> int:
     from quadswarm.sitl.agent import single_threaded_numerics
     single_threaded_numerics()
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    _pdeathsig_kill()
     import gc
 
     from quadswarm.sitl.spawn import warm_up

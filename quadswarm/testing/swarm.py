@@ -246,6 +246,17 @@ class Swarm:
         """The CSV of every Zenoh state sample: wall_s,sysid,t,n,e,d,vn,ve,vd,yaw,armed,mode."""
         return self.path("truth.csv")
 
+    def record(self) -> dict:
+        """truth.csv so far as columns: name -> numpy array (``mode`` strings, the rest numbers)."""
+        import csv
+
+        import numpy as np
+        self.truth.flush()
+        with open(self.record_path, newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+        cols = dict(zip(rows[0], zip(*rows[1:]))) if len(rows) > 1 else {name: () for name in rows[0]}
+        return {k: np.array(v) if k == "mode" else np.array(v, dtype=float) for k, v in cols.items()}
+
     def _signal(self, v: Vehicle, sig: int) -> None:
         if not v.alive:
             raise SwarmError(f"vehicle sysid {v.sysid} is not running ({v.exit})")

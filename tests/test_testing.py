@@ -1,0 +1,172 @@
+"""quadswarm.testing.Swarm: real agents on free ports, per-vehicle control, ground truth, nothing left behind."""
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import psutil
+import pytest
+
+from quadswarm.testing import Swarm, SwarmError, launcher
+from tests.agentproc import M, REPO, Gcs
+
+
+def _gone(pids, timeout=10.0) -> bool:
+    """Every pid has ended (and been reaped: a zombie counts as left behind)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if not any(psutil.pid_exists(p) for p in pids):
+            return True
+        time.sleep(0.05)
+    return False
+
+
+def _server_children() -> list:
+    return psutil.Process(launcher.shared().proc.pid).children(recursive=True)
+
+
+def _port_free(port: int, kind=socket.SOCK_DGRAM) -> bool:
+    """Nothing listens on it (a TCP port's closed connections may linger in TIME_WAIT: SO_REUSEADDR)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def test_swarm_heartbeats_on_its_ports_publishes_truth_and_stops_everything():
+    with Swarm(count=3, speedup=20, layout="line", spacing=3.0) as swarm:
+        assert [v.sysid for v in swarm] == [1, 2, 3]
+        assert len({v.port for v in swarm}) == 3 and swarm[3].port == swarm[1].port + 2
+        for v in swarm:
+            assert v.url == f"udpout:127.0.0.1:{v.port}" and v.mavsdk_url == f"udpout://127.0.0.1:{v.port}"
+            assert v.zenoh_key == f"quadswarm/{swarm.name}/agents/{v.sysid}/state"
+            assert v.alive and psutil.Process(v.pid).status() != psutil.STATUS_ZOMBIE
+            gcs = Gcs(v.port, v.sysid, heartbeat_hz=0)        # a ground station of the user's, on v.url
+            try:
+                hb = gcs.wait_heartbeat()
+                assert (hb.type, hb.autopilot) == (M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA)
+            finally:
+                gcs.close()
+        # ground truth: the line layout, 3 m apart east, standing on the ground
+        for k, p in swarm.positions().items():
+            assert np.allclose(p, (0.0, 3.0 * (k - 1), 0.0), atol=1e-3), (k, p)
+        t0 = swarm.sim_time(1)
+        swarm.wait_sim(2.0)
+        assert swarm.sim_time(1) >= t0 + 2.0
+        assert swarm.min_separation() == pytest.approx(3.0, abs=1e-3)
+        pids = [v.pid for v in swarm] + [swarm._router_pid]
+        ports = [v.port for v in swarm]
+        router_port = int(swarm.router.rsplit(":", 1)[1])
+        workdir = swarm.workdir
+    assert _gone(pids), [p for p in pids if psutil.pid_exists(p)]
+    assert all(_port_free(p) for p in ports) and _port_free(router_port, socket.SOCK_STREAM)
+    assert not os.path.exists(workdir)                       # a temporary workdir goes on a clean exit
+    assert _server_children() == []
+
+
+def test_pause_resume_kill_restart_one_vehicle():
+    with Swarm(count=2, speedup=20) as swarm:
+        swarm.pause(2)
+        swarm.wait_sim(0.5)                                  # what 2 sent before it froze has landed
+        t2 = swarm.sim_time(2)
+        hb2 = swarm.monitor.heartbeats(2)
+        swarm.wait_sim(2.0)                                  # only vehicle 1 runs: it alone is waited on
+        assert swarm.sim_time(2) == t2 and swarm.monitor.heartbeats(2) == hb2
+        assert psutil.Process(swarm[2].pid).status() == psutil.STATUS_STOPPED
+        swarm.resume(2)
+        swarm.wait_sim(1.0, sysids=[2])
+        assert swarm.sim_time(2) >= t2 + 1.0
+        old = swarm[2].pid
+        assert swarm.kill(2) == "killed by SIGKILL"
+        assert not swarm[2].alive and 2 not in swarm.positions()
+        with pytest.raises(SwarmError, match="not running"):
+            swarm.pause(2)
+        swarm.restart(2)
+        assert swarm[2].alive and swarm[2].pid != old and not psutil.pid_exists(old)
+        assert swarm.sim_time(2) < swarm.sim_time(1) - 2.0      # a fresh boot: its clock starts again
+        assert np.allclose(swarm.positions()[2], swarm[2].start_ned, atol=1e-3)
+        # a paused vehicle is stopped too (SIGCONT before SIGTERM)
+        swarm.pause(1)
+        pids = [v.pid for v in swarm]
+    assert _gone(pids)
+
+
+def test_params_reach_every_vehicle_and_min_separation_is_the_closest_approach():
+    """Vehicle 2 flies from 2 m east of vehicle 1 to 1.2 m north-east of it (avoidance off): the closest
+    approach is the 1.2 m it ends at (3-D; both hover at 2 m)."""
+    with Swarm(count=2, speedup=20, params={"AVD_ENABLE": 0, "WPNAV_SPEED": 200}) as swarm:
+        links = [Gcs(v.port, v.sysid) for v in swarm]
+        try:
+            for g in links:
+                assert g.param_get("AVD_ENABLE").param_value == 0
+                assert g.param_get("WPNAV_SPEED").param_value == 200
+                assert g.set_mode("GUIDED").result == M.MAV_RESULT_ACCEPTED
+                assert g.arm().result == M.MAV_RESULT_ACCEPTED
+                assert g.takeoff(2.0).result == M.MAV_RESULT_ACCEPTED
+            swarm.wait_until(lambda s: all(abs(p[2] + 2.0) < 0.05 for p in s.positions().values()), 20.0, "at 2 m")
+            assert swarm.min_separation() == pytest.approx(2.0, abs=0.02)
+            target = (1.2 / np.sqrt(2), 1.2 / np.sqrt(2), -2.0)
+            links[1].goto_local(*target)
+            swarm.wait_until(lambda s: np.allclose(s.positions()[2], target, atol=0.02), 20.0, "vehicle 2 there")
+            swarm.wait_sim(1.0)
+        finally:
+            for g in links:
+                g.close()
+        assert swarm.min_separation() == pytest.approx(1.2, abs=0.03)
+        assert swarm.closest_pair == (1, 2)
+        rec = swarm.record()
+        assert set(rec["sysid"]) == {1.0, 2.0} and len(rec["t"]) > 100
+
+
+def test_bad_arguments_are_clear_errors_and_leave_nothing():
+    with pytest.raises(NotImplementedError, match="lockstep"):
+        Swarm(count=2, lockstep=True)
+    with pytest.raises(ValueError, match="count"):
+        Swarm(count=0)
+    with pytest.raises(ValueError, match="speedup"):
+        Swarm(speedup=-1)
+    with pytest.raises(ValueError, match="NO_SUCH_PARAM"):
+        Swarm(count=1, params={"NO_SUCH_PARAM": 1}).start()
+    with pytest.raises(ValueError, match="layout"):
+        Swarm(count=1, layout="/nonexistent/layout.txt").start()
+    assert _server_children() == []
+
+
+SCRIPT = """
+import sys, time
+from quadswarm.testing import Swarm, launcher
+with Swarm(count=2, speedup=10) as s:
+    pids = [v.pid for v in s] + [s._router_pid, launcher.shared().proc.pid]
+    s.pause(2)
+    print(" ".join(map(str, pids)), flush=True)
+    time.sleep(120)
+"""
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_ctrl_c_or_a_killed_test_process_leaves_no_process(sig):
+    """Ctrl-C unwinds the `with` (every process stopped, a paused one too); a SIGKILLed test process
+    closes the fork server's stdin, and the server kills what it forked."""
+    proc = subprocess.Popen([sys.executable, "-c", SCRIPT], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        line = proc.stdout.readline()
+        pids = [int(p) for p in line.split()]
+        assert len(pids) == 4, proc.stderr.read()
+        proc.send_signal(sig)
+        proc.wait(30)
+        assert _gone(pids), [p for p in pids if psutil.pid_exists(p)]
+        if sig == signal.SIGINT:
+            assert "KeyboardInterrupt" in proc.stderr.read()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
