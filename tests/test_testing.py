@@ -13,7 +13,7 @@ import psutil
 import pytest
 
 from quadswarm.testing import Swarm, SwarmError, launcher
-from tests.agentproc import M, REPO, Gcs
+from tests.agentproc import M, REPO, Gcs, udp_listener
 
 
 def _gone(pids, timeout=10.0) -> bool:
@@ -41,8 +41,26 @@ def _port_free(port: int, kind=socket.SOCK_DGRAM) -> bool:
     return True
 
 
+def _heartbeats_on(sock, want: set, timeout: float = 10.0) -> set:
+    """The sysids whose HEARTBEAT reaches this socket (an `out` target) within timeout wall s."""
+    parser = M.MAVLink(None)
+    parser.robust_parsing = True
+    seen = set()
+    sock.settimeout(0.2)
+    deadline = time.monotonic() + timeout
+    while seen != want and time.monotonic() < deadline:
+        try:
+            data = sock.recv(65536)
+        except socket.timeout:
+            continue
+        seen |= {m.get_srcSystem() for m in parser.parse_buffer(data) or [] if m.get_type() == "HEARTBEAT"}
+    return seen
+
+
 def test_swarm_heartbeats_on_its_ports_publishes_truth_and_stops_everything():
-    with Swarm(count=3, speedup=20, layout="line", spacing=3.0) as swarm:
+    listener, listen_port = udp_listener()             # a ground station that listens (udpin) for them all
+    with Swarm(count=3, speedup=20, layout="line", spacing=3.0, out=[f"udp:127.0.0.1:{listen_port}"]) as swarm:
+        assert _heartbeats_on(listener, {1, 2, 3}) == {1, 2, 3}
         assert [v.sysid for v in swarm] == [1, 2, 3]
         assert len({v.port for v in swarm}) == 3 and swarm[3].port == swarm[1].port + 2
         for v in swarm:
@@ -70,6 +88,7 @@ def test_swarm_heartbeats_on_its_ports_publishes_truth_and_stops_everything():
     assert all(_port_free(p) for p in ports) and _port_free(router_port, socket.SOCK_STREAM)
     assert not os.path.exists(workdir)                       # a temporary workdir goes on a clean exit
     assert _server_children() == []
+    listener.close()
 
 
 def test_pause_resume_kill_restart_one_vehicle():
@@ -135,6 +154,8 @@ def test_bad_arguments_are_clear_errors_and_leave_nothing():
         Swarm(speedup=-1)
     with pytest.raises(ValueError, match="NO_SUCH_PARAM"):
         Swarm(count=1, params={"NO_SUCH_PARAM": 1}).start()
+    with pytest.raises(ValueError, match="out: .*udp:HOST:PORT"):
+        Swarm(count=1, out=["nowhere"]).start()
     with pytest.raises(ValueError, match="layout"):
         Swarm(count=1, layout="/nonexistent/layout.txt").start()
     assert _server_children() == []

@@ -76,3 +76,9 @@ def test_failed_test_report_names_statustexts_and_the_recorded_csv(tmp_path):
         rows = f.read().splitlines()
     assert rows[0].startswith("wall_s,sysid,t,") and len(rows) > 20      # 20 Hz of sim time, 2 vehicles
     assert "test_default_swarm_is_four" not in section                      # only the failed test reports
+
+
+def test_plugin_is_registered_as_a_pytest11_entry_point():
+    from importlib.metadata import entry_points
+    (ep,) = [e for e in entry_points(group="pytest11") if e.name == "quadswarm"]
+    assert ep.value == "quadswarm.testing.plugin"

@@ -90,9 +90,15 @@ class Server:
 
     # -- requests
     def op_plan(self, req) -> dict:
-        """Start positions for the layout, and the params checked against the parameter table."""
+        """Start positions for the layout; the params checked against the parameter table, the extra
+        --out targets parsed (a mistake is refused here, before anything starts)."""
         from quadswarm.sitl.autopilot import Params
+        from quadswarm.sitl.config import parse_outs
         from quadswarm.sitl.spawn import layout_positions
+        try:
+            parse_outs(req["outs"] or ["none"], resolve=True)
+        except ValueError as e:
+            raise ValueError(f"out: {e}") from None
         positions = layout_positions(req["layout"], req["count"], req["spacing"])
         table = Params()
         for name, value in req["params"].items():

@@ -104,7 +104,12 @@ class Swarm:
         if not isinstance(count, int) or not 1 <= count <= 250:
             raise ValueError(f"Swarm(count=...) must be 1..250, got {count!r}")
         self.count = count
-        self.speedup = parse_speedup(str(speedup))
+        try:
+            self.speedup = parse_speedup(str(speedup))
+        except ValueError:
+            raise ValueError(f"Swarm(speedup=...) must be a positive number or 'max', got {speedup!r}") from None
+        if not (math.isfinite(spacing) and 0.1 <= spacing <= 1000):
+            raise ValueError(f"Swarm(spacing=...) must be 0.1..1000 m, got {spacing!r}")
         self.layout, self.spacing = str(layout), float(spacing)
         self.params = dict(params or {})
         self.out = list(out)
@@ -147,7 +152,7 @@ class Swarm:
             self.workdir = os.fspath(self._workdir_arg)
             os.makedirs(self.workdir, exist_ok=True)
         positions = launch.request("plan", layout=self.layout, count=self.count, spacing=self.spacing,
-                                   params=self.params)["positions"]
+                                   params=self.params, outs=self.out)["positions"]
         self.base_port = free_port_block(self.count)
         self.vehicles = [Vehicle(k, self.base_port + k - 1, tuple(positions[k - 1]), state_key(self.name, k),
                                  _exits=launch.exits) for k in range(1, self.count + 1)]
