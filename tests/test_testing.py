@@ -143,6 +143,18 @@ def test_params_reach_every_vehicle_and_min_separation_is_the_closest_approach()
         assert swarm.closest_pair == (1, 2)
         rec = swarm.record()
         assert set(rec["sysid"]) == {1.0, 2.0} and len(rec["t"]) > 100
+        # a restarted vehicle boots with the parameters it saved, as a power-cycled one does
+        g = Gcs(swarm[2].port, 2)
+        try:
+            assert g.param_set("WPNAV_SPEED", 300).param_value == 300
+        finally:
+            g.close()
+        swarm.restart(2)
+        g = Gcs(swarm[2].port, 2)
+        try:
+            assert g.param_get("WPNAV_SPEED").param_value == 300 and g.param_get("AVD_ENABLE").param_value == 0
+        finally:
+            g.close()
 
 
 def test_bad_arguments_are_clear_errors_and_leave_nothing():

@@ -111,6 +111,8 @@ class Swarm:
         if not (math.isfinite(spacing) and 0.1 <= spacing <= 1000):
             raise ValueError(f"Swarm(spacing=...) must be 0.1..1000 m, got {spacing!r}")
         self.layout, self.spacing = str(layout), float(spacing)
+        if not (math.isfinite(wake_ms) and 2 <= wake_ms <= 1000):
+            raise ValueError(f"Swarm(wake_ms=...) must be 2..1000 sim ms, got {wake_ms!r}")
         self.params = dict(params or {})
         self.out = list(out)
         self.wake_ms = wake_ms
@@ -181,10 +183,11 @@ class Swarm:
         agents = []
         for v in vehicles:
             params_file = None
-            if self.params:           # the agent saves its PARAM_SETs there: one file per vehicle
-                params_file = self.path(f"agent{v.sysid}.parm")
-                with open(params_file, "w", encoding="utf-8") as f:
-                    f.writelines(f"{name} {value}\n" for name, value in self.params.items())
+            if self.params:           # the agent saves its PARAM_SETs there, one file per vehicle, and a
+                params_file = self.path(f"agent{v.sysid}.parm")     # restarted one boots with what it saved
+                if not os.path.exists(params_file):
+                    with open(params_file, "w", encoding="utf-8") as f:
+                        f.writelines(f"{name} {value}\n" for name, value in self.params.items())
             cfg = {"sysid": v.sysid, "port": v.port, "base_port": self.base_port,
                    "outs": [self.monitor.endpoint, *self.out], "start_ned": list(v.start_ned), "speedup": self.speedup,
                    "params_file": params_file, "wake_ms": self.wake_ms, "swarm": self.name,
@@ -281,7 +284,8 @@ class Swarm:
 
     def restart(self, sysid: int) -> Vehicle:
         """A new process for vehicle sysid (killed first if it runs): same sysid and port, booted on the
-        ground at its start position, as a real vehicle power-cycled. Returns once it heartbeats."""
+        ground at its start position with the parameters it saved, as a real vehicle power-cycled.
+        Returns once it heartbeats."""
         v = self[sysid]
         if v.alive:
             self.kill(sysid)
