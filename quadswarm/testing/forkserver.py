@@ -30,15 +30,6 @@ import time
 STOP_GRACE_S = 3.0          # wall s an agent has to stop on SIGTERM before SIGKILL
 
 
-def _describe(status: int) -> str:
-    if os.WIFSIGNALED(status):
-        try:
-            return f"killed by {signal.Signals(os.WTERMSIG(status)).name}"
-        except ValueError:
-            return f"killed by signal {os.WTERMSIG(status)}"
-    return f"exit code {os.waitstatus_to_exitcode(status)}"
-
-
 def _pdeathsig_kill() -> None:
     import ctypes
     ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)     # PR_SET_PDEATHSIG
@@ -145,6 +136,8 @@ class Server:
         return {"stopped": pids}
 
     def reap(self, block_for: int | None = None) -> None:
+        """Announce each child that ended ("killed by SIGKILL", "exit code 1": as spawn describes them)."""
+        from quadswarm.sitl.spawn import _describe
         if block_for is not None:
             _, status = os.waitpid(block_for, 0)
             self.children.discard(block_for)
