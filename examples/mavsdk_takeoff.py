@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import time
 
-from mavsdk import ComponentType, Configuration, Mavsdk
+from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
 from mavsdk.plugins.action.action import Action
 from mavsdk.plugins.telemetry.telemetry import Telemetry
 
@@ -29,7 +29,9 @@ def takeoff_and_land(url: str, alt: float, hover_s: float = 1.0, timeout: float 
     """Fly once; returns the highest relative altitude (m) MAVSDK reported."""
     sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     try:
-        sdk.add_any_connection(url)
+        result = sdk.add_any_connection(url)
+        if result != ConnectionResult.SUCCESS:
+            raise RuntimeError(f"{url}: {result.name}")
         system = sdk.first_autopilot(15.0)
         if system is None:
             raise RuntimeError(f"{url}: no autopilot")

@@ -24,7 +24,12 @@ POSITION_ONLY = 0b0000_1111_1111_1000          # type_mask: ignore velocity, acc
 
 
 def connect(url: str, timeout: float = 15.0):
-    link = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    if not url.startswith(("udpout:", "udpin:", "udp:", "tcp:")):    # pymavlink would open it as a serial port
+        raise RuntimeError(f"{url}: expected udpout:HOST:PORT")
+    try:
+        link = mavutil.mavlink_connection(url, source_system=255, source_component=190)
+    except (OSError, ValueError) as e:
+        raise RuntimeError(f"{url}: {e}") from None
     link.mav.heartbeat_send(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0)     # udpout: speak first
     if link.wait_heartbeat(timeout=timeout) is None:
         raise RuntimeError(f"{url}: no heartbeat")
