@@ -290,6 +290,7 @@ class Swarm:
         if v.alive:
             self.kill(sysid)
         before = {sysid: self.monitor.heartbeats(sysid)}
+        self.truth.expect(sysid)
         self._fork([v])
         self._wait_up([v], before, self.start_timeout)
         return v

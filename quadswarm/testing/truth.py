@@ -8,7 +8,8 @@ not what MAVLink says they did, so a test can hold a ground station's beliefs ag
 Closest approach: samples of different agents arrive at different instants, so each new one is
 compared with every other agent's latest brought to the same wall instant along its velocity
 (sim s = wall s x speedup), for at most one publish period; an older sample (a paused agent) is
-taken where it stands. A killed agent is forgotten (`forget`). Every sample goes to a CSV.
+taken where it stands. A killed agent is forgotten (`forget`) until it runs again (`expect`).
+Every sample goes to a CSV.
 """
 from __future__ import annotations
 
@@ -31,6 +32,7 @@ class Truth:
         self.max_extrapolation_s = publish_period_s
         self.latest: dict[int, tuple[float, dict]] = {}     # sysid -> (wall, state JSON)
         self.samples: dict[int, int] = {}
+        self.forgotten: set[int] = set()                      # killed: a sample still in flight is dropped
         self.closest = math.inf
         self.closest_pair: tuple[int, int] | None = None
         self.cond = threading.Condition()
@@ -44,11 +46,13 @@ class Truth:
         wall = time.monotonic()
         try:
             doc = json.loads(sample.payload.to_bytes())
-            sysid, pos = int(doc["sysid"]), doc["pos_ned"]
+            sysid, pos, v = int(doc["sysid"]), [float(x) for x in doc["pos_ned"]], [float(x) for x in doc["vel_ned"]]
+            row = (f"{sysid},{float(doc['t'])},{pos[0]},{pos[1]},{pos[2]},{v[0]},{v[1]},{v[2]},{float(doc['yaw'])},"
+                   f"{int(bool(doc['armed']))},{doc['mode']}\n")
         except (ValueError, KeyError, TypeError):
-            return
+            return                    # not the observer contract's JSON: nothing to compare or record
         with self.cond:
-            if self._csv.closed:
+            if self._csv.closed or sysid in self.forgotten:
                 return
             for other, (w, d) in self.latest.items():
                 if other == sysid:
@@ -60,14 +64,18 @@ class Truth:
                     self.closest, self.closest_pair = r, tuple(sorted((sysid, other)))
             self.latest[sysid] = (wall, doc)
             self.samples[sysid] = self.samples.get(sysid, 0) + 1
-            v = doc["vel_ned"]
-            self._csv.write(f"{wall - self._wall0:.4f},{sysid},{doc['t']},{pos[0]},{pos[1]},{pos[2]},"
-                            f"{v[0]},{v[1]},{v[2]},{doc['yaw']},{int(doc['armed'])},{doc['mode']}\n")
+            self._csv.write(f"{wall - self._wall0:.4f},{row}")
             self.cond.notify_all()
 
     def forget(self, sysid: int) -> None:
         with self.cond:
+            self.forgotten.add(sysid)
             self.latest.pop(sysid, None)
+
+    def expect(self, sysid: int) -> None:
+        """sysid runs again (restarted): hear it again."""
+        with self.cond:
+            self.forgotten.discard(sysid)
 
     def flush(self) -> None:
         with self.cond:
