@@ -2,10 +2,12 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -157,7 +159,19 @@ def test_params_reach_every_vehicle_and_min_separation_is_the_closest_approach()
             g.close()
 
 
+def test_an_error_in_the_with_keeps_the_workdir_and_says_where():
+    with pytest.raises(ZeroDivisionError) as info:
+        with Swarm(count=1, speedup=20) as swarm:
+            swarm.wait_sim(0.5)
+            1 / 0
+    assert os.path.exists(swarm.record_path) and os.path.exists(swarm.path("agent1.log"))
+    assert any(swarm.workdir in note for note in info.value.__notes__)
+    assert not swarm[1].alive
+    shutil.rmtree(swarm.workdir)
+
+
 def test_bad_arguments_are_clear_errors_and_leave_nothing():
+    before = set(os.listdir(tempfile.gettempdir()))
     with pytest.raises(NotImplementedError, match="lockstep"):
         Swarm(count=2, lockstep=True)
     with pytest.raises(ValueError, match="count"):
@@ -171,6 +185,7 @@ def test_bad_arguments_are_clear_errors_and_leave_nothing():
     with pytest.raises(ValueError, match="layout"):
         Swarm(count=1, layout="/nonexistent/layout.txt").start()
     assert _server_children() == []
+    assert not [d for d in os.listdir(tempfile.gettempdir()) if d.startswith("quadswarm-") and d not in before]
 
 
 SCRIPT = """
@@ -179,7 +194,7 @@ from quadswarm.testing import Swarm, launcher
 with Swarm(count=2, speedup=10) as s:
     pids = [v.pid for v in s] + [s._router_pid, launcher.shared().proc.pid]
     s.pause(2)
-    print(" ".join(map(str, pids)), flush=True)
+    print(s.workdir, " ".join(map(str, pids)), flush=True)
     time.sleep(120)
 """
 
@@ -190,10 +205,11 @@ def test_ctrl_c_or_a_killed_test_process_leaves_no_process(sig):
     closes the fork server's stdin, and the server kills what it forked."""
     proc = subprocess.Popen([sys.executable, "-c", SCRIPT], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True)
+    workdir = None
     try:
-        line = proc.stdout.readline()
-        pids = [int(p) for p in line.split()]
-        assert len(pids) == 4, proc.stderr.read()
+        words = proc.stdout.readline().split()
+        assert len(words) == 5, proc.stderr.read()
+        workdir, pids = words[0], [int(p) for p in words[1:]]
         proc.send_signal(sig)
         proc.wait(30)
         assert _gone(pids), [p for p in pids if psutil.pid_exists(p)]
@@ -203,3 +219,5 @@ def test_ctrl_c_or_a_killed_test_process_leaves_no_process(sig):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+        if workdir:                   # kept: the run ended in an exception, or never got to clean up
+            shutil.rmtree(workdir, ignore_errors=True)

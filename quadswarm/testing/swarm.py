@@ -136,13 +136,16 @@ class Swarm:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:
-        self.stop(keep_workdir=exc_type is not None)
+        self.stop(keep_workdir=exc is not None)
+        if exc is not None and self._workdir_arg is None:
+            exc.add_note(f"quadswarm: the swarm's logs and truth.csv are kept in {self.workdir}")
 
     def start(self) -> Swarm:
         try:
             self._start()
         except BaseException:
-            self.stop(keep_workdir=True)
+            # a mistake found before anything ran leaves nothing worth keeping; an agent that died does
+            self.stop(keep_workdir=self._router_pid != 0)
             raise
         return self
 
