@@ -91,7 +91,8 @@ class Swarm:
     lockstep: not available yet (agents pace themselves on the wall clock); True raises
     NotImplementedError. out: extra --out targets ('udp:127.0.0.1:P') every agent streams to, for a
     ground station that listens (udpin) rather than sends first. workdir: where logs, parameter files
-    and truth.csv go (default: a temporary directory, removed on a clean exit, kept after an error).
+    and truth.csv go (default: a temporary directory, removed on a clean exit, kept after an error,
+    which gets a note saying where).
     start_timeout: wall s to wait for every vehicle's first heartbeat and Zenoh state.
     """
 
