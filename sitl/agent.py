@@ -167,10 +167,12 @@ class Agent:
     def run(self) -> None:
         """Run until ``self.running`` is cleared (signal) or --duration sim seconds have passed."""
         v, pacer, transport = self.vehicle, self.pacer, self.transport
-        if self.cfg.epoch is not None and self.lockstep is None and v.t == 0.0:
-            # on the swarm's time from the first wake-up (in lockstep every agent starts at 0 and the first
-            # ones wait at the barrier for the last fork)
-            v.start_clock(self.cfg.epoch.first_step(self.dt, v.dt))
+        if v.t == 0.0 and self.lockstep is not None:
+            # in lockstep a swarm starts at 0 (the first forks wait at the barrier for the last); an agent
+            # started again joins at the slowest live agent's time, on the same grid
+            v.start_clock(round(self.lockstep.slowest() / v.dt))
+        elif v.t == 0.0 and self.cfg.epoch is not None:
+            v.start_clock(self.cfg.epoch.first_step(self.dt, v.dt))    # the swarm's time from the first wake-up
         end_t = v.t + self.cfg.duration if self.cfg.duration > 0 else math.inf
         perf = time.perf_counter
         while self.running and v.t < end_t - 1e-9:
@@ -197,8 +199,9 @@ class Agent:
         self.transport.close()
 
 
-def run_config(cfg: AgentConfig, install_signals: bool = True) -> int:
-    """Build and run one agent; returns an exit code. Used by `main` and by spawn's forked children."""
+def run_config(cfg: AgentConfig, install_signals: bool = True, board=None) -> int:
+    """Build and run one agent; returns an exit code. Used by `main` and by forked children (board: the
+    swarm's shared board, see `Agent`)."""
     try:
         if cfg.clock == "zenoh" and cfg.epoch is None:
             from .clock_zenoh import fetch
@@ -208,7 +211,7 @@ def run_config(cfg: AgentConfig, install_signals: bool = True) -> int:
             if cfg.epoch.speedup != cfg.speedup:
                 raise ValueError(f"the swarm clock runs at speedup {cfg.epoch.speedup:g}, this agent at "
                                  f"{cfg.speedup:g}: give --speedup {cfg.epoch.speedup:g}")
-        agent = Agent(cfg)
+        agent = Agent(cfg, board=board)
     except ValueError as e:
         print(f"quadswarm agent: error: {e}", file=sys.stderr)
         return 2

@@ -76,12 +76,21 @@ class Lockstep:
         self.me = writer.sysid - 1
         self.waits = 0                  # wake-ups that had to wait for a slower agent
 
-    def ready(self, t: float) -> bool:
-        """Every other live agent has reached sim time t (s)."""
+    def _others_min(self) -> float:
+        """The least advanced other live agent's sim time (s); inf when there is none."""
         b = self.board
         live = b.live(self.stall_s)
         live[self.me] = False
-        return not live.any() or float(b.slots["t"][live].min()) >= t - 1e-9
+        return float(b.slots["t"][live].min()) if live.any() else math.inf
+
+    def ready(self, t: float) -> bool:
+        """Every other live agent has reached sim time t (s)."""
+        return self._others_min() >= t - 1e-9
+
+    def slowest(self) -> float:
+        """Where an agent (re)starting now joins: the least advanced other live agent's time, else 0."""
+        t = self._others_min()
+        return 0.0 if math.isinf(t) else t
 
     def wait(self, t: float, serve) -> None:
         """Block until `ready(t)`; serve(timeout_s) handles datagrams while it waits (it may return early).

@@ -108,13 +108,14 @@ def test_an_agent_joins_the_swarm_clock_over_zenoh():
                 assert abs((m.time_unix_usec - m.time_boot_ms * 1000) - epoch) < 2000, (m, epoch)
             # and their sim clocks agree with the swarm's time now, though one booted 10 s of sim time later:
             # each ATTITUDE's time_boot_ms against (arrival - epoch) x speedup (the difference is the
-            # message's latency and the pacing, tens of ms of sim time; without the epoch it would be 10 s)
+            # message's latency and the pacing; without the epoch the two would differ by 10 s)
             lags = []
             for g in gcss:
                 g.drain(0.2)
                 m = g.wait("ATTITUDE", timeout=10)
                 lags.append((time.time() * 1e6 - epoch) / 1e6 * speedup - m.time_boot_ms / 1000.0)
-            assert abs(lags[0] - lags[1]) < 1.0 and all(-0.1 < lag < 2.0 for lag in lags), lags
+            # (bounds loose for a loaded machine: a second of wall latency is 10 s of sim; measured 0.02-0.3 s)
+            assert abs(lags[0] - lags[1]) < 3.0 and all(-0.1 < lag < 5.0 for lag in lags), lags
             assert gcss[1].sim_time > 2 * speedup * 0.9        # it did not start at 0
         finally:
             for g in gcss:

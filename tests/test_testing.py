@@ -170,10 +170,25 @@ def test_an_error_in_the_with_keeps_the_workdir_and_says_where():
     shutil.rmtree(swarm.workdir)
 
 
+def test_a_lockstep_swarm_keeps_its_vehicles_within_one_wake_and_a_killed_one_frees_it():
+    with Swarm(count=3, speedup="max", lockstep=True) as swarm:
+        t0 = float(swarm.board.slots["t"].min())
+        skews = []
+        while float(swarm.board.slots["t"].min()) < t0 + 10.0:
+            skews.append(swarm.board.skew())
+        assert max(skews) <= swarm.wake_ms / 1000 + 1e-9, max(skews)      # none passes the slowest
+        swarm.kill(3)
+        t_dead = float(swarm.board.slots["t"][2])
+        swarm.wait_sim(5.0)                   # the others fly on at once: the kill freed the barrier
+        assert float(swarm.board.slots["t"][:2].min()) > t_dead + 5.0
+        v = swarm.restart(3)                  # it joins at the swarm's time, and the barrier holds again
+        assert v.alive and float(swarm.board.slots["t"][2]) >= t_dead
+        skews = [swarm.board.skew() for _ in range(300)]
+        assert max(skews[-100:]) <= swarm.wake_ms / 1000 + 1e-9, max(skews[-100:])
+
+
 def test_bad_arguments_are_clear_errors_and_leave_nothing():
     before = set(os.listdir(tempfile.gettempdir()))
-    with pytest.raises(NotImplementedError, match="lockstep"):
-        Swarm(count=2, lockstep=True)
     with pytest.raises(ValueError, match="count"):
         Swarm(count=0)
     with pytest.raises(ValueError, match="speedup"):

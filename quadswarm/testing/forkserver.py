@@ -102,9 +102,12 @@ class Server:
         """Fork one agent per {"cfg": AgentConfig fields, "log": path}, all in one request (a round trip
         per agent would cost more than its fork)."""
         from quadswarm.sitl.agent import run_config
+        from quadswarm.sitl.board import Board
         from quadswarm.sitl.config import AgentConfig
-        cfgs = [(AgentConfig(**a["cfg"]), a["log"]) for a in req["agents"]]
-        return {"pids": [self.fork(log, lambda cfg=cfg: run_config(cfg)) for cfg, log in cfgs]}
+        from quadswarm.sitl.swarm_clock import SwarmEpoch
+        cfgs = [(AgentConfig(**{**a["cfg"], "epoch": SwarmEpoch(**a["cfg"]["epoch"])}), a["log"]) for a in req["agents"]]
+        path = req["board"]
+        return {"pids": [self.fork(log, lambda cfg=cfg: run_config(cfg, board=Board.open(path))) for cfg, log in cfgs]}
 
     def op_router(self, req) -> dict:
         from quadswarm.sitl.router import serve

@@ -34,7 +34,9 @@ from dataclasses import dataclass, field
 
 from quadswarm.cli import parse_speedup
 from quadswarm.ports import free_port_block
+from quadswarm.sitl.board import Board
 from quadswarm.sitl.neighbours import state_key
+from quadswarm.sitl.swarm_clock import SwarmEpoch
 
 from . import launcher as _launcher
 from .forkserver import STOP_GRACE_S
@@ -88,8 +90,8 @@ class Swarm:
     count: vehicles, sysids 1..count. speedup: sim s per wall s (a number, or 'max'). layout: 'line'
     (east), 'circle', 'grid' or a file of 'N,E[,D]' lines, `spacing` m apart (as `quadswarm spawn`).
     params: {NAME: value} loaded by every agent at boot (checked first: a bad one is a ValueError).
-    lockstep: not available yet (agents pace themselves on the wall clock); True raises
-    NotImplementedError. out: extra --out targets ('udp:127.0.0.1:P') every agent streams to, for a
+    lockstep: no agent advances past the slowest (`spawn --lockstep`'s shared-memory barrier); either way
+    the swarm's agents share one epoch, so their sim times agree. out: extra --out targets ('udp:127.0.0.1:P') every agent streams to, for a
     ground station that listens (udpin) rather than sends first. workdir: where logs, parameter files
     and truth.csv go (default: a temporary directory, removed on a clean exit, kept after an error,
     which gets a note saying where).
@@ -99,9 +101,6 @@ class Swarm:
     def __init__(self, count: int = 4, speedup: float | str = 10, layout: str = "line", params: dict | None = None,
                  lockstep: bool = False, *, spacing: float = 2.0, out=(), workdir: str | os.PathLike | None = None,
                  start_timeout: float = 30.0, wake_ms: float = DEFAULT_WAKE_MS):
-        if lockstep:
-            raise NotImplementedError("Swarm(lockstep=True): lockstep is not available yet; the agents pace "
-                                      "themselves at `speedup` (assert on sim time, never wall time)")
         if not isinstance(count, int) or not 1 <= count <= 250:
             raise ValueError(f"Swarm(count=...) must be 1..250, got {count!r}")
         self.count = count
@@ -115,6 +114,9 @@ class Swarm:
         if not (math.isfinite(wake_ms) and 2 <= wake_ms <= 1000):
             raise ValueError(f"Swarm(wake_ms=...) must be 2..1000 sim ms, got {wake_ms!r}")
         self.params = dict(params or {})
+        self.lockstep = bool(lockstep)
+        self.board: Board | None = None     # the agents' shared board (sim time, truth, liveness)
+        self._epoch = None
         self.out = list(out)
         self.wake_ms = wake_ms
         self.start_timeout = start_timeout
@@ -169,6 +171,10 @@ class Swarm:
         self._wait_router(router_port)
         rate = float(self.params.get("ZN_RATE", ZN_RATE_DEFAULT))
         self.truth = Truth(self.router, self.name, self.speedup, self.path("truth.csv"), 1.0 / rate)
+        self.board = Board(self.count, self.path("swarm.board"))
+        self._epoch = SwarmEpoch.now(self.speedup)
+        for v in self.vehicles:
+            self.board.expect(v.sysid)
         self._fork(self.vehicles)
         self._wait_up(self.vehicles, {v.sysid: 0 for v in self.vehicles}, self.start_timeout)
 
@@ -195,9 +201,10 @@ class Swarm:
             cfg = {"sysid": v.sysid, "port": v.port, "base_port": self.base_port,
                    "outs": [self.monitor.endpoint, *self.out], "start_ned": list(v.start_ned), "speedup": self.speedup,
                    "params_file": params_file, "wake_ms": self.wake_ms, "swarm": self.name,
-                   "zenoh_connect": [self.router]}
+                   "zenoh_connect": [self.router], "lockstep": self.lockstep,
+                   "epoch": {"unix_us": self._epoch.unix_us, "speedup": self._epoch.speedup}}
             agents.append({"cfg": cfg, "log": self.path(f"agent{v.sysid}.log")})
-        pids = self._launcher.request("agents", agents=agents)["pids"]
+        pids = self._launcher.request("agents", agents=agents, board=self.board.path)["pids"]
         for v, pid in zip(vehicles, pids):
             v.pid, v.paused = pid, False
 
@@ -234,6 +241,8 @@ class Swarm:
             self.truth.close()
         if self.monitor is not None:
             self.monitor.close()
+        if self.board is not None:
+            self.board.close()
         if self.workdir and self._workdir_arg is None and not keep_workdir:
             shutil.rmtree(self.workdir, ignore_errors=True)
 
@@ -281,6 +290,8 @@ class Swarm:
         if v.paused and sig != signal.SIGKILL:
             self._launcher.request("signal", pids=[v.pid], sig=int(signal.SIGCONT))
         how = self._launcher.wait_exit(v.pid, 20.0)
+        if self.board is not None:
+            self.board.clear(sysid)             # a lockstep barrier stops waiting for it at once
         if how is None:
             raise SwarmError(f"vehicle sysid {sysid} (pid {v.pid}) did not end on {signal.Signals(sig).name}")
         self.truth.forget(sysid)
