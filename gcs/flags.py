@@ -18,6 +18,7 @@ import tomllib
 from quadswarm import formation as fm
 from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, usage_error
 from quadswarm.geodesy import Geodetic
+from quadswarm.signing import key_from_flags
 
 from .bringup import BringupConfig
 from .hub import LinkConfig
@@ -63,6 +64,9 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     g.add_argument("--shared-frame", action="store_true", help="treat every vehicle's LOCAL_NED as the swarm frame")
     g.add_argument("--takeoff-alt", default="2", help="m above ground; one value or SYSID:ALT,... (SYSID 0: the rest)")
     g.add_argument("--speedup-hint", type=float, default=1.0, help="expected sim speedup until it is measured")
+    g.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key, 32 raw bytes: sign everything "
+                   "sent, refuse unsigned telemetry (the agents' key)")
+    g.add_argument("--signing-passphrase", metavar="TEXT", help="signing key = SHA-256 of TEXT (MAVProxy's)")
     s = p.add_argument_group("shape")
     s.add_argument("--shape", choices=list(fm.SHAPE_KINDS), default="circle")
     s.add_argument("--size", type=float, default=1.5, help="circle radius / polygon side / spacing, m")
@@ -174,7 +178,8 @@ def config_from_args(a) -> Config:
     law = LawConfig(a.method, ApproachConfig(a.approach), potential, AvoidConfig(a.d_safe, a.k_avoid),
                     TrimConfig(a.trim_gain, a.trim_leader_gain, a.trim_limit, damping=a.hold_damping))
     return Config(
-        links=LinkConfig(a.count, a.base_port, a.host, tuple(a.url), a.speedup_hint),
+        links=LinkConfig(a.count, a.base_port, a.host, tuple(a.url), a.speedup_hint,
+                         key_from_flags(a.signing_key, a.signing_passphrase)),
         bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,
                               Geodetic.parse(a.swarm_origin) if a.swarm_origin else None, a.shared_frame),
         shape=ShapeConfig(a.shape, a.size, a.offsets, math.radians(a.roll), math.radians(a.pitch),

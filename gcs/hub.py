@@ -11,6 +11,8 @@ URLs:
   udp:HOST:PORT      same as udpin (pymavlink's meaning)
 For `--count N --base-port P` the hub uses one socket sending to P .. P+N-1.
 With `open_tlog(FILE)` every packet received and sent is also written to a telemetry log (gcs.tlog).
+With a signing key (quadswarm.signing) everything the hub and its links send is signed, from one
+shared timestamp, and telemetry that arrives unsigned or wrongly signed is dropped (`sign_refused`).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from dataclasses import dataclass, field
 
 from quadswarm.dialect import mavlink
 from quadswarm.geodesy import Geodetic
+from quadswarm.signing import REFUSED, MAVLink, SigningState, share
 
 from .fleet import FleetTable
 from .sim_clock import SimClock
@@ -52,6 +55,7 @@ class LinkConfig:
     count, base_port, host : vehicles K = 1..count answer on host:(base_port + K - 1)
     urls : extra udpout:/udpin: URLs (see the module docstring)
     speedup_hint : sim s per wall s expected until the sim clock has measured it
+    signing_key : 32-byte MAVLink 2 signing key (None: unsigned)
     """
 
     count: int = 0
@@ -59,6 +63,7 @@ class LinkConfig:
     host: str = "127.0.0.1"
     urls: tuple = field(default_factory=tuple)
     speedup_hint: float = 1.0
+    signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self):
         object.__setattr__(self, "urls", tuple(self.urls))
@@ -82,7 +87,7 @@ class LinkConfig:
 class Hub:
     """Sockets, parsers and the table of vehicle links, by sysid (`vehicles`)."""
 
-    def __init__(self, speedup_hint: float = 1.0):
+    def __init__(self, speedup_hint: float = 1.0, signing_key: bytes | None = None):
         self.socks = []
         self._out_targets: list[tuple[socket.socket, tuple]] = []  # where to send GCS heartbeats
         self._parsers: dict = {}
@@ -95,7 +100,12 @@ class Hub:
         self.swarm_origin: Geodetic | None = None
         self.shared_frame = False
         self.on_new_vehicle = None       # callback(VehicleLink)
-        self._hb_mav = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self.signing = SigningState()          # shared by every encoder and parser of the hub
+        if signing_key is not None:
+            self.signing.enable(signing_key)
+        self.sign_refused = 0                   # frames dropped for a missing or wrong signature, or a replay
+        self._hb_mav = MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        share(self.signing, self._hb_mav)
         self._last_hb = 0.0
         self.msgs_in = 0
         self.tlog: TelemetryLog | None = None   # --tlog: every packet seen and sent
@@ -103,7 +113,7 @@ class Hub:
     @classmethod
     def connect(cls, cfg: LinkConfig) -> "Hub":
         """A hub with the sockets of `cfg` open."""
-        hub = cls(cfg.speedup_hint)
+        hub = cls(cfg.speedup_hint, cfg.signing_key)
         for u in cfg.urls:
             hub.add_url(u)
         if cfg.count:
@@ -182,6 +192,7 @@ class Hub:
     def heartbeat(self, wall: float):
         """GCS HEARTBEAT to every configured target and every known vehicle."""
         self._last_hb = wall
+        self.signing.tick()
         m = self._hb_mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                           mavlink.MAV_STATE_ACTIVE)
         buf = m.pack(self._hb_mav)
@@ -233,8 +244,9 @@ class Hub:
         key = (id(s), addr)
         parser = self._parsers.get(key)
         if parser is None:
-            parser = mavlink.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+            parser = MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
             parser.robust_parsing = True
+            share(self.signing, parser)
             self._parsers[key] = parser
         try:
             msgs = parser.parse_buffer(data)
@@ -247,6 +259,7 @@ class Hub:
         log = self.tlog
         for m in msgs:
             if m.get_type() == "BAD_DATA":
+                self.sign_refused += m.reason == REFUSED
                 continue
             if log is not None:
                 log.write(m.get_msgbuf())

@@ -7,6 +7,7 @@ setpoints and missions. It is fed by `gcs.hub.Hub`, which routes decoded message
 system id. Nothing here imports the simulator: the GCS knows vehicles only through MAVLink.
 
 Protocol retries run on wall time: acks come back at once whatever the swarm's speedup.
+Everything a link sends is signed when the hub has a signing key (gcs.hub, quadswarm.signing).
 """
 from __future__ import annotations
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from quadswarm.dialect import mavlink
 from quadswarm.geodesy import Geodetic, for_autopilot
+from quadswarm.signing import MAVLink, share
 
 from .frames import FrameMap
 
@@ -79,8 +81,9 @@ class VehicleLink:
         self.hub = hub
         self.sysid, self.compid = sysid, compid
         self.writer = _Writer(sock, addr, hub)
-        self.mav = mavlink.MAVLink(self.writer, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self.mav = MAVLink(self.writer, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         self.mav.robust_parsing = True
+        share(hub.signing, self.mav)     # signed (when the hub has a key) on the hub's one timestamp
         self.first_seen = time.monotonic()
         # what the fleet view reads lives in the hub's FleetTable, this vehicle's row
         self._table, self._row = hub.table, hub.table.add(sysid)

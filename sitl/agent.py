@@ -15,6 +15,9 @@ flight timeout (GCS failsafe, disarm delay, waypoint hold) is sim time.
 `Agent.services` is the per-wake list: each entry's `tick()` runs, in order, after the physics step
 and the snapshot refresh. The MAVLink services with per-wake work are there; a Zenoh neighbour
 link appends itself.
+
+MAVLink 2 signing: the transport's parser checks signatures and its encoder signs
+(quadswarm.signing); `mavlink/signing.py` sets the key at start and on SETUP_SIGNING.
 """
 from __future__ import annotations
 
@@ -36,6 +39,7 @@ from .mavlink import build_services
 from .mavlink.host import Host
 from .mavlink.registry import Registry
 from .mavlink.service import overrides
+from .mavlink.signing import SigningService, startup_key
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
@@ -62,6 +66,7 @@ class Agent:
             from .vehicle import Vehicle
             vehicle = Vehicle(pos_ned=cfg.start_ned, yaw=math.radians(cfg.yaw_deg))
         self.vehicle = vehicle
+        key, key_store = startup_key(cfg.signing_key_file, cfg.signing_passphrase, cfg.params_file)
         self.dt = round(cfg.wake_ms / 1000.0 / vehicle.dt) * vehicle.dt
         self.ap = Autopilot(vehicle, self.params, cfg.origin)
         self.transport = transport or UdpTransport(cfg.sysid, (cfg.bind, cfg.port),
@@ -84,7 +89,13 @@ class Agent:
             self.slot.write(vehicle.t, self.state.pos_ned, self.state.vel_ned)
         self.host = Host(self.transport.mav, self.state, self.ap, self.params, self.set_param)
         self.registry = Registry(cfg.sysid, lambda text: self.host.statustext(Severity.ERROR, text))
+        self.signing = self.transport.signing
+        if key is not None:
+            self.signing.enable(key)
         mavlink_services = build_services(self.host, self.registry, self.dt)
+        signing = SigningService(self.host, self.signing, key_store)
+        signing.register(self.registry)
+        mavlink_services.insert(0, signing)
         self.streams = next(s for s in mavlink_services if isinstance(s, StreamService))
         self.services = [s for s in mavlink_services if overrides(s, "tick")]
         self._settlers = [s for s in mavlink_services if overrides(s, "settle")]
@@ -109,12 +120,16 @@ class Agent:
 
     def _refresh_status(self) -> None:
         self.state.refresh_status(self.ap)
-        self.state.bad_packets = self.transport.bad_packets
+        self._refresh_counts()
 
     def _refresh_state(self) -> None:
         self.state.refresh(self.ap)
-        self.state.bad_packets = self.transport.bad_packets
+        self._refresh_counts()
         self.state.load_permille = self.pacer.load_permille
+
+    def _refresh_counts(self) -> None:
+        st, tr = self.state, self.transport
+        st.bad_packets, st.sign_refused, st.sign_replays = tr.bad_packets, tr.sign_refused, tr.signing.replays
 
     # -- one wake-up
     def receive(self) -> None:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from quadswarm.cli import Parser, add_config_flag, parse_speedup, parse_triple
 from quadswarm.geodesy import DEFAULT_ORIGIN, Geodetic
+from quadswarm.signing import key_from_flags
 
 from .autopilot.control import POS_LIMIT_M
 from .mavlink.udp import parse_endpoint
@@ -45,6 +46,8 @@ class AgentConfig:
     clock: str = "local"                 # local: own boot, or the epoch below; zenoh: fetch the swarm's epoch
     epoch: SwarmEpoch | None = None      # the swarm clock's epoch (spawn sets it before forking)
     lockstep: bool = False               # wait at the board's barrier every wake-up (spawn --lockstep)
+    signing_key_file: str | None = None  # MAVLink 2 signing: 32 raw bytes (sitl/mavlink/signing.py)
+    signing_passphrase: str | None = field(default=None, repr=False)   # or SHA-256 of this
 
     def __post_init__(self):
         if self.port is None:
@@ -59,9 +62,27 @@ def add_network_flags(g) -> None:
     g.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT,
                    help="port of sysid 1: sysid K listens on base-port + K - 1")
     g.add_argument("--bind", default="127.0.0.1", help="address to listen on")
-    g.add_argument("--listen-all", action="store_true", help="listen on every interface (same as --bind 0.0.0.0)")
+    g.add_argument("--listen-all", action="store_true",
+                   help="listen on every interface (same as --bind 0.0.0.0): anyone who can reach the port "
+                        "can command the vehicle unless signing is on")
     g.add_argument("--out", action="append", metavar="udp:HOST:PORT",
                    help=f"also stream to this address; repeatable, 'none' for no target (default: {DEFAULT_OUT})")
+
+
+def add_signing_flags(g) -> None:
+    g.add_argument("--signing-key", metavar="FILE",
+                   help="MAVLink 2 signing key, 32 raw bytes: sign everything sent, refuse unsigned or wrongly "
+                        "signed commands; SETUP_SIGNING rewrites FILE. Neither flag: the key SETUP_SIGNING left "
+                        "beside --params, if any, else unsigned")
+    g.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="signing key = SHA-256 of TEXT, as MAVProxy's 'signing setup TEXT' (visible in ps: "
+                        "prefer --signing-key)")
+
+
+def parse_signing(a) -> tuple[str | None, str | None]:
+    """(key file, passphrase) from the signing flags, checked; raises ValueError naming the flag."""
+    key_from_flags(a.signing_key, a.signing_passphrase)
+    return a.signing_key, a.signing_passphrase
 
 
 def add_origin_flag(g) -> None:
@@ -149,6 +170,7 @@ def build_parser(prog: str = "quadswarm agent") -> Parser:
     g.add_argument("--sysid", type=int, default=1, help="MAVLink system id, 1..250")
     g.add_argument("--port", type=int, help="UDP port to listen on (default: base-port + sysid - 1)")
     add_network_flags(g)
+    add_signing_flags(p.add_argument_group("security (MAVLink 2 signing)"))
     g = p.add_argument_group("vehicle")
     g.add_argument("--start", default="0,0,0", metavar="N,E,D",
                    help="start position in the swarm frame, m; it stands on the ground there")
@@ -179,8 +201,10 @@ def config_from_args(a) -> AgentConfig:
         raise ValueError("--yaw must be finite")
     check_time(a)
     swarm, connect, zconf = parse_zenoh(a)
+    key_file, passphrase = parse_signing(a)
     bind = "0.0.0.0" if a.listen_all else a.bind
     if a.clock == "zenoh" and not connect:
         raise ValueError("--clock zenoh needs a Zenoh router (--zenoh-connect)")
     return AgentConfig(a.sysid, port, a.base_port, bind, outs, start_ned, a.yaw, origin, speedup, a.params,
-                       a.wake_ms, a.duration, swarm, connect, zconf, clock=a.clock)
+                       a.wake_ms, a.duration, swarm, connect, zconf, clock=a.clock,
+                       signing_key_file=key_file, signing_passphrase=passphrase)

@@ -35,6 +35,7 @@ from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, parse
 from .agent import single_threaded_numerics
 from .config import (AgentConfig, add_network_flags, add_origin_flag, add_time_flags, add_zenoh_flags, check_time,
                      parse_origin, parse_outs, parse_zenoh)
+from .config import add_signing_flags, parse_signing
 from .spawn_clock import SpawnClock, add_clock_flags
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
@@ -51,6 +52,7 @@ def build_parser() -> Parser:
                    help="start positions: line (east), circle, grid, or a FILE of 'N,E[,D]' lines")
     g.add_argument("--spacing", type=float, default=2.0, help="distance between neighbours, m")
     add_network_flags(p.add_argument_group("network"))
+    add_signing_flags(p.add_argument_group("security (MAVLink 2 signing, every agent)"))
     g = p.add_argument_group("vehicles")
     add_origin_flag(g)
     g.add_argument("--params-dir", metavar="DIR", help="each agent loads/saves DIR/agent<K>.parm")
@@ -256,12 +258,13 @@ def configs_from_args(a) -> tuple[list[AgentConfig], str | None]:
         connect = (router,)
     if a.params_dir and not os.path.isdir(a.params_dir):
         raise ValueError(f"--params-dir {a.params_dir}: not a directory")
+    key_file, passphrase = parse_signing(a)
     bind = "0.0.0.0" if a.listen_all else a.bind
     configs = [AgentConfig(sysid=k, base_port=a.base_port, bind=bind, outs=outs, start_ned=starts[k - 1],
                            origin=origin, speedup=speedup,
                            params_file=os.path.join(a.params_dir, f"agent{k}.parm") if a.params_dir else None,
                            wake_ms=a.wake_ms, duration=a.duration, swarm=swarm, zenoh_connect=connect,
-                           zenoh_config=zenoh_config)
+                           zenoh_config=zenoh_config, signing_key_file=key_file, signing_passphrase=passphrase)
                for k in range(1, a.count + 1)]
     return configs, router
 

@@ -34,7 +34,8 @@ class VehicleState:
         "home_ned", "home_lat", "home_lon", "home_alt_amsl",
         "mission_seq", "mission_count", "mission_done",
         # the transport, the loop and the Zenoh plane (the agent writes these)
-        "bad_packets", "load_permille", "zn_connected", "zn_neighbours", "zn_heard", "zn_dropped",
+        "bad_packets", "sign_refused", "sign_replays", "load_permille",
+        "zn_connected", "zn_neighbours", "zn_heard", "zn_dropped",
         # motion and power: refreshed once per wake-up
         "t", "time_boot_ms", "time_unix_us", "pos_ned", "vel_ned", "euler", "rates_body",
         "lat", "lon", "alt_amsl", "alt_rel",
@@ -44,7 +45,7 @@ class VehicleState:
     def __init__(self, sysid: int, uid: int, origin: Geodetic, unix_epoch_us: int):
         self.sysid, self.uid, self.origin, self.unix_epoch_us = sysid, uid, origin, unix_epoch_us
         self.home_ned = None
-        self.bad_packets = 0
+        self.bad_packets = self.sign_refused = self.sign_replays = 0
         self.load_permille = 0
         self.zn_connected = False
         self.zn_neighbours = self.zn_heard = self.zn_dropped = 0

@@ -56,10 +56,13 @@ class Gcs:
     """A pymavlink ground station on one agent: sends first (udpout), heartbeats from a thread."""
 
     def __init__(self, port: int, sysid: int = 1, source_system: int = 255, heartbeat_hz: float = 10.0,
-                 host: str = "127.0.0.1"):
+                 host: str = "127.0.0.1", signing_key: bytes | None = None, link_id: int = 0):
+        """signing_key: sign everything sent and accept only frames signed with it (MAVLink 2 signing)."""
         self.target = sysid
         self.conn = mavutil.mavlink_connection(f"udpout:{host}:{port}", source_system=source_system,
                                                source_component=190, dialect="ardupilotmega")
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True, link_id=link_id)
         self.conn.target_system, self.conn.target_component = sysid, 1
         self.mav = self.conn.mav
         self.sim_time = 0.0
@@ -293,11 +296,13 @@ class MemoryTransport:
     """The agent's transport without a socket: what the agent sends is kept in `sent` (bytes)."""
 
     def __init__(self, sysid: int):
-        from quadswarm.dialect import mavlink
-        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=1)
+        from quadswarm.signing import MAVLink, SigningState, share
+        self.mav = MAVLink(self, srcSystem=sysid, srcComponent=1)
+        self.signing = SigningState()
+        share(self.signing, self.mav)
         self.inbox: list = []
         self.sent = bytearray()
-        self.bad_packets = 0
+        self.bad_packets = self.sign_refused = 0
 
     def write(self, data: bytes) -> None:
         self.sent += data

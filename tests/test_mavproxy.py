@@ -43,6 +43,17 @@ class Reader:
         raise AssertionError(f"MAVProxy never printed {text!r}; last lines: {self.lines[-15:]}")
 
 
+def start_mavproxy(port: int, home) -> tuple[subprocess.Popen, Reader]:
+    """MAVProxy on an agent's port as sysid 255, param FTP off, HOME in `home`; stdin takes commands."""
+    env = dict(os.environ, HOME=str(home), MAVLINK20="1")
+    mp = subprocess.Popen(
+        [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{port}", "--no-state",
+         f"--state-basedir={home}", "--source-system=255", "--cmd=set param_ftp false"],
+        cwd=str(home), env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+        text=True, bufsize=1)
+    return mp, Reader(mp.stdout)
+
+
 def _kill_tree(mp):
     """Stop MAVProxy and the child it forks (which can outlive it): found first, then killed."""
     procs = []
@@ -89,13 +100,7 @@ def test_mavproxy_default_ftp_attempt_falls_back_at_once(tmp_path):
 def test_mavproxy_detects_downloads_params_guided_arm_takeoff(tmp_path):
     from quadswarm.sitl.autopilot import PARAM_DEFS
     with start_agents(1, speedup="10") as fleet:
-        env = dict(os.environ, HOME=str(tmp_path), MAVLINK20="1")
-        mp = subprocess.Popen(
-            [sys.executable, MAVPROXY, f"--master=udpout:127.0.0.1:{fleet.port(1)}", "--no-state",
-             f"--state-basedir={tmp_path}", "--source-system=255", "--cmd=set param_ftp false"],
-            cwd=str(tmp_path), env=env, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            text=True, bufsize=1)
-        out = Reader(mp.stdout)
+        mp, out = start_mavproxy(fleet.port(1), tmp_path)
         obs = fleet.gcs(1, source_system=254, heartbeat_hz=2)
         try:
             out.wait_for("Detected vehicle 1:1", 30)

@@ -76,6 +76,10 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
              "braked in time if ZN_RANGE >= AVD_DIST + v^2 / (2 AVD_BRAKE_ACC)"),
     ParamDef("ZN_STALE", 0.5, 0.05, 10, "f", "a neighbour not heard for this many sim s is dropped"),
     ParamDef("STAT_BADPKT", 0, 0, 2**31 - 1, "i", "malformed MAVLink packets dropped since boot", readonly=True),
+    ParamDef("STAT_SIGN_BAD", 0, 0, 2**31 - 1, "i", "MAVLink frames refused by signing since boot: unsigned, "
+             "wrongly signed or replayed (STAT_SIGN_RPL of them replays)", readonly=True),
+    ParamDef("STAT_SIGN_RPL", 0, 0, 2**31 - 1, "i", "correctly signed MAVLink frames refused as replays (an old or "
+             "repeated timestamp) since boot", readonly=True),
     ParamDef("STAT_RUNTIME", 0, 0, 2**31 - 1, "i", "sim seconds since boot", readonly=True),
     ParamDef("STAT_ZN_NBRS", 0, 0, 250, "i", "neighbours in the table now", readonly=True),
     ParamDef("STAT_ZN_RX", 0, 0, 2**31 - 1, "i", "neighbour messages heard since boot", readonly=True),

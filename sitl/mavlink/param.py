@@ -33,6 +33,8 @@ class ParamService(Service):
         if name.startswith("STAT_"):
             st = self.host.state
             p.force("STAT_BADPKT", st.bad_packets)
+            p.force("STAT_SIGN_BAD", st.sign_refused)
+            p.force("STAT_SIGN_RPL", st.sign_replays)
             p.force("STAT_RUNTIME", int(st.t))
             p.force("STAT_ZN_NBRS", st.zn_neighbours)
             p.force("STAT_ZN_RX", st.zn_heard)

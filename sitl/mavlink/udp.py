@@ -10,7 +10,13 @@ messages per datagram), so a wake-up costs one ``sendto`` per destination, not o
 Incoming datagrams are parsed one by one with a fresh parser state, so a truncated
 frame from one peer never glues onto another's; datagrams carrying anything that does
 not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in ``bad_packets``.
-MAVLink signing, when it lands, belongs here: `mav` (outgoing) and the parser (incoming).
+
+Signing (quadswarm.signing): `signing` is shared by the encoder and the parser. Once it is on,
+every frame sent is signed, and a frame that arrives unsigned, wrongly signed or replayed is
+dropped by the parser and counted in ``sign_refused`` (replays also in ``signing.replays``), not
+in ``bad_packets``: it was well formed. A sender becomes a peer (is streamed to) only by a
+datagram that carried a frame we accepted, so with signing on a stranger gets no telemetry and
+cannot make the agent stream to a forged source address.
 """
 from __future__ import annotations
 
@@ -20,6 +26,7 @@ import socket
 import time
 
 from quadswarm.dialect import mavlink
+from quadswarm.signing import REFUSED, MAVLink, SigningState, share
 
 MAX_DATAGRAM = 1400        # stay under a 1500-byte Ethernet MTU
 MAX_PEERS = 32
@@ -58,9 +65,12 @@ class UdpTransport:
             self.outs.append((socket.gethostbyname(host), port))
         self.peers: dict[tuple[str, int], float] = {}
         self._dests = list(dict.fromkeys(self.outs))
-        self.mav = mavlink.MAVLink(self, srcSystem=sysid, srcComponent=compid)
-        self._rx = mavlink.MAVLink(None)
+        self.mav = MAVLink(self, srcSystem=sysid, srcComponent=compid)
+        self._rx = MAVLink(None)
         self._rx.robust_parsing = True
+        self.signing = SigningState()
+        share(self.signing, self.mav, self._rx)
+        self.sign_refused = 0         # frames dropped for a missing or wrong signature, or a replay
         self._buf = bytearray()
         self._poller = select.poll()
         self._poller.register(self.sock, select.POLLIN)
@@ -109,10 +119,7 @@ class UdpTransport:
                 break
             except OSError:           # e.g. ECONNREFUSED echoed from an ICMP error: not a datagram
                 continue
-            if addr not in self.peers:
-                self._add_peer(addr)
-            self.peers[addr] = time.monotonic()
-            bad = False
+            bad, n_before = False, len(out)
             try:
                 msgs = self._rx.parse_buffer(data) or []
             except Exception:         # pymavlink raises on some malformed payloads even when robust
@@ -121,13 +128,22 @@ class UdpTransport:
                 bad = True
             self._reset_parser()
             for m in msgs:
-                if m.get_type() == "BAD_DATA":
-                    bad = True
-                else:
+                if m.get_type() != "BAD_DATA":
                     out.append(m)
+                elif m.reason == REFUSED:
+                    self.sign_refused += 1
+                else:
+                    bad = True
             if bad:
                 self.bad_packets += 1
+            if len(out) > n_before or self.signing.secret_key is None:
+                self._seen(addr)
         return out
+
+    def _seen(self, addr) -> None:
+        if addr not in self.peers:
+            self._add_peer(addr)
+        self.peers[addr] = time.monotonic()
 
     def _add_peer(self, addr) -> None:
         now = time.monotonic()
