@@ -121,7 +121,8 @@ class Hub:
         return hub
 
     # ---- sockets -----------------------------------------------------------------
-    def _new_sock(self, bind=None):
+    def _new_sock(self, bind=None, local: str = "0.0.0.0"):
+        """A UDP socket: listening on `bind` (host, port), or else on an ephemeral port of `local`."""
         s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             # 100 vehicles' telemetry arrives in bursts between two wake-ups of the loop
@@ -132,16 +133,18 @@ class Hub:
             s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
             s.bind(bind)
         else:
-            s.bind(("0.0.0.0", 0))
+            s.bind((local, 0))
         s.setblocking(False)
         self.socks.append(s)
         return s
 
     def add_ports(self, host: str, ports):
         """One socket sending to every host:port (the --count/--base-port form)."""
-        s = self._new_sock()
+        ip = socket.gethostbyname(host)
+        # vehicles on loopback are talked to from loopback: nothing beyond this host can reach the socket
+        s = self._new_sock(local="127.0.0.1" if ip.startswith("127.") else "0.0.0.0")
         for p in ports:
-            self._out_targets.append((s, (socket.gethostbyname(host), int(p))))
+            self._out_targets.append((s, (ip, int(p))))
         return s
 
     def add_url(self, url: str):

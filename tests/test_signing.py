@@ -9,6 +9,7 @@
 - SETUP_SIGNING over an unsigned link turns signing on and the key survives a restart.
 - MAVProxy with the key (`signing key`) flies it and rotates the key (`signing setup`).
 - A signed formation service flies a signed swarm.
+- Only loopback is bound by default (agent and service); --listen-all binds every interface.
 """
 from __future__ import annotations
 
@@ -19,6 +20,7 @@ import subprocess
 import time
 
 import numpy as np
+import psutil
 import pytest
 
 from quadswarm.dialect import mavlink
@@ -342,3 +344,34 @@ def test_a_signed_service_flies_a_signed_formation():
     assert np.allclose(res.rows[0]["R"], 1.5, atol=0.01), (res.rows[0]["R"], res.events)
     last = res.record.ticks[-1]                  # all three moved 1.5 m north on signed setpoints
     assert np.allclose(last.pos, [(1.5, 0, -2), (0, 0, -2), (3, 0, -2)], atol=0.05), last.pos
+
+
+# ---------------------------------------------------------------- binding
+def _udp_addresses(proc, deadline) -> set:
+    while time.monotonic() < deadline:
+        found = {c.laddr.ip for c in psutil.Process(proc.pid).net_connections(kind="udp")}
+        if found:
+            return found
+        time.sleep(0.05)
+    raise AssertionError("the agent never opened its UDP socket")
+
+
+def test_only_loopback_is_bound_unless_listen_all():
+    from quadswarm.gcs.hub import Hub, LinkConfig
+    base = free_port_block(2)
+    common = ["--base-port", str(base), "--out", "none", "--zenoh-connect", "none"]
+    procs = [subprocess.Popen(agent_cmd("agent", "--sysid", "1", *common), cwd=REPO, stdin=subprocess.DEVNULL),
+             subprocess.Popen(agent_cmd("agent", "--sysid", "2", "--listen-all", *common), cwd=REPO,
+                              stdin=subprocess.DEVNULL)]
+    try:
+        deadline = time.monotonic() + 30
+        assert _udp_addresses(procs[0], deadline) == {"127.0.0.1"}
+        assert _udp_addresses(procs[1], deadline) == {"0.0.0.0"}
+    finally:
+        for p in procs:
+            stop_process(p)
+    hub = Hub.connect(LinkConfig(count=2, base_port=base))     # the service, for vehicles on loopback
+    try:
+        assert [s.getsockname()[0] for s in hub.socks] == ["127.0.0.1"]
+    finally:
+        hub.close()
