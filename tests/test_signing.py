@@ -116,6 +116,19 @@ def test_bad_signing_flags_one_line_exit_2(tmp_path, command, flags, needle, cap
     assert len(err.strip().splitlines()) == 1 and needle in err, err
 
 
+@pytest.mark.fast
+def test_spawn_gives_every_agent_the_key(tmp_path):
+    from quadswarm.cli import parse_args_with_config
+    from quadswarm.sitl import spawn
+    (tmp_path / "swarm.key").write_bytes(KEY)
+    a = parse_args_with_config(spawn.build_parser(), ["--count", "3", "--signing-key", str(tmp_path / "swarm.key")])
+    configs, _ = spawn.configs_from_args(a)
+    assert [c.signing_key_file for c in configs] == [str(tmp_path / "swarm.key")] * 3
+    a = parse_args_with_config(spawn.build_parser(), ["--count", "2", "--signing-passphrase", "pw"])
+    configs, _ = spawn.configs_from_args(a)
+    assert [c.signing_passphrase for c in configs] == ["pw", "pw"] and "pw" not in repr(configs[0])
+
+
 # ---------------------------------------------------------------- a signed agent and its peers
 def _stat(g, name) -> int:
     """A parameter's value, asked up to three times as a ground station does (a peer that was not reading
