@@ -82,9 +82,10 @@ def key_from_flags(key_file: str | None, passphrase: str | None) -> bytes | None
     return None
 
 
-def disables(key: bytes, initial_timestamp: int = 0) -> bool:
-    """An all-zero key (with timestamp 0, in SETUP_SIGNING) means: signing off."""
-    return initial_timestamp == 0 and not any(key)
+def disables(key: bytes) -> bool:
+    """An all-zero key means signing off: SETUP_SIGNING's "off" (zero key, timestamp 0), and with any
+    timestamp, since a key everyone knows authenticates nothing (and a kept zero key loads as off)."""
+    return not any(key)
 
 
 class SigningState(mavlink.MAVLinkSigning):

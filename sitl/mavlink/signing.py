@@ -5,7 +5,7 @@ holds the key's life:
 
 - at start the key is the flag's (--signing-key FILE, --signing-passphrase TEXT); with neither,
   the one the vehicle kept in `key_file_beside(--params)` (none there: signing off);
-- SETUP_SIGNING sets a new key at once (all zero with timestamp 0: signing off) and keeps it
+- SETUP_SIGNING sets a new key at once (all zero: signing off) and keeps it
   where a restarted agent will find it again: FILE for --signing-key, the file beside --params
   with no flag. A --signing-passphrase names the key for every start, so there it holds until
   the agent stops (the STATUSTEXT says so).
@@ -51,7 +51,7 @@ class SigningService(Service):
 
     def on_setup(self, msg) -> None:
         key = bytes(msg.secret_key)
-        off = disables(key, msg.initial_timestamp)
+        off = disables(key)
         if off:
             self.signing.disable()
         else:
