@@ -92,9 +92,8 @@ class SigningState(mavlink.MAVLinkSigning):
     """pymavlink's signing state plus the count of replays refused; shared by one link end's encoders
     and parsers (`share`)."""
 
-    def __init__(self, link_id: int = 0):
-        super().__init__()
-        self.link_id = link_id
+    def __init__(self):
+        super().__init__()                # link id 0: one link per process end
         self.replays = 0
 
     @property

@@ -136,7 +136,7 @@ class UdpTransport:
                     bad = True
             if bad:
                 self.bad_packets += 1
-            if len(out) > n_before or self.signing.secret_key is None:
+            if len(out) > n_before or not self.signing.on:
                 self._seen(addr)
         return out
 
