@@ -112,7 +112,8 @@ def test_pause_resume_kill_restart_one_vehicle():
             swarm.pause(2)
         swarm.restart(2)
         assert swarm[2].alive and swarm[2].pid != old and not psutil.pid_exists(old)
-        assert swarm.sim_time(2) < swarm.sim_time(1) - 2.0      # a fresh boot: its clock starts again
+        # a fresh boot on the swarm's clock: it starts at the swarm's time (the epoch), not at 0
+        assert abs(swarm.sim_time(2) - swarm.sim_time(1)) < 1.0, (swarm.sim_time(2), swarm.sim_time(1))
         assert np.allclose(swarm.positions()[2], swarm[2].start_ned, atol=1e-3)
         # a paused vehicle is stopped too (SIGCONT before SIGTERM)
         swarm.pause(1)
