@@ -11,6 +11,7 @@ import math
 import pytest
 
 from quadswarm.dialect import mavlink as M
+from quadswarm.sitl.autopilot.modes import guided
 from tests.agentproc import InProcessAgent, start_agents
 from tests.step_response import MavVehicle, fly_step_in_process
 
@@ -132,3 +133,18 @@ def test_guided_step_on_an_agent_process_over_mavlink():
             assert vel.failures() == [], vel.row()
         finally:
             v.close()
+
+
+def test_a_stalled_stream_of_trajectory_points_does_not_carry_the_target_away():
+    # a ground station stalls after a trajectory point (position, velocity 0.2 m/s, acceleration 1 m/s^2
+    # north): the point moves on with the acceleration for POINT_ACCEL_S only, then at its velocity, and
+    # GUID_TIMEOUT (3 s) later it stops; integrated for the 3 s the point would have gone 5.1 m
+    a = _flying()
+    core = a.ap.core
+    start = list(core.target.pos_ned)
+    _setpoint(a, POS_VEL_ACC, pos=start, vel=(0.2, 0.0, 0.0), acc=(1.0, 0.0, 0.0))
+    a.run_until(lambda a: False, 5.0)
+    moved = core.target.pos_ned[0] - start[0]
+    hold = guided.POINT_ACCEL_S
+    assert moved < 0.2 * hold + 0.5 * hold ** 2 + (0.2 + hold) * (3.0 - hold) + 0.5, moved      # < 2.3 m
+    assert core.target.vel_ned == [0.0, 0.0, 0.0] and core.target.acc_ned == [0.0, 0.0, 0.0]

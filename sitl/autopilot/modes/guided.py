@@ -3,8 +3,12 @@
 A position setpoint is held until the next one; a setpoint with a velocity, an acceleration (or a
 yaw rate) lapses GUID_TIMEOUT s after the last one arrived: the vehicle brakes and holds, as
 ArduCopter does when a stream stops. The acceleration is the target's own (feed-forward): the
-target point, or the commanded velocity, moves with it until the next setpoint. Setpoints are
-refused unless flying (take off first).
+target point, or the commanded velocity, moves with it until the next setpoint. On a position
+setpoint (a trajectory point: position, velocity, acceleration) the acceleration is integrated for
+POINT_ACCEL_S only, then the point moves on at its velocity: a ground station stalled for a few sim
+seconds (a loaded machine at 10x) would otherwise have its last acceleration carry the target metres
+away (measured: followers gliding onto slots flew 5-21 m sideways). Setpoints are refused unless
+flying (take off first).
 """
 from __future__ import annotations
 
@@ -19,6 +23,7 @@ from .base import Mode
 VEL_LIMIT = 100.0        # m/s: anything faster is a bad value, not a command
 ACC_LIMIT = 100.0        # m/s^2: likewise
 YAW_LIMIT = 100.0        # rad and rad/s
+POINT_ACCEL_S = 0.5      # sim s a position setpoint's acceleration is integrated (see the docstring)
 
 
 class Guided(Mode):
@@ -40,6 +45,8 @@ class Guided(Mode):
         ap = self.ap
         tgt = ap.core.target
         tv, ta = tgt.vel_ned, tgt.acc_ned
+        if (ta[0] or ta[1] or ta[2]) and not tgt.vel_only and ap.t - self.setpoint_t > POINT_ACCEL_S:
+            tgt.acc_ned = [0.0, 0.0, 0.0]
         if (tv[0] or tv[1] or tv[2] or ta[0] or ta[1] or ta[2] or tgt.yaw_rate) and \
                 ap.t - self.setpoint_t > ap.params["GUID_TIMEOUT"]:
             tgt.vel_ned = [0.0, 0.0, 0.0]     # the setpoint stream stopped: brake and hold
