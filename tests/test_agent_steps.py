@@ -137,14 +137,14 @@ def test_guided_step_on_an_agent_process_over_mavlink():
 
 def test_a_stalled_stream_of_trajectory_points_does_not_carry_the_target_away():
     # a ground station stalls after a trajectory point (position, velocity 0.2 m/s, acceleration 1 m/s^2
-    # north): the point moves on with the acceleration for POINT_ACCEL_S only, then at its velocity, and
-    # GUID_TIMEOUT (3 s) later it stops; integrated for the 3 s the point would have gone 5.1 m
+    # north): the point moves on with the acceleration for POINT_ACCEL_S (1 s) only, then at its velocity
+    # (1.2 m/s), and GUID_TIMEOUT (3 s) after the setpoint it brakes to its stopping point: 0.7 + 2.4 m and
+    # about 0.8 m of braking. Integrated for the 3 s the point would have gone 5.1 m before braking (7.5 m after).
     a = _flying()
     core = a.ap.core
     start = list(core.target.pos_ned)
     _setpoint(a, POS_VEL_ACC, pos=start, vel=(0.2, 0.0, 0.0), acc=(1.0, 0.0, 0.0))
     a.run_until(lambda a: False, 5.0)
     moved = core.target.pos_ned[0] - start[0]
-    hold = guided.POINT_ACCEL_S
-    assert moved < 0.2 * hold + 0.5 * hold ** 2 + (0.2 + hold) * (3.0 - hold) + 0.5, moved      # < 2.3 m
+    assert guided.POINT_ACCEL_S == 1.0 and 3.0 < moved < 4.5, moved
     assert core.target.vel_ned == [0.0, 0.0, 0.0] and core.target.acc_ned == [0.0, 0.0, 0.0]

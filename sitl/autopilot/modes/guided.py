@@ -23,7 +23,7 @@ from .base import Mode
 VEL_LIMIT = 100.0        # m/s: anything faster is a bad value, not a command
 ACC_LIMIT = 100.0        # m/s^2: likewise
 YAW_LIMIT = 100.0        # rad and rad/s
-POINT_ACCEL_S = 0.5      # sim s a position setpoint's acceleration is integrated (see the docstring)
+POINT_ACCEL_S = 1.0      # sim s a position setpoint's acceleration is integrated (see the docstring)
 
 
 class Guided(Mode):
