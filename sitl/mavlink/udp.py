@@ -9,7 +9,8 @@ messages per datagram), so a wake-up costs one ``sendto`` per destination, not o
 
 Incoming datagrams are parsed one by one with a fresh parser state, so a truncated
 frame from one peer never glues onto another's; datagrams carrying anything that does
-not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in ``bad_packets``.
+not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation, or a message id outside the
+dialect, whose CRC can not be checked: a corrupted id reads as one) count in ``bad_packets``.
 MAVLink signing, when it lands, belongs here: `mav` (outgoing) and the parser (incoming).
 """
 from __future__ import annotations
@@ -121,7 +122,7 @@ class UdpTransport:
                 bad = True
             self._reset_parser()
             for m in msgs:
-                if m.get_type() == "BAD_DATA":
+                if m.get_type() == "BAD_DATA" or m.get_msgId() == mavlink.MAVLINK_MSG_ID_UNKNOWN:
                     bad = True
                 else:
                     out.append(m)
