@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass, field
 
 from .bringup import READY, Bringup, BringupConfig
+from .fence import Fences
 from .fleet import FleetView
 from .hub import Hub, LinkConfig
 from .law import LawInput, run_chain
@@ -125,7 +126,8 @@ class FormationService:
         self.view = FleetView(self.hub, cfg.bringup.leader)
         self.bringup = Bringup(cfg.bringup, self.hub, cfg.bringup.expect or cfg.links.addressed, cfg.output.rate,
                                cfg.plan.mission is not None, self.log)
-        self.hub.on_new_vehicle = self.bringup.add
+        self.fences = Fences(self.log)
+        self.hub.on_new_vehicle = self._new_vehicle
         self.laws = build_chain(cfg.law, 1.0 / cfg.output.rate)
         self.trim = build_trim(cfg.law)
         self.setpoints = SetpointOutput(cfg.output, self.hub)
@@ -234,12 +236,21 @@ class FormationService:
         self.t0, self.plan = t0, plan
         sample = plan.sample(fleet.t, fleet)
         self._assign([s for s in self.bringup.ready() if s != lead], fleet, sample, "start")
+        if why := self.fences.refuse(plan, self.formation, lead):
+            self.log(f"path refused: {why}")
+            self.plan = None
+            self.stop()
+            return
         self.log(f"formation started at sim {t0:.2f} s: leader {lead}, method {c.law.method}, shape {c.shape.shape}, "
                  + plan.describe())
         for o in self.observers:
             o.start(self)
         t = self.now()
         self._fly(t, fleet, plan.sample(t, fleet), force=True)
+
+    def _new_vehicle(self, link):
+        self.bringup.add(link)
+        self.fences.request(link)
 
     def _assign(self, followers, fleet, plan, reason):
         self.formation = f = Formation.assign(self.cfg.shape, followers, fleet.t, fleet, plan)

@@ -106,6 +106,7 @@ class VehicleLink:
         self.mission_current = -1
         self.mission_reached = -1
         self.setpoints_sent = 0
+        self.params: dict[str, float] = {}     # PARAM_VALUEs heard, by name (gcs/fence.py asks for some)
 
     # ---- the fleet table's row ---------------------------------------------------
     @property
@@ -277,6 +278,8 @@ class VehicleLink:
             if self.mission_state == "uploading":
                 self.mission_result = m.type
                 self.mission_state = "done" if m.type == mavlink.MAV_MISSION_ACCEPTED else "failed"
+        elif mid == mavlink.MAVLINK_MSG_ID_PARAM_VALUE:
+            self.params[m.param_id] = float(m.param_value)
         elif mid == mavlink.MAVLINK_MSG_ID_MISSION_CURRENT:
             self.mission_current = m.seq
         elif mid == mavlink.MAVLINK_MSG_ID_MISSION_ITEM_REACHED:

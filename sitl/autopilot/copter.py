@@ -26,7 +26,8 @@ from ..state import LandedState
 from .battery import Battery
 from .control import ALT_LIMIT_M, ARRIVED_M, MAX_SPEED_H, PositionControl
 from .failsafe import GcsFailsafe
-from .mission import Mission
+from .fence import Fence
+from .mission import Mission, item_position_ned
 from .modes import MODE_CLASSES, Auto, Guided
 from .params import Params
 from .results import ACCEPTED, Outcome, Severity
@@ -47,7 +48,8 @@ class Autopilot:
         self.mission = Mission()
         self.battery = Battery(self.params["BATT_CAPACITY"])
         self.gcs_failsafe = GcsFailsafe(self)
-        self.failsafes = [self.gcs_failsafe]
+        self.fence = Fence(self)
+        self.failsafes = [self.gcs_failsafe, self.fence]
         self.mode = MODE_CLASSES.get(int(self.params["INITIAL_MODE"]), Guided)(self)
         self.flying = False               # took off and not yet touched down
         self.landed_state = LandedState.ON_GROUND
@@ -198,7 +200,9 @@ class Autopilot:
             return Outcome.denied("Takeoff: bad altitude")
         if not isinstance(self.mode, Guided):
             return Outcome.denied(f"Takeoff: not in GUIDED ({self.mode.name})")
-        return self.mode.takeoff(alt)
+        p = self.vehicle.pos_ned
+        why = self.fence.refuse_target((p[0], p[1], self.vehicle.ground_z - alt), "Takeoff")
+        return Outcome.denied(why) if why else self.mode.takeoff(alt)
 
     def set_guided_target(self, pos_ned=None, vel_ned=None, yaw=None, yaw_rate=None, acc_ned=None) -> Outcome:
         """GUIDED target, local NED (see Guided.set_target)."""
@@ -219,7 +223,12 @@ class Autopilot:
 
     # ------------------------------------------------------------ requests: missions
     def set_mission(self, items) -> Outcome:
-        """Replace the mission (item 0 is home)."""
+        """Replace the mission (item 0 is home); refused if a waypoint lies beyond the fence."""
+        here = self.core.ref_pos_ned
+        why = self.fence.refuse_mission(
+            [(it.seq, item_position_ned(it, here, self.home_ned[2], self.origin)) for it in items[1:]])
+        if why:
+            return Outcome.denied(why)
         self.mission.replace(items)
         if isinstance(self.mode, Auto):
             self.mode.mission_replaced()

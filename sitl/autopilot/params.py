@@ -26,6 +26,7 @@ class ParamDef:
     kind: str = "f"          # "f" REAL32, "i" INT32
     doc: str = ""
     readonly: bool = False
+    choices: tuple = ()      # ((value, name), ...): an enumeration, only these values are allowed
 
 
 PARAM_DEFS: tuple[ParamDef, ...] = (
@@ -60,6 +61,14 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("FS_GCS_ENABLE", 0, 0, 7, "i", "GCS failsafe: 0 off, 1 RTL, 5 LAND, 7 BRAKE then LAND after FS_GCS_HOLD"),
     ParamDef("FS_GCS_TIMEOUT", 5, 2, 120, "f", "GCS failsafe: seconds without a GCS HEARTBEAT"),
     ParamDef("FS_GCS_HOLD", 10, 0, 600, "f", "GCS failsafe 7: seconds to hold (BRAKE) before landing"),
+    ParamDef("FENCE_ENABLE", 0, 0, 1, "i", "geofence on (1) or off (0): the circle and the altitude limit below"),
+    ParamDef("FENCE_RADIUS", 300, 5, 10000, "f", "geofence circle around home, m: a target beyond it is refused, "
+             "flying out of it triggers FENCE_ACTION"),
+    ParamDef("FENCE_ALT_MAX", 100, 1, 1000, "f", "geofence ceiling, m above home (also caps RTL_ALT, less "
+             "FENCE_MARGIN)"),
+    ParamDef("FENCE_ACTION", 1, 0, 5, "i", "on a fence breach: 1 RTL (LAND if RTL is refused), 2 LAND "
+             "(ArduCopter's numbers; its 0, 3, 4, 5 are refused)", choices=((1, "RTL"), (2, "LAND"))),
+    ParamDef("FENCE_MARGIN", 2, 0, 10, "f", "m inside the ceiling that RTL returns at, at most"),
     ParamDef("BATT_CAPACITY", 20000, 100, 1000000, "f", "battery capacity, mAh (3S pack; the thesis motors draw ~350 W)"),
     ParamDef("BATT_ARM_VOLT", 0, 0, 13, "f", "pre-arm: minimum battery voltage, V"),
     ParamDef("SIM_GPS_DISABLE", 0, 0, 1, "i", "1: simulate a lost GPS (no fix, unhealthy, arming refused)"),
@@ -119,6 +128,8 @@ class Params:
             return Outcome.denied(f"{name} is read-only")
         if not d.lo <= value <= d.hi:
             return Outcome.denied(f"{name} out of range {d.lo:g}..{d.hi:g}")
+        if d.choices and value not in dict(d.choices):
+            return Outcome.denied(f"{name}: {'/'.join(f'{v} {n}' for v, n in d.choices)} only")
         if d.kind == "i":
             value = float(round(value))
         self.values[name] = value

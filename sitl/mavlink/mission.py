@@ -126,7 +126,11 @@ class MissionService(Service):
             self._request(len(up.items))
         else:
             self._up = None
-            self.host.autopilot.set_mission(up.items)
+            done = self.host.autopilot.set_mission(up.items)
+            if not done.ok:          # the autopilot's own checks (the fence); the previous mission stays
+                self.host.statustext(Severity.WARNING, done.reason)
+                self._ack(up.peer, M.MAV_MISSION_DENIED, MISSION)
+                return
             self._ack(up.peer, M.MAV_MISSION_ACCEPTED, MISSION)
             self.host.statustext(Severity.INFO, f"Mission: {len(up.items)} items received")
 

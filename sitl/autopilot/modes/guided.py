@@ -83,6 +83,9 @@ class Guided(Mode):
         for x in (yaw, yaw_rate):
             if x is not None and (not math.isfinite(x) or abs(x) > YAW_LIMIT):
                 return Outcome.denied("Setpoint refused: bad yaw")
+        why = ap.fence.refuse_target(pos) if pos is not None else ""
+        if why:
+            return Outcome.denied(why)
         if pos is not None:
             tgt.pos_ned = [pos[0], pos[1], min(pos[2], ap.vehicle.ground_z)]
         elif vel is not None or acc is not None:

@@ -41,6 +41,7 @@ class ReturnHome:
             rtl_alt = p["RTL_ALT"] / 100.0
             stop = core.stopping_point()
             z = min(stop[2], home[2] - rtl_alt) if rtl_alt > 0 else stop[2]
+            z = max(z, home[2] - ap.fence.cap_return_alt(home[2] - z))    # never above the fence's ceiling
             core.hold_at([stop[0], stop[1], z])
             self.phase = RtlPhase.CLIMB
         elif phase is RtlPhase.CLIMB and core.reached(1.0, ap.vehicle.pos_ned):
