@@ -91,7 +91,8 @@ class Agent:
         self.neighbour_link = None
         if cfg.zenoh_connect:
             plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config))
-            self.neighbour_link = NeighbourLink(plane, self.state, self.params, self.ap.set_neighbours)
+            self.neighbour_link = NeighbourLink(plane, self.state, self.params, self.ap.set_neighbours,
+                                                lambda text: self.host.statustext(Severity.WARNING, text))
             self.services.insert(0, self.neighbour_link)
         self.running = True
         for prob in self.param_problems:

@@ -19,7 +19,18 @@ vehicles around it, never with the size of the swarm.
 The packed cell format (little-endian, `CELL_FORMAT`, 52 bytes): version u8, flags u8 (bit 0
 armed), sysid u16, t f64 (swarm sim s), pos_ned 3 x f64 (m, swarm frame), vel_ned 3 x f32 (m/s),
 yaw f32 (rad). Anything else on a cell key (wrong size, version, a sysid other than the key's,
-a value not finite or out of range) is refused with a reason, which the plane counts.
+a value not finite or out of range) is refused with a reason, which the plane counts. The JSON
+state is checked the same way where an agent reads one (`unpack_state_json`: 'size', 'json',
+'type', 'value', 'sysid').
+
+Who owns a sysid: the Zenoh session that publishes it, as the samples' source info says (every
+cell sample carries its publisher's id). A neighbour's entry is bound to the session it was first
+heard from; while that entry is fresh (heard within ZN_STALE), samples for the same sysid from
+another session are refused ('impostor'); once it goes stale or its token goes, the next session
+heard takes the sysid. Samples without source info are refused ('source'). This stops a second
+publisher of a live vehicle's key (a duplicated --sysid, a replayed log) from moving that vehicle
+in its neighbours' tables; it does not stop one that forges the source info too: keeping such
+a client off the router is mutual TLS's job (README, "Mutual TLS").
 """
 from __future__ import annotations
 
@@ -35,6 +46,7 @@ STATE_VERSION = 1
 POS_LIMIT_M = 100_000.0
 VEL_LIMIT_MS = 200.0
 MAX_SYSID = 250
+MAX_STATE_BYTES = 1024     # a JSON state is about 200 bytes; anything much larger is refused unread
 _SWARM_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 
 
@@ -69,6 +81,11 @@ def cell_key(swarm: str, cell: tuple[int, int], sysid: int) -> str:
 
 def cell_expr(swarm: str, cell: tuple[int, int]) -> str:
     return f"quadswarm/{swarm}/cells/{cell[0]}/{cell[1]}/*"
+
+
+def own_cells_expr(swarm: str, sysid: int) -> str:
+    """Every cell key naming `sysid`: where only that vehicle may publish."""
+    return f"quadswarm/{swarm}/cells/*/*/{sysid}"
 
 
 def sysid_of(key: str) -> int | None:
@@ -131,6 +148,35 @@ def unpack_cell(payload: bytes, key_sysid: int | None) -> NeighbourState:
     return NeighbourState(sysid, t, (n, e, d), (vn, ve, vd), yaw, bool(flags & 1))
 
 
+def unpack_state_json(payload: bytes, key_sysid: int | None) -> NeighbourState:
+    """Decode an observer state message; raises BadMessage('size' | 'json' | 'type' | 'value' | 'sysid')."""
+    if len(payload) > MAX_STATE_BYTES:
+        raise BadMessage("size")
+    try:
+        doc = json.loads(payload)
+    except (ValueError, UnicodeDecodeError):
+        raise BadMessage("json") from None
+    try:
+        sysid, t, yaw, armed = doc["sysid"], doc["t"], doc["yaw"], doc["armed"]
+        pos, vel = tuple(doc["pos_ned"]), tuple(doc["vel_ned"])
+        if doc["v"] != STATE_VERSION or not isinstance(doc["mode"], str) or not isinstance(armed, bool) \
+                or type(sysid) is not int or len(pos) != 3 or len(vel) != 3 \
+                or not all(type(x) in (int, float) for x in (t, yaw, *pos, *vel)):
+            raise BadMessage("type")
+    except (TypeError, KeyError):
+        raise BadMessage("type") from None
+    if key_sysid is None or sysid != key_sysid:
+        raise BadMessage("sysid")
+    try:                                  # JSON integers are unbounded: 10**400 does not fit a float
+        t, yaw, pos, vel = float(t), float(yaw), tuple(map(float, pos)), tuple(map(float, vel))
+    except OverflowError:
+        raise BadMessage("value") from None
+    if not all(math.isfinite(x) for x in (t, yaw, *pos, *vel)) or max(map(abs, pos)) > POS_LIMIT_M \
+            or max(map(abs, vel)) > VEL_LIMIT_MS or t < 0:
+        raise BadMessage("value")
+    return NeighbourState(sysid, t, pos, vel, yaw, armed)
+
+
 def state_json(sysid: int, t: float, pos_ned, vel_ned, yaw: float, armed: bool, mode: str) -> bytes:
     """The observer message of design.md: {"v","sysid","t","pos_ned","vel_ned","yaw","armed","mode"}."""
     return json.dumps({"v": STATE_VERSION, "sysid": sysid, "t": round(t, 6),
@@ -145,27 +191,39 @@ class NeighbourTable:
 
     An entry is kept until it is older than `stale_s` (sim s since it was heard) or its
     liveliness token goes (`remove`). `near(pos, radius, t)` gives those within radius (m), each
-    brought forward to t along its velocity (at most `stale_s` of extrapolation).
+    brought forward to t along its velocity (at most `stale_s` of extrapolation). Each entry is
+    bound to its source (the publishing session's id): see "Who owns a sysid" above.
     """
 
     def __init__(self, own_sysid: int, stale_s: float = 0.5):
         self.own = own_sysid
         self.stale_s = stale_s
         self.entries: dict[int, tuple[float, NeighbourState]] = {}   # sysid -> (heard at, state)
+        self.sources: dict[int, object] = {}                        # sysid -> the source it is bound to
 
     def __len__(self) -> int:
         return len(self.entries)
 
-    def heard(self, state: NeighbourState, t_now: float) -> None:
-        if state.sysid != self.own:
-            self.entries[state.sysid] = (t_now, state)
+    def heard(self, state: NeighbourState, t_now: float, source=None) -> bool:
+        """Take a neighbour's state; False (and nothing changes) if a fresh entry for its sysid is
+        bound to another source."""
+        sysid = state.sysid
+        if sysid == self.own:
+            return True
+        entry = self.entries.get(sysid)
+        if entry is not None and t_now - entry[0] <= self.stale_s and self.sources.get(sysid) != source:
+            return False
+        self.entries[sysid] = (t_now, state)
+        self.sources[sysid] = source
+        return True
 
     def remove(self, sysid: int) -> None:
         self.entries.pop(sysid, None)
+        self.sources.pop(sysid, None)
 
     def prune(self, t_now: float) -> None:
         for sysid in [s for s, (t, _) in self.entries.items() if t_now - t > self.stale_s]:
-            del self.entries[sysid]
+            self.remove(sysid)
 
     def near(self, pos_ned, radius: float, t_now: float) -> list[tuple[int, tuple, tuple, float]]:
         """[(sysid, pos_ned now, vel_ned, range m)] of the fresh neighbours within radius, nearest first."""

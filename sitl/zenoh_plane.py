@@ -13,12 +13,23 @@ agents start does not matter. `zenoh.open` runs on a helper thread, never on the
 endpoint that accepts TCP but does not finish Zenoh's handshake (an overloaded router, another
 service on the port) holds an open for Zenoh's open timeout (10 s), which would stop the vehicle.
 
+Bad input: every subscription takes remote samples only (`Locality.REMOTE`: an agent never
+hears its own puts), so anything that arrives on this agent's own keys (its state key, a cell key
+naming its sysid) was published by someone else and is dropped and counted; its reason says what
+it was ('size', 'json', 'type', 'value', 'sysid', 'version') or, for a well-formed one, 'impostor';
+the agent says so in a STATUSTEXT at most every IMPOSTOR_NOTE_S sim s ("Zenoh: another publisher
+uses sysid K"). Cell samples carry their publisher's id (source info), by which neighbours' tables
+bind each sysid to one session (`neighbours.NeighbourTable`). Malformed cell samples are dropped by
+reason the same way. Every drop counts in `stats['dropped']` (STAT_ZN_BAD), by reason in
+`dropped_by_reason`.
+
 Costs (see `make bench`): per agent, two puts per publish period and one FIFO receive per
 neighbour message heard (about 1 µs of Python each, the packed cell format decodes without JSON).
 """
 from __future__ import annotations
 
 import json
+import math
 import threading
 import time
 from dataclasses import dataclass
@@ -32,6 +43,7 @@ from .zenoh_session import DEFAULT_ENDPOINT, layered_config
 
 RETRY_WALL_S = 1.0
 FIFO_DEPTH = 4096
+IMPOSTOR_NOTE_S = 10.0
 
 
 @dataclass
@@ -79,6 +91,9 @@ class ZenohPlane:
         self._state_pub = None
         self._token = None
         self._alive = None
+        self._own: list = []                               # subscribers on this agent's own keys
+        self._cell_sn = 0                                  # source-info sequence number of cell puts
+        self.impostors = 0                                 # samples on our own keys from someone else
 
     # ---- session ---------------------------------------------------------------------
     @property
@@ -113,6 +128,7 @@ class ZenohPlane:
                 self.last_error = f"{type(e).__name__}: {e}"
                 self.session = outcome
                 self._drop_session()
+                self._own = []
                 self._state_pub = self._token = self._alive = None
             return
         if wall < self._next_open_wall:
@@ -135,6 +151,11 @@ class ZenohPlane:
         self._token = self.session.liveliness().declare_token(nb.token_key(sw, self.sysid))
         self._alive = self.session.liveliness().declare_subscriber(
             nb.all_tokens(sw), handler=zenoh.handlers.FifoChannel(FIFO_DEPTH), history=True)
+        self._own = [self._subscribe(nb.state_key(sw, self.sysid)), self._subscribe(nb.own_cells_expr(sw, self.sysid))]
+
+    def _subscribe(self, key_expr: str):
+        return self.session.declare_subscriber(key_expr, handler=zenoh.handlers.FifoChannel(FIFO_DEPTH),
+                                               allowed_origin=zenoh.Locality.REMOTE)
 
     def close(self) -> None:
         """For good (the agent stops): an open still in flight closes what it gets."""
@@ -168,8 +189,7 @@ class ZenohPlane:
         for c in set(self._cells) - want:
             self._cells.pop(c).undeclare()
         for c in want - set(self._cells):
-            self._cells[c] = self.session.declare_subscriber(nb.cell_expr(sw, c),
-                                                             handler=zenoh.handlers.FifoChannel(FIFO_DEPTH))
+            self._cells[c] = self._subscribe(nb.cell_expr(sw, c))
         self._sub_at = (pos_ned[0], pos_ned[1])
 
     def resubscribe(self) -> None:
@@ -185,14 +205,30 @@ class ZenohPlane:
     def _hear(self, t: float) -> None:
         for sub in self._cells.values():
             while (sample := sub.try_recv()) is not None:
+                key_sysid = nb.sysid_of(str(sample.key_expr))
+                if key_sysid == self.sysid:
+                    continue                  # on our own key: the watch on it counts it, once
                 try:
-                    state = nb.unpack_cell(sample.payload.to_bytes(), nb.sysid_of(str(sample.key_expr)))
+                    state = nb.unpack_cell(sample.payload.to_bytes(), key_sysid)
                 except nb.BadMessage as e:
                     self._drop(str(e))
                     continue
-                if state.sysid != self.sysid:
+                source = sample.source_info
+                if source is None:
+                    self._drop("source")
+                elif not self.table.heard(state, t, source.source_id.zid):
+                    self._drop("impostor")
+                else:
                     self.stats["heard"] += 1
-                    self.table.heard(state, t)
+        for sub, unpack in zip(self._own, (nb.unpack_state_json, nb.unpack_cell)):
+            while (sample := sub.try_recv()) is not None:
+                try:
+                    unpack(sample.payload.to_bytes(), nb.sysid_of(str(sample.key_expr).removesuffix("/state")))
+                    reason = "impostor"
+                except nb.BadMessage as e:
+                    reason = str(e)
+                self._drop(reason)
+                self.impostors += 1
         while (sample := self._alive.try_recv()) is not None:
             if sample.kind == zenoh.SampleKind.DELETE:
                 sysid = nb.sysid_of(str(sample.key_expr))
@@ -212,13 +248,16 @@ class ZenohPlane:
             if t >= self._next_pub_t:
                 period = 1.0 / self.s.rate_hz
                 self._next_pub_t = max(self._next_pub_t + period, t) if self._next_pub_t >= 0 else t + period
-                self._cell_pub.put(nb.pack_cell(self.sysid, t, pos_ned, vel_ned, yaw, armed))
+                self._cell_sn += 1
+                self._cell_pub.put(nb.pack_cell(self.sysid, t, pos_ned, vel_ned, yaw, armed),
+                                   source_info=zenoh.SourceInfo(self._cell_pub.id, self._cell_sn))
                 self._state_pub.put(nb.state_json(self.sysid, t, pos_ned, vel_ned, yaw, armed, mode))
                 self.stats["published"] += 1
         except Exception as e:       # a session error must never stop the vehicle: start over
             self.last_error = f"{type(e).__name__}: {e}"
             self._drop_session()
             self._cells.clear()
+            self._own = []
             self._cell_pub = self._state_pub = self._token = self._alive = None
             self._sub_at = self._my_cell = None
 
@@ -227,10 +266,14 @@ class NeighbourLink:
     """The agent's per-wake service for the plane: it reads the snapshot, hands the autopilot the
     neighbours within the sensing range and writes the plane's counters back into the snapshot.
 
-    Rate, range and staleness follow the ZN_RATE / ZN_RANGE / ZN_STALE parameters as they change."""
+    Rate, range and staleness follow the ZN_RATE / ZN_RANGE / ZN_STALE parameters as they change.
+    say(text): how the agent tells its ground station (a STATUSTEXT) that someone publishes on its keys."""
 
-    def __init__(self, plane: ZenohPlane, state, params, set_neighbours):
+    def __init__(self, plane: ZenohPlane, state, params, set_neighbours, say=None):
         self.plane, self.state, self.params, self.set_neighbours = plane, state, params, set_neighbours
+        self.say = say
+        self._impostors_told = 0
+        self._told_t = -math.inf
 
     def _follow_params(self) -> None:
         s, p = self.plane.s, self.params
@@ -249,6 +292,9 @@ class NeighbourLink:
         st.zn_neighbours = len(plane.table)
         st.zn_heard = plane.stats["heard"]
         st.zn_dropped = plane.stats["dropped"]
+        if self.say is not None and plane.impostors > self._impostors_told and st.t - self._told_t >= IMPOSTOR_NOTE_S:
+            self.say(f"Zenoh: another publisher uses sysid {st.sysid}")
+            self._impostors_told, self._told_t = plane.impostors, st.t
 
     def close(self) -> None:
         self.plane.close()
