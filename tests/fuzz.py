@@ -7,7 +7,8 @@ Every datagram has a kind:
     truncated    a valid frame (pymavlink-built, one that would act) cut short -> counted
     corrupt      the same with 1-3 bits flipped (CRC-16/X.25 catches every 1-3 bit error) -> counted
     poison       a well-formed message of a type the agent handles, addressed to it, with NaN, inf or
-                 absurd values in the fields it uses (refused with COMMAND_ACK / STATUSTEXT / MISSION_ACK)
+                 absurd values in the fields it uses (refused with COMMAND_ACK / STATUSTEXT / MISSION_ACK, or
+                 answered harmlessly: TIMESYNC, PING, PARAM_REQUEST_READ, HEARTBEAT)
     nan_setpoint SET_POSITION_TARGET_* whose used fields are all NaN               (refused)
     other        the valid, acting messages of `truncated`, for another sysid or another component
                  (ignored by the addressing rules)
@@ -162,7 +163,8 @@ class Fuzzer:
         elif choice == 12:
             m = e.file_transfer_protocol_encode(0, ts, tc, [r.randrange(256) for _ in range(251)])
         elif choice == 13:
-            m = e.timesync_encode(r.choice((0, -1, 2**63 - 1)), r.choice((-2**63, 2**63 - 1, 1)))
+            m = r.choice((e.timesync_encode(r.choice((0, -1, 2**63 - 1)), r.choice((-2**63, 2**63 - 1, 1))),
+                          e.ping_encode(r.choice((0, 2**64 - 1)), 2**32 - 1, 0, 0)))
         else:
             m = e.heartbeat_encode(r.randrange(256), r.randrange(256), r.randrange(256), 2**32 - 1,
                                    r.randrange(256))
