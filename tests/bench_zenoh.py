@@ -127,7 +127,9 @@ class Probe:
         period, nxt = 1.0 / PROBE_HZ, time.monotonic()
         while not self._stop.is_set():
             t = time.clock_gettime(time.CLOCK_MONOTONIC)
-            self.pub.put(nb.pack_cell(PROBE_SYSID, t, self.pos, (0.0, 0.0, 0.0), 0.0, False))
+            # with its publisher's id, as an agent's: the agents take it as a neighbour, not as an anonymous sample
+            self.pub.put(nb.pack_cell(PROBE_SYSID, t, self.pos, (0.0, 0.0, 0.0), 0.0, False),
+                         source_info=zenoh.SourceInfo(self.pub.id, self.sent))
             self.sent += 1
             nxt += period
             self._stop.wait(max(0.0, nxt - time.monotonic()))
