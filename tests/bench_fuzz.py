@@ -23,7 +23,7 @@ def run(count: int, speedup: float, seed: int) -> dict:
         before = bad_packets(g)
         fuzzer = Fuzzer(1, seed=seed, hover_ned=HOLD_NED)
         sender = FuzzSender(fuzzer, fleet.port(1))
-        excursion = Excursion(g, HOLD_NED)
+        excursion = Excursion(g, g.position())     # from where it was when the fuzz began
         wall = time.perf_counter()
         try:
             sender.send(count, on_chunk=excursion.sample)
@@ -34,7 +34,7 @@ def run(count: int, speedup: float, seed: int) -> dict:
         excursion.sample()
         ack = g.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         return {"sent": sender.sent, "wall": wall, "worst": excursion.worst,
-                "final": math.dist(g.position(), HOLD_NED), "counted": bad_packets(g) - before,
+                "final": math.dist(g.position(), excursion.point), "counted": bad_packets(g) - before,
                 "garbage": fuzzer.garbage, "answers": ack is not None and ack.result == M.MAV_RESULT_ACCEPTED,
                 "alive": fleet.alive(), "kinds": dict(fuzzer.counts)}
 

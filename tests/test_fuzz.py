@@ -54,7 +54,7 @@ def test_a_flying_agent_shrugs_off_5000_hostile_datagrams():
         before = bad_packets(g)
         fuzzer = Fuzzer(1, seed=9, hover_ned=HOLD_NED)
         sender = FuzzSender(fuzzer, fleet.port(1))
-        excursion = Excursion(g, HOLD_NED)
+        excursion = Excursion(g, g.position())     # from where it was when the fuzz began
         t0 = g.sim_time
         try:
             sender.send(DATAGRAMS, on_chunk=excursion.sample)
@@ -68,7 +68,7 @@ def test_a_flying_agent_shrugs_off_5000_hostile_datagrams():
         ack = g.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
         assert excursion.worst <= MAX_MOVE_M, f"moved {excursion.worst:.3f} m"
-        assert math.dist(g.position(), HOLD_NED) <= MAX_MOVE_M
+        assert math.dist(g.position(), HOLD_NED) <= MAX_MOVE_M              # and still at its point
         counted = bad_packets(g) - before
         print(f"fuzz: {sender.sent} datagrams ({dict(fuzzer.counts)}) over {g.sim_time - t0:.1f} sim s; "
               f"moved at most {excursion.worst * 1000:.1f} mm; STAT_BADPKT +{counted}")
