@@ -238,6 +238,7 @@ class FormationService:
         self._assign([s for s in self.bringup.ready() if s != lead], fleet, sample, "start")
         if why := self.fences.refuse(plan, self.formation, lead):
             self.log(f"path refused: {why}")
+            print(f"quadswarm gcs: path refused: {why}", file=sys.stderr)      # --quiet or not: the run ends
             self.plan = None
             self.stop()
             return

@@ -201,10 +201,11 @@ def service_config(base_port: int, path, speed: int):
                   run=RunConfig(quiet=True, duration=2.0, max_wall=90))
 
 
-def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_out_of_its_own(tmp_path):
+def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_out_of_its_own(tmp_path, capsys):
     """Three agents, 1 leading; 3's fence is a 6 m circle around its home (0, -2): the leader's path to
-    (6, 0) puts 3's slot about 7 m from it, so the plan is refused before anyone leaves the takeoff
-    point. The same path with 3's fence at 30 m is flown."""
+    (6, 0) puts 3's slot about 7 m from it, so `quadswarm gcs` refuses the plan before anyone leaves the
+    takeoff point (one line on stderr, exit 1). The same path with 3's fence at 30 m is flown."""
+    from quadswarm.gcs import service
     from quadswarm.gcs.service import FormationService
     from tests.agentproc import Gcs, start_agents
     speed = 20
@@ -216,11 +217,14 @@ def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_
         args[k] = [f"--start={n},{e},0", "--params", str(parm)]
     path = [[0, 0, -2], [6, 0, -2]]
     with start_agents(3, speedup=speed, per_agent_args=args) as fleet:
-        res = FormationService(service_config(fleet.base_port, path, speed)).run()
-        refused = [e for e in res.events if e.startswith("path refused")]
-        assert len(refused) == 1 and refused[0].startswith("path refused: vehicle 3 would fly to"), res.events
+        rc = service.main(["--count", "3", "--base-port", str(fleet.base_port), "--speedup-hint", str(speed),
+                           "--takeoff-alt", "2", "--start-timeout", "60", "--shape", "circle", "--size", "1.5",
+                           "--path", "0,0,-2;6,0,-2", "--dwell", "1", "--max-speed", "2", "--max-accel", "1",
+                           "--duration", "2", "--max-wall", "90", "--quiet"])
+        refused = [line for line in capsys.readouterr().err.splitlines() if "path refused" in line]
+        assert rc == 1 and len(refused) == 1, refused
+        assert refused[0].startswith("quadswarm gcs: path refused: vehicle 3 would fly to"), refused
         assert "FENCE_RADIUS 6 m from home [0.0, -2.0, 0.0]" in refused[0]
-        assert not res.record.ticks
         g = Gcs(fleet.port(3), 3)
         try:
             assert g.param_set("FENCE_RADIUS", 30).param_value == 30
