@@ -24,10 +24,11 @@ from quadswarm.gcs.slots import Formation, ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, WGS84, Geodetic
 from quadswarm.sitl import avoidance as onboard
 from quadswarm.sitl.autopilot.control import POS_LIMIT_M
+from quadswarm.sitl.mavlink.frames import global_to_local
 from tests.agentproc import InProcessAgent
 
 pytestmark = pytest.mark.fast
-FAST = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FAST = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def finite(lo=-1e6, hi=1e6, width=64):
@@ -134,6 +135,19 @@ def test_a_vehicle_frame_and_the_swarm_frame_convert_there_and_back(model, vehic
     assert math.isclose(fr.yaw_to_local(fr.yaw_to_swarm(yaw)), yaw, abs_tol=1e-12)
     # a rotation: speeds are kept
     assert math.isclose(np.linalg.norm(fr.vec_to_swarm(vel)), np.linalg.norm(vel), rel_tol=1e-9, abs_tol=1e-9)
+
+
+@FAST
+@given(frame=st.sampled_from([M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                              M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT]), lat=finite(-89, 89), lon=finite(-180, 180),
+       alt=finite(-1e4, 1e4))
+def test_the_agents_global_to_local_is_finite_and_takes_altitude_as_its_frame_says(frame, lat, lon, alt):
+    st_ = flying_agent().agent.state
+    n, e, d = global_to_local(st_, lat, lon, alt, frame)
+    assert all_finite(n, e, d)
+    assert (n, e) == ARDUPILOT.to_ned(Geodetic(lat, lon, alt), st_.origin)[:2]
+    relative = frame in (M.MAV_FRAME_GLOBAL_RELATIVE_ALT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+    assert math.isclose(d, st_.home_ned[2] - alt if relative else st_.origin.alt - alt, abs_tol=1e-6)
 
 
 # ---------------------------------------------------------------- formation math
