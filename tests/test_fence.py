@@ -203,7 +203,7 @@ def service_config(base_port: int, path, speed: int):
 
 def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_out_of_its_own(tmp_path, capsys):
     """Three agents, 1 leading; 3's fence is a 6 m circle around its home (0, -2): the leader's path to
-    (6, 0) puts 3's slot about 7 m from it, so `quadswarm gcs` refuses the plan before anyone leaves the
+    (9, 0) puts 3's slot, whichever it gets (1.5 m from the leader), at least 7.5 m from it, so `quadswarm gcs` refuses the plan before anyone leaves the
     takeoff point (one line on stderr, exit 1). The same path with 3's fence at 30 m is flown."""
     from quadswarm.gcs import service
     from quadswarm.gcs.service import FormationService
@@ -215,14 +215,15 @@ def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_
         parm = tmp_path / f"agent{k}.parm"
         parm.write_text(f"FENCE_ENABLE 1\nFENCE_RADIUS {6 if k == 3 else 30}\nFENCE_ALT_MAX 10\n")
         args[k] = [f"--start={n},{e},0", "--params", str(parm)]
-    path = [[0, 0, -2], [6, 0, -2]]
+    path = [[0, 0, -2], [9, 0, -2]]
     with start_agents(3, speedup=speed, per_agent_args=args) as fleet:
         rc = service.main(["--count", "3", "--base-port", str(fleet.base_port), "--speedup-hint", str(speed),
                            "--takeoff-alt", "2", "--start-timeout", "60", "--shape", "circle", "--size", "1.5",
-                           "--path", "0,0,-2;6,0,-2", "--dwell", "1", "--max-speed", "2", "--max-accel", "1",
+                           "--path", "0,0,-2;9,0,-2", "--dwell", "1", "--max-speed", "2", "--max-accel", "1",
                            "--duration", "2", "--max-wall", "90", "--quiet"])
-        refused = [line for line in capsys.readouterr().err.splitlines() if "path refused" in line]
-        assert rc == 1 and len(refused) == 1, refused
+        err = capsys.readouterr().err
+        refused = [line for line in err.splitlines() if "path refused" in line]
+        assert rc == 1 and len(refused) == 1, (rc, err[-2000:])
         assert refused[0].startswith("quadswarm gcs: path refused: vehicle 3 would fly to"), refused
         assert "FENCE_RADIUS 6 m from home [0.0, -2.0, 0.0]" in refused[0]
         g = Gcs(fleet.port(3), 3)
