@@ -2,7 +2,7 @@
 
 At bring-up (`Fences.request`, the hub's new-vehicle hook) every vehicle is asked for FENCE_ENABLE,
 FENCE_RADIUS and FENCE_ALT_MAX with PARAM_REQUEST_READ (ArduCopter's names: a real ArduCopter answers
-too). Before the formation starts (`Fences.refuse`), the leader's planned path is sampled every
+too), resent every second until answered (`VehicleLink.request_params`). Before the formation starts (`Fences.refuse`), the leader's planned path is sampled every
 SAMPLE_S of plan time, and at every sample each vehicle's own target must lie inside its own fence:
 the path point for the leader, its slot around the path point for a follower (the slots just
 assigned, turned with the plan's heading as the formation law will). A fence is a circle of
@@ -46,8 +46,7 @@ class Fences:
     def request(self, link) -> None:
         """The hub's new-vehicle hook: ask for the fence parameters (answered into link.params)."""
         self.links[link.sysid] = link
-        for name in NAMES:
-            link.mav.param_request_read_send(link.sysid, link.compid, name.encode(), -1)
+        link.request_params(NAMES)
 
     def of(self, sysid: int) -> VehicleFence | None:
         """The vehicle's fence if it has one enabled and its home is known; None if it has none."""

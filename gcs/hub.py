@@ -224,7 +224,7 @@ class Hub:
         if n:
             wall = time.monotonic()
             for v in self.vehicles.values():
-                if v.pending or v.mission_state == "uploading":
+                if v.pending or v.mission_state == "uploading" or v.param_wants:
                     v.service(wall)
         self.msgs_in += n
         return n

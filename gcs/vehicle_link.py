@@ -10,6 +10,7 @@ Protocol retries run on wall time: acks come back at once whatever the swarm's s
 """
 from __future__ import annotations
 
+import math
 import time
 
 import numpy as np
@@ -21,6 +22,7 @@ from .frames import FrameMap
 
 GCS_SYSID = 255
 GCS_COMPID = 190
+PARAM_RETRY_S, PARAM_TRIES = 1.0, 10     # an unanswered PARAM_REQUEST_READ is resent (wall s), this often
 
 # SET_POSITION_TARGET_LOCAL_NED type_mask: position + velocity + acceleration + yaw, yaw rate ignored
 # (2048; ArduCopter flies the acceleration as feed-forward, the FORCE bit 512 stays clear)
@@ -107,6 +109,7 @@ class VehicleLink:
         self.mission_reached = -1
         self.setpoints_sent = 0
         self.params: dict[str, float] = {}     # PARAM_VALUEs heard, by name (gcs/fence.py asks for some)
+        self.param_wants: dict[str, list] = {}  # name -> [wall s last asked, tries]
 
     # ---- the fleet table's row ---------------------------------------------------
     @property
@@ -158,6 +161,20 @@ class VehicleLink:
         self.acks.pop(cmd, None)
         self._send_command(c, time.monotonic())
         return c
+
+    def request_params(self, names):
+        """PARAM_REQUEST_READ for each name; the answers land in `params` (resent until answered)."""
+        for name in names:
+            self.param_wants[name] = [-math.inf, 0]
+        self._request_params(time.monotonic())
+
+    def _request_params(self, wall: float):
+        for name, want in list(self.param_wants.items()):
+            if name in self.params or want[1] >= PARAM_TRIES:
+                del self.param_wants[name]
+            elif wall - want[0] >= PARAM_RETRY_S:
+                self.mav.param_request_read_send(self.sysid, self.compid, name.encode(), -1)
+                want[0], want[1] = wall, want[1] + 1
 
     def _send_command(self, c: Command, wall: float):
         c.sent = wall
@@ -296,3 +313,5 @@ class VehicleLink:
                     self._send_command(c, wall)
         if self.mission_state == "uploading" and wall - self.mission_sent > 1.0:
             self._send_mission_count(wall)
+        if self.param_wants:
+            self._request_params(wall)
