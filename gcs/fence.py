@@ -2,8 +2,9 @@
 
 At bring-up (`Fences.request`, the hub's new-vehicle hook) every vehicle is asked for FENCE_ENABLE,
 FENCE_RADIUS and FENCE_ALT_MAX with PARAM_REQUEST_READ (ArduCopter's names: a real ArduCopter answers
-too), resent every second until answered (`VehicleLink.request_params`). Before the formation starts (`Fences.refuse`), the leader's planned path is sampled every
-SAMPLE_S of plan time, and at every sample each vehicle's own target must lie inside its own fence:
+too), resent every second until answered (`VehicleLink.request_params`). Before the formation starts
+(`Fences.refuse`), the leader's planned path is sampled every SAMPLE_S of plan time, and at every
+sample each vehicle's own target must lie inside its own fence:
 the path point for the leader, its slot around the path point for a follower (the slots just
 assigned, turned with the plan's heading as the formation law will). A fence is a circle of
 FENCE_RADIUS m around the vehicle's home (HOME_POSITION, put in the swarm frame) and a ceiling
