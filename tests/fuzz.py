@@ -10,8 +10,8 @@ Every datagram has a kind:
                  absurd values in the fields it uses (refused with COMMAND_ACK / STATUSTEXT / MISSION_ACK, or
                  answered harmlessly: TIMESYNC, PING, PARAM_REQUEST_READ, HEARTBEAT)
     nan_setpoint SET_POSITION_TARGET_* whose used fields are all NaN               (refused)
-    other        the valid, acting messages of `truncated`, for another sysid or another component
-                 (ignored by the addressing rules)
+    other        the valid, acting messages of `truncated`, for another sysid or another component, or
+                 broadcast setpoints and SET_MODE (ignored by the addressing rules)
 
 Only the first three are malformed: the agent's STAT_BADPKT must grow by exactly their number (the
 sender never lets the agent's socket buffer overflow, see `FuzzSender`). Nothing here may move the
@@ -55,6 +55,7 @@ LOCAL_FRAMES = (M.MAV_FRAME_LOCAL_NED, M.MAV_FRAME_LOCAL_OFFSET_NED, M.MAV_FRAME
                 M.MAV_FRAME_BODY_OFFSET_NED, 2, 255)
 GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_FRAME_GLOBAL, 1, 255)
 COMPONENT_ADDRESSED = (0, 1, 2, 3, 4, 5, 6, 8, 10)    # the choices of Fuzzer.acting that name a component
+BROADCAST_IGNORED = (0, 1, 2, 7)                      # ... that ArduCopter takes only addressed to it (no broadcast)
 UNKNOWN_COMMANDS = tuple(range(1000, 65536, 97))      # no MAV_CMD the agent handles
 
 
@@ -82,20 +83,28 @@ class Fuzzer:
         return msg.pack(self.mav)
 
     def other_target(self) -> tuple[int, int]:
-        """Another system (never ours, never broadcast) or our system with another component."""
+        """Another system, our system with another component, or broadcast (for what ignores broadcasts)."""
         r = self.rng
-        if r.random() < 0.7:
+        x = r.random()
+        if x < 0.6:
             return r.choice([s for s in range(1, 256) if s != self.target]), 1
-        return self.target, r.randint(2, 255)
+        if x < 0.85:
+            return self.target, r.randint(2, 255)
+        return 0, 0
 
     # ---- the message sets
     def acting(self, ts: int, tc: int) -> bytes:
         """A valid message that would change what the vehicle does, if it were for it. For our own
         system (another component) only the component-addressed ones: SET_MODE names no component
-        and REQUEST_DATA_STREAM is for any component of the system."""
+        and REQUEST_DATA_STREAM is for any component of the system; broadcast, only setpoints and SET_MODE."""
         r, e = self.rng, self.mav
         n, east, d = self.hover
-        choice = r.choice(COMPONENT_ADDRESSED) if ts == self.target and tc != 1 else r.randrange(11)
+        if ts == 0:
+            choice = r.choice(BROADCAST_IGNORED)
+        elif ts == self.target and tc != 1:
+            choice = r.choice(COMPONENT_ADDRESSED)
+        else:
+            choice = r.randrange(11)
         if choice == 0:
             m = e.set_position_target_local_ned_encode(0, ts, tc, M.MAV_FRAME_LOCAL_NED, TYPE_MASKS[0],
                                                        n + 20, east - 20, d - 5, 0, 0, 0, 0, 0, 0, 0, 0)
