@@ -9,7 +9,8 @@ messages per datagram), so a wake-up costs one ``sendto`` per destination, not o
 
 Incoming datagrams are parsed one by one with a fresh parser state, so a truncated
 frame from one peer never glues onto another's; datagrams carrying anything that does
-not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation) count in ``bad_packets``.
+not parse as a valid MAVLink 2/1 frame (bad CRC, garbage, truncation, or a message id outside the
+dialect, whose CRC can not be checked: a corrupted id reads as one) count in ``bad_packets``.
 
 Signing (quadswarm.signing): `signing` is shared by the encoder and the parser. Once it is on,
 every frame sent is signed, and a frame that arrives unsigned, wrongly signed or replayed is
@@ -128,7 +129,9 @@ class UdpTransport:
                 bad = True
             self._reset_parser()
             for m in msgs:
-                if m.get_type() != "BAD_DATA":
+                if m.get_msgId() == mavlink.MAVLINK_MSG_ID_UNKNOWN:
+                    bad = True
+                elif m.get_type() != "BAD_DATA":
                     out.append(m)
                 elif m.reason == REFUSED:
                     self.sign_refused += 1
