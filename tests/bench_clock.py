@@ -39,13 +39,15 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--counts", default="100")
     ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--wake-ms", type=float, default=40.0, help="the agents' --wake-ms (2: one physics step)")
     a = ap.parse_args(argv)
     for n in (int(c) for c in a.counts.split(",")):
-        print(f"swarm clock, {n} agents (wake 40 ms = 20 physics steps)")
+        print(f"swarm clock, {n} agents (wake {a.wake_ms:g} ms = {a.wake_ms / 2:g} physics steps)")
         rates = {}
         for speedup in ("1", "10", "max"):
             for mode in ((), ("--lockstep",)):
-                with tempfile.TemporaryDirectory() as d, spawned(d, n, speedup, *mode, timeout=120) as (_, board, _b):
+                with tempfile.TemporaryDirectory() as d, spawned(d, n, speedup, f"--wake-ms={a.wake_ms:g}", *mode,
+                                                                 timeout=120) as (_, board, _b):
                     time.sleep(1.0)
                     sk = _skews(board, a.seconds)
                     if speedup == "max":
