@@ -72,6 +72,7 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     s.add_argument("--yaw", type=float, default="0", help="shape yaw theta_z, degrees")
     s.add_argument("--heading-locked", action="store_true", help="turn the shape with the leader's heading")
     s.add_argument("--wedge-angle", type=float, default=30.0, help="V half-angle, degrees")
+    s.add_argument("--slots", default=None, help="pin followers to slots SYSID:SLOT,... (from 0; unset: by distance)")
     f = p.add_argument_group("formation law")
     f.add_argument("--method", choices=list(METHODS), default="geometric")
     f.add_argument("--approach", choices=["smooth", "step"], default="smooth",
@@ -178,7 +179,8 @@ def config_from_args(a) -> Config:
         bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,
                               Geodetic.parse(a.swarm_origin) if a.swarm_origin else None, a.shared_frame),
         shape=ShapeConfig(a.shape, a.size, a.offsets, math.radians(a.roll), math.radians(a.pitch),
-                          math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle)),
+                          math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle),
+                          ShapeConfig.parse_slots(a.slots)),
         law=law, plan=_plan(a), output=OutputConfig(a.rate),
         report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit, tlog=a.tlog),
         run=RunConfig(a.duration, a.max_wall, quiet=a.quiet))

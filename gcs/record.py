@@ -12,7 +12,8 @@ One row per record tick (the setpoint rate, sim time). Columns:
   R_{K}             follower K's distance to the leader, m
   d_{K}_{L}         distance between followers K < L, m (all pairs up to 12 followers)
   d_min             the smallest follower-follower distance, m
-  sep_min           the smallest distance between any two vehicles, leader included, m
+  sep_min           the smallest distance between any two live vehicles, m: leader included, and
+                    vehicles outside the formation too (taking off, joining)
 
 Vehicles absent at a tick (not yet joined, lost) have empty cells.
 """
@@ -42,8 +43,8 @@ class Tick:
     last sent to each (nan before the first), and per follower err (its slot error, geometric;
     shape error, potential), shape_err (R_i and nearest d_ij against the shape's, whichever is
     worse), R (n,) distances to the leader, R_err (n,) R minus the slot's distance to the anchor,
-    d (n, n) between followers, and sep the closest pair of all vehicles (leader included): its
-    distance (m) and its two sysids."""
+    d (n, n) between followers, and sep the closest pair of all live vehicles (leader included, and
+    any outside the formation): its distance (m) and its two sysids."""
 
     t: float
     wp: int
@@ -174,11 +175,7 @@ class Recorder(Observer):
         fol = fleet.with_pos(svc.formation.followers)
         sysids = (lead,) + fol
         rows = fleet.rows(sysids)
-        # every vehicle's latest sample was taken at its own moment (streams are not in phase):
-        # bring each to the tick time along its velocity, so R_i and d_ij compare simultaneous
-        # positions (at 0.5 m/s a 50 ms skew would read as 2.5 cm)
-        dt = np.clip(t - fleet.t_pos[rows], -MAX_EXTRAPOLATION_S, MAX_EXTRAPOLATION_S)
-        pos = fleet.pos_ned[rows] + fleet.vel_ned[rows] * dt[:, None]
+        pos = _positions_at(t, fleet, rows)
         sp = np.array([svc.setpoints.sp_pos_ned(s) for s in sysids])
         lp, fp = pos[0], pos[1:]
         R = np.linalg.norm(fp - lp, axis=1) if fol else np.zeros(0)
@@ -193,9 +190,27 @@ class Recorder(Observer):
             R_err = R - np.linalg.norm(slots - anchor, axis=1)
             shape_err = _shape_error(slots, anchor, R, d)
             err = np.linalg.norm(fp - slots, axis=1) if self.slot_errors else shape_err
-        sep, pair = closest_pair(pos, sysids, d)
+        sep, pair = self._closest(t, fleet, sysids, pos, d)
         self.record.add(Tick(t - svc.t0, plan.waypoint, plan.leg, lead, sysids, pos, sp, fol, err, shape_err, R, d,
                              R_err, sep, pair))
+
+    @staticmethod
+    def _closest(t, fleet, sysids, pos, d) -> tuple:
+        """The closest pair of every live vehicle with a position: the formation's (rows `pos`), and
+        those outside it (taking off, joining, not yet given a slot), which can collide as well."""
+        inside = set(sysids)
+        out = tuple(s for s in fleet.with_pos(fleet.sysids) if s not in inside and fleet.alive[fleet.row(s)])
+        if not out:
+            return closest_pair(pos, sysids, d)
+        return closest_pair(np.vstack([pos, _positions_at(t, fleet, fleet.rows(out))]), sysids + out)
+
+
+def _positions_at(t, fleet, rows) -> np.ndarray:
+    """Swarm NED positions (m) of fleet `rows` at sim time t: each vehicle's latest sample was taken at
+    its own moment (streams are not in phase), so each is brought to t along its velocity, and R_i and
+    d_ij compare simultaneous positions (at 0.5 m/s a 50 ms skew would read as 2.5 cm)."""
+    dt = np.clip(t - fleet.t_pos[rows], -MAX_EXTRAPOLATION_S, MAX_EXTRAPOLATION_S)
+    return fleet.pos_ned[rows] + fleet.vel_ned[rows] * dt[:, None]
 
 
 def closest_pair(pos, sysids, d_followers=None) -> tuple:

@@ -3,6 +3,8 @@
 Slots are assigned by minimum total distance (formation.assign_slots) at the start and
 whenever the follower set changes (a late joiner, a vehicle lost or back); each assignment
 is a new, frozen `Formation`, so a law can tell a fresh assignment by its identity.
+`--slots SYSID:SLOT,...` pins followers to slots (numbered as the shape lists them, from 0)
+whatever the distance, and the rest share the other slots by minimum distance.
 """
 from __future__ import annotations
 
@@ -25,6 +27,7 @@ class ShapeConfig:
     roll, pitch, yaw : the shape's attitude (thesis theta_x, theta_y, theta_z), rad
     heading_locked : the shape turns with the leader's heading
     wedge_angle : V half-angle, rad
+    fixed_slots : ((sysid, slot), ...) followers pinned to slots (see the module docstring)
     """
 
     shape: str = "circle"
@@ -35,8 +38,13 @@ class ShapeConfig:
     yaw: float = 0.0
     heading_locked: bool = False
     wedge_angle: float = math.radians(30)
+    fixed_slots: tuple = ()
 
     def __post_init__(self):
+        object.__setattr__(self, "fixed_slots", tuple((int(a), int(b)) for a, b in self.fixed_slots))
+        sysids, slots = [a for a, _ in self.fixed_slots], [b for _, b in self.fixed_slots]
+        if len(set(sysids)) < len(sysids) or len(set(slots)) < len(slots) or min(slots, default=0) < 0:
+            raise ValueError("--slots: each follower and each slot (from 0) at most once")
         if self.shape not in fm.SHAPE_KINDS:
             raise ValueError(f"--shape must be one of {', '.join(fm.SHAPE_KINDS)}, got {self.shape!r}")
         if not (math.isfinite(self.size) and self.size > 0):
@@ -60,6 +68,16 @@ class ShapeConfig:
         kw = {"angle_rad": self.wedge_angle} if self.shape in ("wedge", "v") else {}
         return fm.make_shape(self.shape, n, self.size, **kw)
 
+    @staticmethod
+    def parse_slots(text: str | None) -> tuple:
+        """'SYSID:SLOT,...' -> ((sysid, slot), ...); ValueError with a one-line reason."""
+        if not text:
+            return ()
+        try:
+            return tuple((int(a), int(b)) for a, b in (part.split(":") for part in text.split(",")))
+        except ValueError:
+            raise ValueError(f"--slots must be SYSID:SLOT,..., got {text!r}") from None
+
     def spec(self, n: int) -> fm.ShapeSpec:
         return fm.ShapeSpec(self.offsets(n), self.roll, self.pitch, self.yaw, self.heading_locked)
 
@@ -68,6 +86,8 @@ class ShapeConfig:
         if self.shape == "polygon" and n < 2 and not self.offsets_file:
             n = 2
         off = self.spec(n).offsets_body
+        if any(slot >= len(off) for _, slot in self.fixed_slots):
+            raise ValueError(f"--slots: the shape has slots 0..{len(off) - 1} for {n} followers")
         dists = list(np.linalg.norm(off, axis=1))
         if n > 1:
             dd = np.linalg.norm(off[:, None] - off[None], axis=2)
@@ -107,7 +127,12 @@ class Formation:
         shape = cfg.spec(len(followers))
         slots = shape.targets(plan.anchor_ned, plan.yaw)
         pos = fleet.pos_ned[fleet.rows(followers)]
-        a = fm.assign_slots(pos, slots)
+        # pinned followers first (a pin to a slot the present shape lacks is dropped), the rest by distance
+        pinned = {s: k for s, k in cfg.fixed_slots if s in followers and k < len(slots)}
+        a = np.array([pinned.get(s, -1) for s in followers], dtype=np.intp)
+        free = np.flatnonzero(a < 0)
+        open_slots = np.array([k for k in range(len(slots)) if k not in pinned.values()], dtype=np.intp)
+        a[free] = open_slots[fm.assign_slots(pos[free], slots[open_slots])]
         return cls(followers, shape, {s: int(a[i]) for i, s in enumerate(followers)}, cfg.ring, t, pos,
                    slots[np.asarray(a)])
 

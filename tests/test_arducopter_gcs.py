@@ -27,6 +27,7 @@ from quadswarm.geodesy import ARDUPILOT, Geodetic
 from quadswarm.ports import free_port_block
 from tests.agentproc import REPO, agent_cmd, stop_process
 from tests.arducopter import arducopter_or_skip, start_arducopters
+from tests.separation import assert_separated
 
 SPEEDUP = 10
 SITE = Geodetic(-35.363261, 149.165230, 584.0)       # ArduPilot's default SITL home (CMAC)
@@ -110,6 +111,7 @@ def test_four_arducopters_with_different_homes_hold_the_circle():
     assert len(R) > 40 and speed > 0.9, (len(R), speed)
     assert np.all(np.abs(R - 1.5) < 0.1), (R.min(), R.max())
     assert any("on exit: LAND" in e for e in res.events)
+    assert_separated(res)
     print(f"four ArduCopters: {t_wall:.1f} s wall; dwell |R-1.5|, |d-D| mm: "
           f"{[(round(a * 1e3, 2), round(b * 1e3, 2)) for a, b in _dwell_errors(res)]}; leg R {R.min():.3f}-{R.max():.3f}")
 
@@ -147,6 +149,7 @@ def test_an_arducopter_leads_quadswarm_agents():
     assert len(R) > 40 and np.all(np.abs(R - 1.5) < 0.15), (R.min(), R.max())
     started = [k for k in res.record.ticks if k.t > 5.0]
     assert min(k.sep for k in started) > 1.0
+    assert_separated(res)          # and from the start, while the followers assemble
     # where they are by their own lat/lon (a map's view): the same circle around the ArduCopter
     g = {k: svc.links[k].global_pos for k in (1, 2, 3, 4)}
     lead = ARDUPILOT.to_ned(g[1], SITE)

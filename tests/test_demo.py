@@ -14,6 +14,7 @@ import pytest
 from quadswarm.dialect import mavlink
 from quadswarm.gcs import demo
 from tests.agentproc import udp_listener
+from tests.separation import assert_separated
 
 SPEEDUP = 10
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -55,6 +56,11 @@ def test_geometric_converges_faster(runs):
     assert g < p, (g, p)
     # and every follower settles within 5 cm of its slot during the first dwell
     assert all(math.isfinite(v) and v < 10 for v in runs[0]["geometric"].settle.values())
+
+
+@pytest.mark.parametrize("method", ["geometric", "potential"])
+def test_no_two_vehicles_come_closer_than_half_a_metre(runs, method):
+    assert_separated(runs[0][method])
 
 
 @pytest.mark.parametrize("method", ["geometric", "potential"])
@@ -110,6 +116,8 @@ def test_demo_command_line(tmp_path):
     names = set(os.listdir(tmp_path))
     assert {"run_geometric.csv", "tables.txt", "run_geometric_R.png", "run_geometric_d.png"} <= names
     assert sorted(seen) == [1, 2, 3, 4], seen
+    from quadswarm.gcs.record import read_csv
+    assert_separated(read_csv(str(tmp_path / "run_geometric.csv")))
     assert all({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE"} <= types for types in seen.values()), seen
     for argv in (["--speedup", "0"], ["--gcs-out", "tcp:1.2.3.4:5"], ["--gcs-out", "udp:127.0.0.1:0"]):
         p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", *argv], cwd=REPO,

@@ -24,6 +24,7 @@ from quadswarm.gcs.service import Config, FormationService, RunConfig
 from quadswarm.gcs.slots import ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, Geodetic
 from tests.agentproc import REPO, agent_cmd, free_port_block, start_agents, stop_process
+from tests.separation import assert_separated
 from tests.test_gcs_service import wait_until
 
 
@@ -70,6 +71,7 @@ def test_v_of_six_behind_a_leader_flying_a_square():
     assert sorted(checked) == [1, 2, 3, 4] and min(checked.values()) >= 20, checked
     dmin = min(np.min(k.d[np.triu_indices(len(k.followers), 1)]) for k in res.record.ticks if len(k.followers) > 1)
     assert dmin > 0.8 * cfg.law.avoid.d_safe, dmin
+    assert_separated(res)
 
 
 def test_different_origins_and_a_late_joiner():
@@ -113,6 +115,7 @@ def test_different_origins_and_a_late_joiner():
     assert last["followers"] == (2, 3, 4)
     assert np.allclose(last["R"], 1.5, atol=0.005), last["R"]
     assert np.allclose(list(last["d"].values()), 1.5 * math.sqrt(3), atol=0.01), last["d"]
+    assert_separated(res)          # the late joiner takes off and flies to its slot past the others
 
 
 @pytest.mark.parametrize("fmt", ["ned", "qgc"])
@@ -142,6 +145,7 @@ def test_leader_flies_its_mission_in_auto(tmp_path, fmt):
     for row, want in zip(res.rows, ([3, 0, -2], [3, 3, -2])):
         assert np.allclose(row["leader_plan"], want, atol=0.05), row["leader_plan"]
         assert np.allclose(row["R"], 1.5, atol=0.04), row["R"]
+    assert_separated(res)
 
 
 def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
@@ -192,3 +196,4 @@ def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
     cols = read_csv(str(rec))
     last = cols["t"] > cols["t"][-1] - 1.0
     assert np.allclose(cols["R_2"][last], 2.0, atol=0.02) and np.allclose(cols["R_3"][last], 2.0, atol=0.02)
+    assert_separated(cols)

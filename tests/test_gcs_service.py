@@ -27,6 +27,7 @@ from quadswarm.gcs.report import ReportConfig
 from quadswarm.gcs.service import Config, FormationService, RunConfig
 from quadswarm.gcs.slots import ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, Geodetic
+from tests.separation import assert_separated
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -166,6 +167,7 @@ def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
     cols = read_csv(str(rec))
     assert {"t", "wp", "leg", "v1_n", "v2_sp_d", "R_2", "d_2_3", "d_min"} <= set(cols)
     assert np.nanmin(cols["d_min"][cols["t"] > 3]) > 0.9 * cfg.law.avoid.d_safe
+    assert_separated(cols)
     from quadswarm.gcs.plot import plot_run
     files = plot_run(str(rec), str(tmp_path))
     assert len(files) == 4 and all(os.path.getsize(f) > 5000 for f in files)
@@ -191,6 +193,7 @@ def test_fake_fleet_different_origins_swarm_frame():
     for row in res.rows:
         assert np.allclose(row["R"], 1.5, atol=3e-3)
         assert np.allclose(list(row["d"].values()), 1.5 * math.sqrt(3), atol=5e-3)
+    assert_separated(res)
 
 
 def test_px4_vehicles_are_placed_on_wgs84():
@@ -215,6 +218,7 @@ def test_px4_vehicles_are_placed_on_wgs84():
     g = [WGS84.to_ned(WGS84.to_geodetic(fleet.pos[k], origins[k]), swarm) for k in range(4)]
     R = [np.linalg.norm(np.subtract(g[k], g[0])) for k in (1, 2, 3)]
     assert np.allclose(R, 1.5, atol=3e-3), R
+    assert_separated(res)
     # the choice matters: on ArduPilot's sphere the followers' frames would sit about a metre off
     assert min(np.linalg.norm(FrameMap.between(o, swarm, ARDUPILOT).offset - svc.links[k].frame.offset)
                for k, o in zip((2, 3, 4), origins[1:])) > 0.5
@@ -273,7 +277,8 @@ def test_a_large_swarm_reports_a_summary():
     brute = min((np.linalg.norm(k.pos[i] - k.pos[j]), k.t) for k in res.record.ticks
                 for i in range(len(k.pos)) for j in range(i + 1, len(k.pos)))
     assert dmin == pytest.approx(brute[0]) and t_min == pytest.approx(brute[1])
-    assert 0.2 < dmin < 2.0          # the closest approach of the glides from the start grid onto the slots
+    assert_separated(res)            # the closest approach of the glides from the start grid onto the slots
+    assert dmin < 2.0
     assert f"closest pair of vehicles over the run: {dmin:.3f} m (sysids {pair[0]} and {pair[1]}" in text
     # each waypoint's line: worst, median and best of |R_i - R_slot| and of the slot error, as the rows hold them
     for row in res.rows:

@@ -1,0 +1,137 @@
+"""Head-on orders from the service (issue 9): two followers pinned to each other's slots (--slots) fly
+straight at each other; the service's own avoidance (gcs.law_avoid, --d-safe) keeps them at least
+d_safe - 10 % apart, and they still end on their slots.
+
+- the law alone, on synthetic snapshots of point masses that track their setpoints (fast);
+- real agent processes with their on-board avoidance off (AVD_ENABLE 0, no Zenoh plane), so what
+  keeps them apart is the service's, over MAVLink on loopback; assertions on sim time.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from quadswarm import formation as fm
+from quadswarm.gcs.bringup import BringupConfig
+from quadswarm.gcs.fleet import FleetSnapshot
+from quadswarm.gcs.hub import LinkConfig
+from quadswarm.gcs.law import LawInput, run_chain
+from quadswarm.gcs.law_avoid import AvoidConfig
+from quadswarm.gcs.laws import LawConfig, build_chain
+from quadswarm.gcs.plan import PlanConfig, PlanSample
+from quadswarm.gcs.service import Config, FormationService, RunConfig
+from quadswarm.gcs.slots import Formation, ShapeConfig
+from tests.agentproc import start_agents
+from tests.separation import assert_separated
+
+D_SAFE = 1.0
+ALT = 2.0
+# two slots 3 m apart abreast, 2.5 m behind the leader: the swap's line passes 2 m from the leader
+SLOTS_BODY = "-2 -1.5 0\n-2 1.5 0\n"
+SWAP = ((2, 1), (3, 0))           # follower 2 stands under slot 0 and is sent to slot 1, 3 the other way
+
+
+def _snapshot(pos, vel, t):
+    n = len(pos)
+    return FleetSnapshot(t, 1, tuple(range(1, n + 1)), np.ones(n, bool), pos.copy(), vel.copy(), np.zeros(n),
+                         np.full(n, 4), np.ones(n, bool), np.ones(n, bool), np.ones(n, bool), np.full(n, t))
+
+
+def _fly_points(shape, starts, avoid, seconds=25.0, dt=0.05, wn=2.0, thesis_only=False):
+    """Leader (row 0, still) and followers as point masses whose acceleration tracks each setpoint
+    (position, velocity and acceleration feed-forward) as a critically damped loop (wn 1/s), the
+    measured state one setpoint period old; the chain is the service's (geometric, glide, avoidance),
+    or with `thesis_only` its avoidance is the thesis's repulsion alone (formation.avoid).
+    Returns (closest pair distance over the run, m; final positions; the Formation)."""
+    pos = np.array(starts, float)
+    vel = np.zeros_like(pos)
+    anchor = pos[0]
+    sample = PlanSample(anchor, np.zeros(3), np.zeros(3), anchor, 0.0, 0.0, 0, -1, True, True)
+    chain = build_chain(LawConfig("geometric", avoid=avoid), dt)
+    if thesis_only:
+        chain[-1] = lambda inp, tg: tg.replace(pos_ned=fm.avoid(tg.pos_ned, inp.pos_ned, avoid.d_safe, avoid.k_avoid,
+                                                                inp.leader_pos_ned.reshape(1, 3)))
+    followers = tuple(range(2, len(pos) + 1))
+    formation = Formation.assign(shape, followers, 0.0, _snapshot(pos, vel, 0.0), sample)
+    closest = math.inf
+    seen = (pos.copy(), vel.copy())
+    for k in range(int(seconds / dt)):
+        t = k * dt
+        tg = run_chain(chain, LawInput.build(t, _snapshot(*seen, t), sample, formation))
+        seen = (pos.copy(), vel.copy())
+        acc = tg.acc_ned + 2 * wn * (tg.vel_ned - vel[1:]) + wn ** 2 * (tg.pos_ned - pos[1:])
+        vel[1:] += acc * dt
+        pos[1:] += vel[1:] * dt
+        closest = min(closest, min(np.linalg.norm(pos[i] - pos[j]) for i in range(len(pos))
+                                   for j in range(i + 1, len(pos))))
+    return closest, pos, formation
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("offset", [0.0, 0.05])
+def test_law_keeps_a_head_on_swap_apart_and_both_arrive(tmp_path, offset):
+    """Exactly head-on (offset 0: nothing but the sidestep rule breaks the tie), and nearly. What the
+    guard adds: with the thesis's repulsion alone (k_avoid 1) the same swap comes within 0.7 d_safe."""
+    off = tmp_path / "slots.txt"
+    off.write_text(SLOTS_BODY)
+    shape = ShapeConfig(offsets_file=str(off), fixed_slots=SWAP)
+    starts = [(0, 0, -ALT), (-2, -1.5, -ALT), (-2 + offset, 1.5, -ALT)]
+    closest, pos, formation = _fly_points(shape, starts, AvoidConfig(d_safe=D_SAFE))
+    assert formation.slot_of == {2: 1, 3: 0}
+    assert closest >= 0.9 * D_SAFE, closest
+    slots = formation.shape.targets(pos[0], 0.0)
+    assert np.linalg.norm(pos[1] - slots[1]) < 0.02 and np.linalg.norm(pos[2] - slots[0]) < 0.02, pos
+    bare, _, _ = _fly_points(shape, starts, AvoidConfig(d_safe=D_SAFE), thesis_only=True)
+    assert bare < 0.7 * D_SAFE, bare
+
+
+@pytest.mark.fast
+def test_coinciding_targets_settle_d_safe_apart(tmp_path):
+    """Two slots 1 cm apart (a shape the service refuses at this d_safe; here the law alone): the
+    thesis's spring alone settles the pair 2/3 d_safe apart, the guard holds them at d_safe."""
+    off = tmp_path / "slots.txt"
+    off.write_text("-2 0 0\n-2 0.01 0\n")
+    shape = ShapeConfig(offsets_file=str(off))
+    starts = [(0, 0, -ALT), (-2, -1.5, -ALT), (-2, 1.5, -ALT)]
+    closest, pos, _ = _fly_points(shape, starts, AvoidConfig(d_safe=D_SAFE), seconds=30)
+    assert closest >= 0.9 * D_SAFE, closest
+    assert np.linalg.norm(pos[1] - pos[2]) == pytest.approx(D_SAFE, abs=0.05)
+    _, pos, _ = _fly_points(shape, starts, AvoidConfig(d_safe=D_SAFE), seconds=30, thesis_only=True)
+    assert np.linalg.norm(pos[1] - pos[2]) == pytest.approx(2 / 3 * D_SAFE, abs=0.05)
+
+
+def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
+    speed = 10
+    off = tmp_path / "slots.txt"
+    off.write_text(SLOTS_BODY)
+    starts = {1: (0, 0, 0), 2: (-2, -1.5, 0), 3: (-2, 1.5, 0)}
+    per_agent = {}
+    for k, s in starts.items():
+        params = tmp_path / f"agent{k}.parm"
+        params.write_text("AVD_ENABLE 0\n")
+        per_agent[k] = ["--start=" + ",".join(f"{v:g}" for v in s), "--params", str(params)]
+    with start_agents(count=3, speedup=speed, per_agent_args=per_agent) as fleet:
+        cfg = Config(links=LinkConfig(count=3, base_port=fleet.base_port, speedup_hint=speed),
+                     bringup=BringupConfig(takeoff_alt=ALT, start_timeout=60),
+                     shape=ShapeConfig(offsets_file=str(off), fixed_slots=SWAP),
+                     law=LawConfig("geometric", avoid=AvoidConfig(d_safe=D_SAFE)),
+                     plan=PlanConfig(waypoints=np.array([[0, 0, -ALT]], float), dwell=[25.0]),
+                     run=RunConfig(quiet=True, max_wall=120))
+        svc = FormationService(cfg)
+        res = svc.run()
+        onboard = [fleet.gcs(k).param_get("AVD_ENABLE") for k in (2, 3)]
+    assert all(m is not None and m.param_value == 0 for m in onboard), onboard
+    assert res.slots == {2: 1, 3: 0}, res.events
+    rec = res.record
+    d23 = rec.pair_series(2, 3)
+    assert np.nanmin(d23) >= 0.9 * D_SAFE, np.nanmin(d23)
+    assert_separated(res, 0.9 * D_SAFE)
+    # they did swap: each ends on the other's side, the shape exact within the table's band
+    row = res.rows[-1]
+    assert np.allclose(row["R"], math.hypot(2, 1.5), atol=0.01), row["R"]
+    last = rec.ticks[-1]
+    assert last.pos[last.sysids.index(2)][1] > 1.4 and last.pos[last.sysids.index(3)][1] < -1.4, last.pos
+    print(f"head-on swap on agents: closest {np.nanmin(d23):.3f} m (d_safe {D_SAFE} m), "
+          f"shape back within 1 cm {max(res.settle_shape.values()):.1f} s after the start")
