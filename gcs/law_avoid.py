@@ -1,30 +1,31 @@
-"""Collision avoidance as a correction of any method's targets: the thesis's repulsion, then a guard.
+"""Collision avoidance as a correction of any method's targets: a guard for head-on pairs, then the thesis's repulsion.
 
-1. Repulsion (thesis eqs 6.5-6.8, formation.avoid): every pair closer than d_safe (followers,
-   and each follower against every other vehicle, which repels but is not steered) pushes the
-   targets apart by k_avoid metres per metre of intrusion, on the measured positions.
-2. Guard, per pair of a follower i and a vehicle j near it (r their measured distance, u the unit
-   vector from j to i; swarm NED, m). The repulsion alone is a spring: two followers whose slots
-   coincide settle where it balances the pull of their targets (2/3 d_safe at k_avoid 1), and two
-   whose glides meet head-on close faster than it reacts and pass through each other. So the pair
-   may close at most at v_allow, the speed from which it still stops by d_safe when it starts
-   braking `lag` s later at `brake_accel` a each (a n, n = 2 when both brake, 1 against a vehicle
-   the service does not steer, which takes no share):  v lag + v^2 / (2 a n) = r - d_safe;
-   inside d_safe, v_allow is negative, an escape of (d_safe - r) / lag.
-   - the feed-forward closing velocity (of the targets; a vehicle not steered: as measured) is cut
-     to v_allow, the followers sharing the cut, and the acceleration feed-forward toward each other
-     is dropped;
-   - the targets may lead their vehicles toward each other by at most v_allow LEAD_S (the motion is
-     carried by the velocity; a target far ahead would add the autopilot's own pursuit to it);
-   - the approach so withheld from a follower's target is turned, times `sidestep` (at most
+1. Guard, for each pair of followers sent head-on: at the assignment, their slots lie the other
+   way round along the line between them, by more than d_safe, and less than d_safe off that line
+   (a pinned slot, --slots, or a shape change). A minimum-distance assignment hardly ever does that
+   (swapping their slots would shorten the paths), and a pair that only has to pass beside each
+   other slides round on the repulsion, so formations that assemble or move as the thesis flies
+   them are left to the repulsion alone (a guard there sidesteps into third vehicles). Head-on, the
+   repulsion, a spring, neither stops a pair in time nor lets it pass: their glides close at twice
+   the glide speed and go through each other. So, per head-on pair (r their measured distance, u
+   the unit vector from b to a; swarm NED, m):
+   - braking: when the distance each needs to stop its share (half) of the closing speed c (as
+     measured, or as the feed-forward asks, plus the closing acceleration asked for kept up through
+     `lag`) at `brake_accel` reaches half the room r - d_safe, neither target may lead its vehicle
+     toward the other, and nothing is fed forward toward the other: the autopilot brakes at once;
+   - the stop line: neither target nearer the pair's midpoint than d_safe / 2;
+   - sidestep: the approach so withheld from a target is turned, times `sidestep` (at most
      MAX_SIDESTEP d_safe), into a step to the right of its approach direction (north-east plane),
-     while its slot lies beyond j (farther than j, and j not on it): two followers sent head-on both
-     step to their own right and pass (the on-board avoidance's rule, sitl.avoidance) instead of
-     stalling face to face.
+     while its slot lies beyond the other (farther than it, and the other not on it): both step to
+     their own right and pass (the on-board avoidance's rule, sitl.avoidance) instead of stalling
+     face to face.
    `lag` covers the telemetry and setpoint transit and the autopilot's turn from speeding up to
    braking: at ArduCopter's defaults (WPNAV_ACCEL 2 m/s^2, PSC_JERK_XY 5 m/s^3) its acceleration
-   takes 0.8 s to go from +2 to -2 m/s^2. At rest, and in a formation that moves as one, nothing
-   closes, so nothing is changed: the tables stay exact.
+   takes 0.8 s to go from +2 to -2 m/s^2.
+2. Repulsion (thesis eqs 6.5-6.8, formation.avoid), last, so that nothing undoes it: every pair
+   closer than d_safe (followers, and each follower against every other live vehicle, which repels
+   but is not steered: the leader, one taking off) pushes the targets apart by k_avoid metres per
+   metre of intrusion, on the measured positions.
 """
 from __future__ import annotations
 
@@ -32,16 +33,12 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from quadswarm import formation as fm
 
 from .law import LawInput, Targets
 
 _EPS = 1e-9
-# s: a guarded target leads its vehicle toward the other by the allowed closing speed times this (the
-# motion itself is carried by the velocity feed-forward; a target far ahead would add its own pursuit)
-LEAD_S = 0.1
 # the sidestep is at most this share of d_safe (the autopilot pursues it at its own speed)
 MAX_SIDESTEP = 0.5
 # a vehicle this share of d_safe from a follower's slot sits on it: the follower holds, it does not circle
@@ -50,7 +47,7 @@ ON_GOAL = 0.5
 
 @dataclass(frozen=True)
 class AvoidConfig:
-    """d_safe : m, the distance below which vehicles repel, and the guard keeps them apart;
+    """d_safe : m, the distance below which vehicles repel, and that the guard keeps head-on pairs apart;
     k_avoid : m of correction per m of intrusion (the thesis's repulsion);
     brake_accel : m/s^2 the guard counts on a vehicle to brake at;  lag : s from a measured position
     to the vehicle braking on the setpoint made from it (telemetry, setpoint, the autopilot's turn);
@@ -76,72 +73,84 @@ class AvoidConfig:
 
 
 class AvoidLaw:
-    """Correction: the thesis's repulsion, then the guard of the module docstring."""
+    """Correction: the guard of the module docstring on head-on pairs, then the thesis's repulsion."""
 
     def __init__(self, cfg: AvoidConfig):
         self.cfg = cfg
+        self._formation = None
+        self._head_on: list = []       # (sysid, sysid) pairs of the present assignment sent head-on
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         c = self.cfg
-        other_pos, other_vel = _others(inp)
-        pos = fm.avoid(targets.pos_ned, inp.pos_ned, c.d_safe, c.k_avoid, other_pos if len(other_pos) else None)
-        n = len(inp.followers)
-        if n + len(other_pos) < 2:
-            return targets.replace(pos_ned=pos)
-        # rows 0..n-1 the followers, then the others (not steered: their motion is what they do now)
-        meas = np.vstack([inp.pos_ned, other_pos])
-        meas_vel = np.vstack([inp.vel_ned, other_vel])
-        tgt = np.vstack([pos, other_pos + other_vel * LEAD_S])
-        vel = np.vstack([targets.vel_ned, other_vel])
-        acc = np.vstack([targets.acc_ned, np.zeros_like(other_vel)])
-        # the farthest apart two vehicles can be and still be asked to close faster than the guard allows
-        ask = np.linalg.norm(vel, axis=1) + np.linalg.norm(tgt - meas, axis=1) / LEAD_S
-        fast = 2.0 * float(max(ask.max(), np.linalg.norm(meas_vel, axis=1).max()))
-        reach = c.d_safe + fast * c.lag + fast ** 2 / (2.0 * c.brake_accel)
-        slots = inp.slots_ned
-        for a, b in cKDTree(meas).query_pairs(reach, output_type="ndarray"):
-            if a < n or b < n:
-                self._guard(a, b, n, meas, slots, tgt, vel, acc)
-        return targets.replace(pos_ned=tgt[:n], vel_ned=vel[:n], acc_ned=acc[:n])
+        if inp.formation is not self._formation:
+            self._formation, self._head_on = inp.formation, head_on_pairs(inp.formation, c.d_safe)
+        pos, vel, acc = targets.pos_ned.copy(), targets.vel_ned.copy(), targets.acc_ned.copy()
+        row = {s: i for i, s in enumerate(inp.followers)}
+        for sa, sb in self._head_on:
+            if sa in row and sb in row:
+                self._guard(row[sa], row[sb], inp, pos, vel, acc)
+        others = _others(inp)
+        pos = fm.avoid(pos, inp.pos_ned, c.d_safe, c.k_avoid, others if len(others) else None)
+        return targets.replace(pos_ned=pos, vel_ned=vel, acc_ned=acc)
 
-    def _guard(self, a, b, n, meas, slots, tgt, vel, acc):
-        """The guard on one pair (rows a < b of the stacked arrays; rows >= n are not steered), in place."""
+    def _guard(self, a, b, inp, tgt, vel, acc):
+        """The guard on one head-on pair (follower rows a, b), in place."""
         c = self.cfg
+        meas, meas_vel, slots = inp.pos_ned, inp.vel_ned, inp.slots_ned
         diff = meas[a] - meas[b]
         r = float(np.linalg.norm(diff))
-        # coincident: no direction, so split them along north (lower row north)
+        # coincident: no direction, so split them along north (first row north)
         u = diff / r if r > _EPS else np.array([1.0, 0.0, 0.0])
-        shares = [(i, 0.5 if j < n else 1.0, sign, j) for i, j, sign in ((a, b, 1.0), (b, a, -1.0)) if i < n]
-        an = c.brake_accel * len(shares)
-        room = r - c.d_safe
-        # the closing speed from which the pair still stops by d_safe after the lag (inside: the escape speed)
-        v_allow = an * (math.sqrt(c.lag ** 2 + 2.0 * room / an) - c.lag) if room > 0 else room / max(c.lag, LEAD_S)
-        v_excess = -float(np.dot(vel[a] - vel[b], u)) - v_allow
-        lead_excess = -float(np.dot((tgt[a] - meas[a]) - (tgt[b] - meas[b]), u)) - v_allow * LEAD_S
-        if v_excess <= 0 and lead_excess <= 0:
-            return
-        for i, share, sign, j in shares:
-            ui = sign * u                                           # from the other vehicle to i
-            if v_excess > 0:
-                vel[i] += share * v_excess * ui
-            if np.dot(acc[i], ui) < 0:
-                acc[i] -= np.dot(acc[i], ui) * ui
-            if lead_excess <= 0:
-                continue
-            withheld = share * lead_excess
-            tgt[i] += withheld * ui
+        # each one's half of the closing speed, as measured or as asked for, and of the closing
+        # acceleration asked for (a glide speeding them up goes on doing so through the lag)
+        closing = 0.5 * max(0.0, -float(np.dot(meas_vel[a] - meas_vel[b], u)), -float(np.dot(vel[a] - vel[b], u)))
+        after = closing + 0.5 * max(0.0, -float(np.dot(acc[a] - acc[b], u))) * c.lag
+        stop = (closing + after) / 2.0 * c.lag + after ** 2 / (2.0 * c.brake_accel)
+        braking = stop >= 0.5 * (r - c.d_safe)
+        mid = (meas[a] + meas[b]) / 2.0
+        for i, j, ui in ((a, b, u), (b, a, -u)):                 # ui: from the other vehicle to i
+            line = max(0.0, c.d_safe / 2.0 - float(np.dot(tgt[i] - mid, ui)))
+            tgt[i] += line * ui
+            # braking: the target no nearer the other than the vehicle is now, so the autopilot brakes at once
+            lead = max(0.0, -float(np.dot(tgt[i] - meas[i], ui))) if braking else 0.0
+            tgt[i] += lead * ui
+            if braking or line > 0:
+                for ff in (vel, acc):                              # nothing fed forward toward the other
+                    toward = float(np.dot(ff[i], ui))
+                    if toward < 0:
+                        ff[i] -= toward * ui
+            withheld = line + lead
             h = math.hypot(ui[0], ui[1])
-            beyond = np.linalg.norm(slots[i] - meas[i]) > r and np.linalg.norm(slots[i] - meas[j]) > ON_GOAL * c.d_safe
-            if c.sidestep > 0 and h > _EPS and beyond:
+            to_slot = slots[i] - meas[i]
+            beyond = np.linalg.norm(to_slot) > r and np.linalg.norm(slots[i] - meas[j]) > ON_GOAL * c.d_safe
+            # a slot well off the line between them is reached around the other anyway: no sidestep
+            # (it could step into a third vehicle); only a slot nearly straight behind the other needs it
+            square = np.linalg.norm(to_slot - np.dot(to_slot, ui) * ui) < ON_GOAL * c.d_safe
+            if withheld > 0 and c.sidestep > 0 and h > _EPS and beyond and square:
                 # i approaches along -ui; the right of that in the north-east plane is (ui_e, -ui_n)
                 step = min(c.sidestep * withheld, MAX_SIDESTEP * c.d_safe)
                 tgt[i] += step * np.array([ui[1], -ui[0], 0.0]) / h
 
-def _others(inp: LawInput):
-    """Positions and velocities (m, m/s, swarm NED; (m, 3) each) of every live vehicle with a position that
-    the law does not steer: the leader, and any outside the formation (taking off, joining)."""
+
+def head_on_pairs(formation, d_safe: float) -> list:
+    """The (sysid, sysid) pairs of followers sent head-on: from where they were at the assignment, their
+    slots lie the other way round along the line between them by more than d_safe (m), and less than
+    d_safe off it. The pairs the guard watches."""
+    f = formation
+    if len(f.followers) < 2:
+        return []
+    d_slot = f.slots_assigned[:, None] - f.slots_assigned[None]
+    d_pos = f.pos_assigned[:, None] - f.pos_assigned[None]
+    r = np.linalg.norm(d_pos, axis=2)
+    along = np.einsum("ijk,ijk->ij", d_slot, d_pos) / np.where(r > _EPS, r, np.inf)
+    across = np.sqrt(np.maximum(np.sum(d_slot ** 2, axis=2) - along ** 2, 0.0))
+    i, j = np.nonzero(np.triu((along < -d_safe) & (across < d_safe), 1))
+    return [(f.followers[a], f.followers[b]) for a, b in zip(i, j)]
+
+def _others(inp: LawInput) -> np.ndarray:
+    """Positions (m, swarm NED, (m, 3)) of every live vehicle with a position that the law does not
+    steer: the leader, and any outside the formation (taking off, joining); they repel, unsteered."""
     fleet = inp.fleet
     steered = set(inp.followers)
-    rows = [fleet.row(s) for s in fleet.with_pos(fleet.sysids)
-            if s not in steered and fleet.alive[fleet.row(s)]]
-    return fleet.pos_ned[rows].reshape(-1, 3), fleet.vel_ned[rows].reshape(-1, 3)
+    rows = [fleet.row(s) for s in fleet.with_pos(fleet.sysids) if s not in steered and fleet.alive[fleet.row(s)]]
+    return fleet.pos_ned[rows].reshape(-1, 3)

@@ -88,22 +88,22 @@ def test_law_keeps_a_head_on_swap_apart_and_both_arrive(tmp_path, offset):
 
 
 @pytest.mark.fast
-def test_coinciding_targets_settle_d_safe_apart(tmp_path):
-    """Two slots 1 cm apart (a shape the service refuses at this d_safe; here the law alone): the
-    thesis's spring alone settles the pair 2/3 d_safe apart, the guard holds them at d_safe."""
-    off = tmp_path / "slots.txt"
-    off.write_text("-2 0 0\n-2 0.01 0\n")
-    shape = ShapeConfig(offsets_file=str(off))
-    starts = [(0, 0, -ALT), (-2, -1.5, -ALT), (-2, 1.5, -ALT)]
-    closest, pos, _ = _fly_points(shape, starts, AvoidConfig(d_safe=D_SAFE), seconds=30)
-    assert closest >= 0.9 * D_SAFE, closest
-    assert np.linalg.norm(pos[1] - pos[2]) == pytest.approx(D_SAFE, abs=0.05)
-    _, pos, _ = _fly_points(shape, starts, AvoidConfig(d_safe=D_SAFE), seconds=30, thesis_only=True)
-    assert np.linalg.norm(pos[1] - pos[2]) == pytest.approx(2 / 3 * D_SAFE, abs=0.05)
+def test_only_pairs_sent_head_on_are_guarded():
+    """The guard watches pairs whose slots lie the other way round along the line between them; pairs
+    that pass beside each other, or that the minimum-distance assignment gives slots in order, are not."""
+    from types import SimpleNamespace
+    from quadswarm.gcs.law_avoid import head_on_pairs
+    pos = np.array([[0, 0, 0], [0, 3, 0], [3, 0, 0], [6, 0, 0]], float)
+    slots = np.array([[0, 3, 0], [0, 0, 0], [0, 2.5, 0], [7, 0, 0]], float)
+    f = SimpleNamespace(followers=(2, 3, 4, 5), pos_assigned=pos, slots_assigned=slots)
+    # 2 and 3 swap straight along their line; 4 passes beside 2 (2.5 m off the line) to the far side
+    assert head_on_pairs(f, 1.0) == [(2, 3)]
 
 
 def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
-    speed = 10
+    """At speedup 3: the service's guard acts once per setpoint pass (20 Hz of sim time), and faster
+    than that a loaded two-core machine spaces its passes up to a second of sim time apart."""
+    speed = 3
     off = tmp_path / "slots.txt"
     off.write_text(SLOTS_BODY)
     starts = {1: (0, 0, 0), 2: (-2, -1.5, 0), 3: (-2, 1.5, 0)}
@@ -117,7 +117,7 @@ def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
                      bringup=BringupConfig(takeoff_alt=ALT, start_timeout=60),
                      shape=ShapeConfig(offsets_file=str(off), fixed_slots=SWAP),
                      law=LawConfig("geometric", avoid=AvoidConfig(d_safe=D_SAFE)),
-                     plan=PlanConfig(waypoints=np.array([[0, 0, -ALT]], float), dwell=[25.0]),
+                     plan=PlanConfig(waypoints=np.array([[0, 0, -ALT]], float), dwell=[15.0]),
                      run=RunConfig(quiet=True, max_wall=120))
         svc = FormationService(cfg)
         res = svc.run()
@@ -127,11 +127,12 @@ def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
     rec = res.record
     d23 = rec.pair_series(2, 3)
     assert np.nanmin(d23) >= 0.9 * D_SAFE, np.nanmin(d23)
-    assert_separated(res, 0.9 * D_SAFE)
+    assert_separated(res)          # and from the leader, which only repels (thesis eqs 6.5-6.8)
     # they did swap: each ends on the other's side, the shape exact within the table's band
     row = res.rows[-1]
     assert np.allclose(row["R"], math.hypot(2, 1.5), atol=0.01), row["R"]
     last = rec.ticks[-1]
     assert last.pos[last.sysids.index(2)][1] > 1.4 and last.pos[last.sysids.index(3)][1] < -1.4, last.pos
-    print(f"head-on swap on agents: closest {np.nanmin(d23):.3f} m (d_safe {D_SAFE} m), "
+    print(f"head-on swap on agents: closest {np.nanmin(d23):.3f} m (d_safe {D_SAFE} m), closest to the leader "
+          f"{min(np.nanmin(res.record.series('R', s)) for s in (2, 3)):.3f} m, "
           f"shape back within 1 cm {max(res.settle_shape.values()):.1f} s after the start")
