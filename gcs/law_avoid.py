@@ -1,11 +1,12 @@
 """Collision avoidance as a correction of any method's targets: a guard for head-on pairs, then the thesis's repulsion.
 
-1. Guard, for each pair of followers sent head-on: at the assignment, their slots lie the other
-   way round along the line between them, by more than d_safe, and less than d_safe off that line
-   (a pinned slot, --slots, or a shape change). A minimum-distance assignment hardly ever does that
-   (swapping their slots would shorten the paths), and a pair that only has to pass beside each
-   other slides round on the repulsion, so formations that assemble or move as the thesis flies
-   them are left to the repulsion alone (a guard there sidesteps into third vehicles). Head-on, the
+1. Guard, for each pair of followers sent head-on by a pinned slot (--slots): at the assignment,
+   their slots lie the other way round along the line between them, by more than d_safe, and less
+   than d_safe off that line, and one of them holds its slot by a pin. A minimum-distance
+   assignment seldom does that to a pair (swapping their slots would shorten the paths), and where
+   it does, it is in a crowd, where a pair's stop line and sidestep push into the others (measured:
+   a 21-vehicle grid assembling came within 0.13-0.25 m with the guard on its head-on pairs, 0.32-
+   0.47 m on the repulsion alone), so those pairs are left to the repulsion. Head-on, the
    repulsion, a spring, neither stops a pair in time nor lets it pass: their glides close at twice
    the glide speed and go through each other. So, per head-on pair (r their measured distance, u
    the unit vector from b to a; swarm NED, m):
@@ -16,9 +17,9 @@
    - the stop line: neither target nearer the pair's midpoint than d_safe / 2;
    - sidestep: the approach so withheld from a target is turned, times `sidestep` (at most
      MAX_SIDESTEP d_safe), into a step to the right of its approach direction (north-east plane),
-     while its slot lies beyond the other (farther than it, and the other not on it): both step to
-     their own right and pass (the on-board avoidance's rule, sitl.avoidance) instead of stalling
-     face to face.
+     while its slot lies beyond the other, nearly straight behind it (farther than it, less than
+     d_safe / 2 off the line, and the other not on it): both step to their own right and pass (the
+     on-board avoidance's rule, sitl.avoidance) instead of stalling face to face.
    `lag` covers the telemetry and setpoint transit and the autopilot's turn from speeding up to
    braking: at ArduCopter's defaults (WPNAV_ACCEL 2 m/s^2, PSC_JERK_XY 5 m/s^3) its acceleration
    takes 0.8 s to go from +2 to -2 m/s^2.
@@ -78,12 +79,12 @@ class AvoidLaw:
     def __init__(self, cfg: AvoidConfig):
         self.cfg = cfg
         self._formation = None
-        self._head_on: list = []       # (sysid, sysid) pairs of the present assignment sent head-on
+        self._head_on: list = []       # (sysid, sysid) pairs of the present assignment sent head-on by a pin
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         c = self.cfg
         if inp.formation is not self._formation:
-            self._formation, self._head_on = inp.formation, head_on_pairs(inp.formation, c.d_safe)
+            self._formation, self._head_on = inp.formation, pinned_head_on_pairs(inp.formation, c.d_safe)
         pos, vel, acc = targets.pos_ned.copy(), targets.vel_ned.copy(), targets.acc_ned.copy()
         row = {s: i for i, s in enumerate(inp.followers)}
         for sa, sb in self._head_on:
@@ -135,7 +136,7 @@ class AvoidLaw:
 def head_on_pairs(formation, d_safe: float) -> list:
     """The (sysid, sysid) pairs of followers sent head-on: from where they were at the assignment, their
     slots lie the other way round along the line between them by more than d_safe (m), and less than
-    d_safe off it. The pairs the guard watches."""
+    d_safe off it. The guard watches those of them with a pinned follower (formation.pinned)."""
     f = formation
     if len(f.followers) < 2:
         return []
@@ -146,6 +147,11 @@ def head_on_pairs(formation, d_safe: float) -> list:
     across = np.sqrt(np.maximum(np.sum(d_slot ** 2, axis=2) - along ** 2, 0.0))
     i, j = np.nonzero(np.triu((along < -d_safe) & (across < d_safe), 1))
     return [(f.followers[a], f.followers[b]) for a, b in zip(i, j)]
+
+
+def pinned_head_on_pairs(formation, d_safe: float) -> list:
+    """The head-on pairs (head_on_pairs) with at least one follower pinned to its slot."""
+    return [p for p in head_on_pairs(formation, d_safe) if set(p) & formation.pinned]
 
 def _others(inp: LawInput) -> np.ndarray:
     """Positions (m, swarm NED, (m, 3)) of every live vehicle with a position that the law does not

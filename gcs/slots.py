@@ -108,6 +108,7 @@ class Formation:
     slot_of : {sysid: slot index};  ring : the shape is a ring (see ShapeConfig.ring)
     pos_assigned, slots_assigned : (n, 3) swarm NED m — the followers' positions and their
         slots at the moment of assignment, rows as `followers`
+    pinned : the followers that hold their slot by a pin (--slots), not by distance
     """
 
     followers: tuple
@@ -117,6 +118,7 @@ class Formation:
     t_assigned: float
     pos_assigned: np.ndarray
     slots_assigned: np.ndarray
+    pinned: frozenset = frozenset()
 
     @classmethod
     def assign(cls, cfg: ShapeConfig, followers, t: float, fleet, plan) -> "Formation":
@@ -134,7 +136,7 @@ class Formation:
         open_slots = np.array([k for k in range(len(slots)) if k not in pinned.values()], dtype=np.intp)
         a[free] = open_slots[fm.assign_slots(pos[free], slots[open_slots])]
         return cls(followers, shape, {s: int(a[i]) for i, s in enumerate(followers)}, cfg.ring, t, pos,
-                   slots[np.asarray(a)])
+                   slots[np.asarray(a)], frozenset(pinned))
 
     def slots_ned(self, sysids, plan) -> np.ndarray:
         """Slot positions of `sysids` (followers of this formation) around the plan's anchor, m (m, 3)."""

@@ -20,6 +20,7 @@ from quadswarm.gcs.bringup import BringupConfig
 from quadswarm.gcs.fakefleet import FakeFleet
 from quadswarm.gcs.hub import LinkConfig
 from quadswarm.gcs.law_approach import ApproachConfig
+from quadswarm.gcs.law_avoid import AvoidConfig
 from quadswarm.gcs.laws import LawConfig
 from quadswarm.gcs.plan import PlanConfig
 from quadswarm.gcs.record import read_csv
@@ -261,8 +262,11 @@ def test_a_large_swarm_reports_a_summary():
     base = _free_base(n)
     side = 5
     starts = [(2.5 * (k // side), 2.5 * (k % side), 0.0) for k in range(n)]
+    # k_avoid 2: twenty glides from a 2.5 m start grid onto 2 m slots cross at 1 m/s, and the thesis's spring
+    # at k_avoid 1 lets two of them within 0.32-0.47 m (measured); at 2 they keep 0.57 m
     cfg = Config(links=LinkConfig(count=n, base_port=base, speedup_hint=5),
                  bringup=BringupConfig(start_timeout=30), shape=ShapeConfig("grid", size=2.0),
+                 law=LawConfig(avoid=AvoidConfig(k_avoid=2.0)),
                  plan=PlanConfig(waypoints=np.array([[4, 4, -3], [6, 4, -3]], float), dwell=[10.0]),
                  run=RunConfig(quiet=False))
     buf = io.StringIO()
