@@ -18,7 +18,6 @@ import math
 import shutil
 import tempfile
 
-import numpy as np
 import pytest
 
 from quadswarm.gcs import demo
@@ -79,7 +78,8 @@ def test_the_relay_drops_a_fifth_and_reorders(runs):
 def test_geometric_converges_through_the_lossy_link(runs):
     (clean, _), (lossy, counts) = runs[False], runs[True]
     assert len(lossy.rows) == 5 and len(clean.rows) == 5, lossy.events
-    assert math.isfinite(lossy.convergence) and math.isfinite(clean.convergence)
+    # converged: every R_i and nearest d_ij within 1 cm of the shape during the first dwell
+    assert math.isfinite(lossy.convergence) and lossy.convergence < DWELL_FIRST, lossy.convergence
     errors = {name: _dwell_errors(r) for name, r in (("clean", clean), ("lossy", lossy))}
     print(f"\nsection 6.4, geometric, speedup {SPEEDUP:g}; lossy: {LOSS:.0%} dropped each way, "
           f"{DELAY_S[0] * 1e3:.0f}-{DELAY_S[1] * 1e3:.0f} ms sim delay, {counts.reordered} reordered")
