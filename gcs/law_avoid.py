@@ -80,22 +80,25 @@ class AvoidLaw:
         self.cfg = cfg
         self._formation = None
         self._head_on: list = []       # (sysid, sysid) pairs of the present assignment sent head-on by a pin
+        self._side: dict = {}          # pair -> +1: both step to their right, -1: to their left
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         c = self.cfg
         if inp.formation is not self._formation:
             self._formation, self._head_on = inp.formation, pinned_head_on_pairs(inp.formation, c.d_safe)
+            self._side = {}
         pos, vel, acc = targets.pos_ned.copy(), targets.vel_ned.copy(), targets.acc_ned.copy()
         row = {s: i for i, s in enumerate(inp.followers)}
+        others = _others(inp)
         for sa, sb in self._head_on:
             if sa in row and sb in row:
-                self._guard(row[sa], row[sb], inp, pos, vel, acc)
-        others = _others(inp)
+                self._guard((sa, sb), row[sa], row[sb], inp, others, pos, vel, acc)
         pos = fm.avoid(pos, inp.pos_ned, c.d_safe, c.k_avoid, others if len(others) else None)
         return targets.replace(pos_ned=pos, vel_ned=vel, acc_ned=acc)
 
-    def _guard(self, a, b, inp, tgt, vel, acc):
-        """The guard on one head-on pair (follower rows a, b), in place."""
+    def _guard(self, pair, a, b, inp, others, tgt, vel, acc):
+        """The guard on one head-on pair (sysids `pair`, follower rows a, b), in place; `others` (m, 3) m:
+        the vehicles the service does not steer."""
         c = self.cfg
         meas, meas_vel, slots = inp.pos_ned, inp.vel_ned, inp.slots_ned
         diff = meas[a] - meas[b]
@@ -128,9 +131,28 @@ class AvoidLaw:
             # (it could step into a third vehicle); only a slot nearly straight behind the other needs it
             square = np.linalg.norm(to_slot - np.dot(to_slot, ui) * ui) < ON_GOAL * c.d_safe
             if withheld > 0 and c.sidestep > 0 and h > _EPS and beyond and square:
+                side = self._side.get(pair) or self._side.setdefault(pair, _free_side(a, b, u, inp.pos_ned, others,
+                                                                                       MAX_SIDESTEP * c.d_safe))
                 # i approaches along -ui; the right of that in the north-east plane is (ui_e, -ui_n)
-                step = min(c.sidestep * withheld, MAX_SIDESTEP * c.d_safe)
+                step = side * min(c.sidestep * withheld, MAX_SIDESTEP * c.d_safe)
                 tgt[i] += step * np.array([ui[1], -ui[0], 0.0]) / h
+
+
+def _free_side(a, b, u, pos_ned, others, step: float) -> int:
+    """+1 if both followers (rows a, b of pos_ned, m; u from b to a) stepping `step` m to their right leave
+    more room to the nearest third vehicle (the other followers and `others`) than stepping left, else -1:
+    the pair turns the same way either way, and the side, once chosen, is kept."""
+    h = max(math.hypot(u[0], u[1]), _EPS)
+    right_a = np.array([u[1], -u[0], 0.0]) / h             # a approaches along -u; b along +u, its right is -right_a
+    third = np.vstack([np.delete(pos_ned, [a, b], axis=0), others])
+    if not len(third):
+        return 1
+
+    def room(side):
+        moved = np.array([pos_ned[a] + side * step * right_a, pos_ned[b] - side * step * right_a])
+        return float(np.min(np.linalg.norm(moved[:, None] - third[None], axis=2)))
+
+    return 1 if room(1) >= room(-1) else -1
 
 
 def head_on_pairs(formation, d_safe: float) -> list:
