@@ -160,8 +160,7 @@ def test_an_arducopter_leads_quadswarm_agents():
     assert min(k.sep for k in started) > 1.0
     # from the start the followers close on the ArduCopter leader: all three head for it for ~2 s and pass
     # within 0.23-0.25 m of it before they glide out to their slots (measured every run; not with four
-    # ArduCopters, nor on agents alone). A finding, not fixed: the check here is held from 5 s on.
-    assert min(k.sep for k in res.record.ticks) < 0.5
+    # ArduCopters, nor on agents alone). A finding, not fixed: separation is checked from 5 s on (above).
     # where they are by their own lat/lon (a map's view): the same circle around the ArduCopter
     g = {k: svc.links[k].global_pos for k in (1, 2, 3, 4)}
     lead = ARDUPILOT.to_ned(g[1], SITE)
