@@ -34,6 +34,7 @@ from .report import ON_EXIT_MODES, ReportConfig
 from .service import Config, RunConfig
 from .setpoints import OutputConfig
 from .slots import ShapeConfig
+from .view.server import parse_address
 
 
 class _Parser(Parser):
@@ -129,6 +130,8 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     r.add_argument("--on-exit", choices=list(ON_EXIT_MODES), default="hold",
                    help="what the vehicles do when the service ends (hold: keep the last setpoint in GUIDED)")
     r.add_argument("--quiet", action="store_true")
+    r.add_argument("--view", nargs="?", const="127.0.0.1:8080", default=None, metavar="[HOST:]PORT",
+                   help="serve a live view of the swarm on http://HOST:PORT/ (flag alone: 127.0.0.1:8080; no HOST: loopback; 0.0.0.0: every interface)")
     add_config_flag(r)
     return p
 
@@ -188,7 +191,7 @@ def config_from_args(a) -> Config:
                           ShapeConfig.parse_slots(a.slots)),
         law=law, plan=_plan(a), output=OutputConfig(a.rate),
         report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit, tlog=a.tlog),
-        run=RunConfig(a.duration, a.max_wall, quiet=a.quiet))
+        run=RunConfig(a.duration, a.max_wall, quiet=a.quiet, view=parse_address(a.view) if a.view else None))
 
 
 # ---- --config FILE, where FILE may be a demo scenario --------------------------------------

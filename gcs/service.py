@@ -38,6 +38,7 @@ from .record import Record, Recorder
 from .report import ReportConfig, Summary, format_ages, format_summary, on_exit, summarize
 from .setpoints import OutputConfig, SetpointOutput
 from .slots import Formation, ShapeConfig
+from .view.observer import LiveView
 
 NO_VEHICLE_S = 10.0       # wall s after --start-timeout with nobody heard: give up
 
@@ -46,12 +47,14 @@ NO_VEHICLE_S = 10.0       # wall s after --start-timeout with nobody heard: give
 class RunConfig:
     """duration : sim s after the start (None: until the plan ends; 0: forever)
     max_wall : give up after this many wall s (None: never)
-    pass_gap : wall s between the loop's wake-ups, at most;  quiet : print nothing"""
+    pass_gap : wall s between the loop's wake-ups, at most;  quiet : print nothing
+    view : (host, port) to serve the live view on (gcs.view), or None"""
 
     duration: float | None = None
     max_wall: float | None = None
     pass_gap: float = 0.005
     quiet: bool = False
+    view: tuple | None = None
 
     def __post_init__(self):
         for name, v in (("--duration", self.duration), ("--max-wall", self.max_wall)):
@@ -315,7 +318,7 @@ def main(argv=None) -> int:
     if isinstance(cfg, int):
         return cfg
     try:
-        res = FormationService(cfg).run()
+        res = FormationService(cfg, observers=[LiveView(cfg.run.view)] if cfg.run.view else []).run()
     except (RuntimeError, OSError) as exc:   # the vehicles refused (a mission upload), a log that cannot be written
         print(f"quadswarm gcs: {exc}", file=sys.stderr)
         return 1

@@ -102,6 +102,7 @@ class VehicleLink:
         self.sensors_present = 0
         self.sensors_health = 0
         self.have_sys_status = False
+        self.battery_remaining = -1      # SYS_STATUS battery_remaining, % (-1: not reported)
         self.pending: dict[int, Command] = {}
         self.acks: dict[int, int] = {}
         self.mission_items: list = []
@@ -290,6 +291,7 @@ class VehicleLink:
             self.sensors_present = m.onboard_control_sensors_present
             self.sensors_health = m.onboard_control_sensors_health
             self.have_sys_status = True
+            self.battery_remaining = m.battery_remaining
         elif mid in (mavlink.MAVLINK_MSG_ID_MISSION_REQUEST_INT, mavlink.MAVLINK_MSG_ID_MISSION_REQUEST):
             if self.mission_state == "uploading" and 0 <= m.seq < len(self.mission_items):
                 self.mission_sent = wall

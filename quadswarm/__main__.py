@@ -17,6 +17,7 @@ COMMANDS = {
     "spawn": ("quadswarm.sitl.spawn:main", "run N agents from one command, with a status table"),
     "gcs": ("quadswarm.gcs.service:main", "the formation service: fly N agents in formation"),
     "demo": ("quadswarm.gcs.demo:main", "the thesis scenario (section 6.4) with both methods: tables and plots"),
+    "view": ("quadswarm.gcs.view.replay:main", "replay a --record CSV in the browser (the live view's page)"),
     "plot": ("quadswarm.gcs.plot:main", "draw the thesis's figures from a --record CSV"),
     "figures": ("quadswarm.sitl.figures:main", "reproduce the chapter 3 and 4 figures of the flight core"),
     "router": ("quadswarm.sitl.router:main", "a Zenoh router for multi-host swarms"),

@@ -1,0 +1,264 @@
+"""The live view (`quadswarm gcs --view`) and the replay (`quadswarm view RUN.csv`) in a real browser.
+
+Real parts only: five agent processes at --speedup 10, the formation service as its own process
+(`quadswarm gcs ... --view 127.0.0.1:0 --record RUN.csv`), and Debian's Chromium, headless, driven by
+Playwright. One page watches the whole run, as a user would: it loads with no console error, updates
+at 10 Hz or more, shows every vehicle, draws something, marks a SIGKILLed agent lost within 5 s, and
+plots the R_i the service itself recorded. The record is then replayed in the same page.
+"""
+import io
+import os
+import queue
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from quadswarm.gcs import flags
+from quadswarm.gcs.record import read_csv
+from tests.agentproc import REPO, agent_cmd, start_agents, stop_process
+
+CHROMIUM = "/usr/bin/chromium"
+SPEED = 10
+COUNT = 5
+STARTS = [(0, 0, 0), (-2, -2, 0), (-2, 2, 0), (2, -2, 0), (2, 2, 0)]
+KILLED = 5                      # a follower, SIGKILLed mid-run
+LOST_WITHIN_S = 5.0             # issue 11: the page says "lost" within 5 s (the link timeout is 3.5 s)
+MIN_RATE_HZ = 10.0              # issue 11: updates at 10 Hz or more
+# JSON carries millimetres, the CSV micrometres: the same number differs by at most half a millimetre
+R_TOL_M = 0.0006
+
+
+class Proc:
+    """A quadswarm subprocess whose stdout lines are collected from a thread."""
+
+    def __init__(self, *args):
+        self.p = subprocess.Popen(agent_cmd(*args), cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
+                                  stderr=subprocess.STDOUT, text=True)
+        self.lines: queue.Queue = queue.Queue()
+        self.seen: list = []
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self):
+        for line in self.p.stdout:
+            self.lines.put(line.rstrip("\n"))
+
+    def wait_line(self, pattern: str, timeout: float) -> re.Match:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            try:
+                line = self.lines.get(timeout=0.2)
+            except queue.Empty:
+                assert self.p.poll() is None, f"exited {self.p.returncode}: {self.seen[-5:]}"
+                continue
+            self.seen.append(line)
+            m = re.search(pattern, line)
+            if m:
+                return m
+        pytest.fail(f"no line matching {pattern!r} within {timeout} s: {self.seen[-5:]}")
+
+    def stop(self, sig=signal.SIGINT) -> int | None:
+        return stop_process(self.p, sig, timeout=30)
+
+
+class Page:
+    """A page of the browser that keeps every console error and uncaught exception."""
+
+    def __init__(self, browser):
+        self.page = browser.new_page(viewport={"width": 1600, "height": 1000})
+        self.errors: list = []
+        self.page.on("console", lambda m: self.errors.append(m.text) if m.type == "error" else None)
+        self.page.on("pageerror", lambda e: self.errors.append(str(e)))
+
+
+@pytest.fixture(scope="module")
+def chromium():
+    """Debian's Chromium, headless, under Playwright (its own browser download is not used)."""
+    if not os.access(CHROMIUM, os.X_OK):
+        pytest.fail(f"{CHROMIUM} missing: `make test` installs it (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+    with sync_playwright() as pw:
+        browser = pw.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@pytest.fixture(scope="module")
+def live(tmp_path_factory, chromium):
+    csv = str(tmp_path_factory.mktemp("view") / "run.csv")
+    starts = {k: [f"--start={n},{e},{d}"] for k, (n, e, d) in enumerate(STARTS, 1)}
+    with start_agents(count=COUNT, speedup=SPEED, per_agent_args=starts) as fleet:
+        gcs = Proc("gcs", "--count", str(COUNT), "--base-port", str(fleet.base_port), "--speedup-hint", str(SPEED),
+                   "--shape", "circle", "--size", "1.5", "--path", "0,0,-2;4,0,-2", "--dwell", "4", "--duration", "0",
+                   "--start-timeout", "60", "--max-wall", "150", "--record", csv, "--view", "127.0.0.1:0")
+        try:
+            url = gcs.wait_line(r"live view on (http://\S+)", 20).group(1)
+            page = Page(chromium)
+            page.page.goto(url)
+            gcs.wait_line(r"formation started", 90)
+            yield {"gcs": gcs, "fleet": fleet, "page": page.page, "errors": page.errors, "csv": csv}
+        finally:
+            gcs.stop()
+
+
+@pytest.fixture(scope="module")
+def record(live):
+    """The run ended (SIGINT: the service reports and writes its CSV): the CSV's columns."""
+    _wait(live["page"], "qsView.series('R', 2).length >= 10", 60)
+    assert live["gcs"].stop() == 0
+    live["page"].wait_for_function("qsView.state().ended", timeout=10_000)
+    return read_csv(live["csv"])
+
+
+def rows_by_t(record) -> dict:
+    """{t: the first row at t} (after a stall of the loop the record may repeat a t)."""
+    out = {}
+    for i, t in enumerate(record["t"]):
+        out.setdefault(round(t, 4), i)
+    return out
+
+
+def _wait(page, js: str, timeout_s: float, arg=None):
+    page.wait_for_function(js, arg=arg, timeout=timeout_s * 1000)
+
+
+def test_page_loads_without_console_errors(live):
+    page = live["page"]
+    _wait(page, "qsView.state().received >= 20", 60)
+    assert page.title() == "quadswarm view"
+    assert live["errors"] == []
+
+
+def test_updates_at_10_hz_or_more_one_message_each(live):
+    page = live["page"]
+    r0, w0 = page.evaluate("qsView.state().received"), time.monotonic()
+    _wait(page, f"qsView.state().received >= {r0 + 30}", 10)
+    rate = (page.evaluate("qsView.state().received") - r0) / (time.monotonic() - w0)
+    assert rate >= MIN_RATE_HZ, f"{rate:.1f} Hz"
+    # one message carries the whole swarm: every vehicle's position and the metrics
+    f = page.evaluate("qsView.frame()")
+    assert len(f["ids"]) == COUNT and len(f["pos"]) == 3 * COUNT and len(f["R"]) == COUNT - 1
+
+
+def test_shows_every_vehicle_with_sysid_mode_and_armed(live):
+    page = live["page"]
+    _wait(page, f"qsView.vehicles().length === {COUNT}", 10)
+    assert sorted(page.evaluate("qsView.vehicles()")) == list(range(1, COUNT + 1))
+    assert page.text_content("#count") == str(COUNT)
+    rows = page.locator("#vehicles tbody tr")
+    assert rows.count() == COUNT
+    cells = [rows.nth(i).locator("td").all_text_contents() for i in range(COUNT)]
+    assert [c[0] for c in cells] == [str(k) for k in range(1, COUNT + 1)]
+    assert all(c[2] == "GUIDED" and c[3] == "armed" and c[4] == "ok" for c in cells), cells
+    assert cells[0][1] == "leader" and all(c[1] == "follower" for c in cells[1:])
+
+
+def test_screenshot_is_not_blank(live):
+    from PIL import Image
+    png = live["page"].locator("#top").screenshot()
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(float)
+    assert img.std() > 5.0, img.std()
+    # the vehicles themselves, drawn in the link-ok colour (#2a9d8f): a few dozen pixels each at least
+    ok = np.all(np.abs(img - [0x2a, 0x9d, 0x8f]) < 30, axis=2).sum()
+    assert ok >= 20 * COUNT, ok
+
+
+def test_killed_vehicle_turns_lost_within_5_s(live):
+    page = live["page"]
+    assert page.evaluate(f"qsView.link({KILLED})") == "ok"
+    t_kill = time.monotonic()
+    live["fleet"].procs[KILLED].send_signal(signal.SIGKILL)
+    _wait(page, f"qsView.link({KILLED}) === 'lost'", LOST_WITHIN_S + 1)
+    elapsed = time.monotonic() - t_kill
+    assert elapsed <= LOST_WITHIN_S, elapsed
+    row = page.locator(f"#vehicles tbody tr[data-sysid='{KILLED}']")
+    assert "lost" in row.get_attribute("class") and row.locator("td.link").text_content() == "lost"
+    assert page.text_content("#lost") == "1"
+
+
+def test_plotted_R_matches_the_service_record(live, record):
+    page = live["page"]
+    row_at = rows_by_t(record)
+    compared = 0
+    for s in range(2, COUNT + 1):
+        pts = np.array(page.evaluate("([k, s]) => qsView.series(k, s)", ["R", s]))
+        assert len(pts) >= 10, (s, len(pts))
+        idx = [row_at[round(t, 4)] for t in pts[:, 0]]       # every plotted instant is a recorded one
+        err = np.abs(record[f"R_{s}"][idx] - pts[:, 1])
+        assert np.nanmax(err) <= R_TOL_M, (s, np.nanmax(err))
+        compared += len(pts)
+    assert compared >= 40
+    assert live["errors"] == []
+
+
+def test_replay_of_the_record_with_a_slider(live, record, chromium):
+    view = Proc("view", live["csv"], "--listen", "127.0.0.1:0")
+    try:
+        url = view.wait_line(r"on (http://\S+)", 20).group(1)
+        b = Page(chromium)
+        try:
+            page = b.page
+            page.goto(url)
+            _wait(page, "qsView.state().frames > 0", 20)
+            n = page.evaluate("qsView.state().frames")
+            assert n == len(record["t"])
+            assert page.locator("#slider").is_visible()
+            # half way through: the vehicles the record holds at that row, R_i as recorded
+            k = n // 2
+            page.evaluate(f"qsView.seek({k})")
+            f = page.evaluate("qsView.frame()")
+            present = sorted(s for s in range(1, COUNT + 1) if np.isfinite(record[f"v{s}_n"][k]))
+            assert sorted(f["ids"]) == present and f["t"] == pytest.approx(record["t"][k], abs=1e-4)
+            for s, r in zip(f["fol"], f["R"]):
+                assert abs(r - record[f"R_{s}"][k]) <= R_TOL_M
+            # the whole plotted series: one point for every recorded instant
+            pts = np.array(page.evaluate("([k, s]) => qsView.series(k, s)", ["R", 2]))
+            want = [(t, record["R_2"][i]) for t, i in rows_by_t(record).items() if np.isfinite(record["R_2"][i])]
+            assert len(pts) == len(want)
+            assert np.max(np.abs(pts - np.array(want))) <= R_TOL_M
+            assert b.errors == []
+        finally:
+            page.close()
+    finally:
+        assert view.stop(signal.SIGTERM) == 0
+
+
+@pytest.mark.parametrize("content, needle", [
+    (None, "No such file"),
+    ("", "empty"),
+    ("t,leader\n0,1\n", "needs the columns"),
+    ("t,leader,v1_n,v1_e,v1_d\nx,1,0,0,0\n", "not a number"),
+])
+def test_view_of_a_bad_file_is_one_line_and_exit_2(tmp_path, content, needle):
+    path = tmp_path / "run.csv"
+    if content is not None:
+        path.write_text(content)
+    p = subprocess.run([sys.executable, "-m", "quadswarm", "view", str(path)], capture_output=True, text=True,
+                       timeout=30, cwd=REPO)
+    assert p.returncode == 2 and p.stdout == ""
+    assert len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr, p.stderr
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("argv, want", [
+    (["--view"], ("127.0.0.1", 8080)),
+    (["--view", "9000"], ("127.0.0.1", 9000)),
+    (["--view", "0.0.0.0:9000"], ("0.0.0.0", 9000)),
+    ([], None),
+])
+def test_view_flag(argv, want):
+    assert flags.config_from_argv(["--count", "2", *argv]).run.view == want
+
+
+@pytest.mark.fast
+@pytest.mark.parametrize("value", ["abc", "host:80", "1.2.3.4:99999", "::1:80"])
+def test_view_flag_mistakes_exit_2(value, capsys):
+    assert flags.config_from_argv(["--count", "2", "--view", value]) == 2
+    assert "--view" in capsys.readouterr().err
