@@ -4,7 +4,8 @@ from __future__ import annotations
 import importlib
 
 SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_zenoh",
-          "tests.bench_fuzz", "tests.bench_peer", "tests.bench_clock", "tests.bench_testing", "tests.bench_signing")
+          "tests.bench_fuzz", "tests.bench_peer", "tests.bench_clock", "tests.bench_testing", "tests.bench_signing",
+          "tests.bench_view")
 
 
 def main() -> None:

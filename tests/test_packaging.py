@@ -17,5 +17,8 @@ def test_wheel_has_one_top_level_name(tmp_path):
     assert tops == {"quadswarm"}, tops
     # every room and its data made it in, under the namespace
     for want in ("quadswarm/cli.py", "quadswarm/sitl/agent.py", "quadswarm/gcs/service.py",
-                 "quadswarm/formation/shapes.py", "quadswarm/sitl/data/gains.json"):
+                 "quadswarm/formation/shapes.py", "quadswarm/sitl/data/gains.json",
+                 # the live view's page is served from the package itself
+                 "quadswarm/gcs/view/server.py", "quadswarm/gcs/view/static/index.html",
+                 "quadswarm/gcs/view/static/view.js"):
         assert want in names, want

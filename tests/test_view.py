@@ -175,12 +175,12 @@ def test_killed_vehicle_turns_lost_within_5_s(live):
     assert page.evaluate(f"qsView.link({KILLED})") == "ok"
     t_kill = time.monotonic()
     live["fleet"].procs[KILLED].send_signal(signal.SIGKILL)
-    _wait(page, f"qsView.link({KILLED}) === 'lost'", LOST_WITHIN_S + 1)
+    # the view's drawing, the table's row and the header's count all say so
+    _wait(page, f"""qsView.link({KILLED}) === 'lost' && document.querySelector("#lost").textContent === '1'
+                    && document.querySelector("#vehicles tr[data-sysid='{KILLED}'].lost td.link")?.textContent === 'lost'""",
+          LOST_WITHIN_S + 1)
     elapsed = time.monotonic() - t_kill
     assert elapsed <= LOST_WITHIN_S, elapsed
-    row = page.locator(f"#vehicles tbody tr[data-sysid='{KILLED}']")
-    assert "lost" in row.get_attribute("class") and row.locator("td.link").text_content() == "lost"
-    assert page.text_content("#lost") == "1"
 
 
 def test_plotted_R_matches_the_service_record(live, record):
@@ -228,6 +228,44 @@ def test_replay_of_the_record_with_a_slider(live, record, chromium):
             page.close()
     finally:
         assert view.stop(signal.SIGTERM) == 0
+
+
+def test_250_vehicles_stay_smooth(chromium):
+    """The issue's size: 250 vehicles (the synthetic service of tests/bench_view.py, driven as the loop
+    drives the view): the page takes 10 frames a second or more and draws each one."""
+    from tests.bench_view import PASS_S, SyntheticService
+    from quadswarm.gcs.view.observer import LiveView
+    svc = SyntheticService(250)
+    view = LiveView(("127.0.0.1", 0), out=open(os.devnull, "w"))
+    stop = threading.Event()
+
+    def loop():
+        t = 0.0
+        while not stop.wait(PASS_S):
+            t += PASS_S
+            fleet = svc.snapshot(t)
+            svc.recorder.tick(t, fleet, svc)
+            view.tick(t, fleet, svc)
+
+    driver = threading.Thread(target=loop, daemon=True)
+    driver.start()
+    b = Page(chromium)
+    try:
+        page = b.page
+        page.goto(view.server.url)
+        _wait(page, "qsView.state().received >= 10", 30)
+        s0, w0 = page.evaluate("qsView.state()"), time.monotonic()
+        _wait(page, f"qsView.state().received >= {s0['received'] + 40}", 20)
+        s1, wall = page.evaluate("qsView.state()"), time.monotonic() - w0
+        rate, draws = (s1["received"] - s0["received"]) / wall, (s1["draws"] - s0["draws"]) / wall
+        assert rate >= MIN_RATE_HZ and draws >= MIN_RATE_HZ, (rate, draws)
+        assert page.text_content("#count") == "250" and page.locator("#vehicles tbody tr").count() == 250
+        assert b.errors == []
+    finally:
+        stop.set()
+        driver.join(5)
+        view.finish(svc)
+        b.page.close()
 
 
 @pytest.mark.parametrize("content, needle", [

@@ -5,11 +5,16 @@
 (() => {
   const HISTORY_S = 60;        // sim s of plots kept live
   const TRAIL_S = 10;          // sim s of trail behind each vehicle
+  const TRAIL_POINTS = 60;     // at most this many points in a trail
   const MAX_FRAMES = 1500;     // live frames kept at most
   const LABELS_UP_TO = 40;     // sysid labels on the views up to this many vehicles
+  const MAX_LINES = 24;        // a plot draws every series up to this many, else their band
+  const TABLE_MS = 250;        // the table is refreshed at most this often (wall ms): 250 rows cost a layout
+  const KINDS = {R: ["fol", "R"], err: ["fol", "err"], d: ["dk", "dv"]};    // plot -> a frame's keys, values
   const MODE_COLOURS = {GUIDED: "#2a9d8f", AUTO: "#457b9d", LOITER: "#6c757d", RTL: "#f4a261", LAND: "#e9c46a",
                         BRAKE: "#e76f51"};
-  const S = {meta: null, frames: [], received: 0, cur: -1, ended: false, bounds: null, pending: false, rows: new Map()};
+  const S = {meta: null, frames: [], received: 0, draws: 0, drawMs: 0, cur: -1, ended: false, bounds: null, pending: false, rows: new Map(), tableAt: -1e9, lastMt: null,
+             plots: Object.fromEntries(Object.keys(KINDS).map((k) => [k, {series: new Map(), band: {t: [], lo: [], mid: [], hi: []}}]))};
   const $ = (id) => document.getElementById(id);
 
   function prep(f) {
@@ -23,12 +28,13 @@
 
   // ---- what the tests (and a curious user's console) can read -------------------------------------
   window.qsView = {
-    state: () => ({kind: S.meta && S.meta.kind, ended: S.ended, frames: S.frames.length, received: S.received, cur: S.cur}),
+    state: () => ({kind: S.meta && S.meta.kind, ended: S.ended, frames: S.frames.length, received: S.received, cur: S.cur,
+                   draws: S.draws, drawMs: S.drawMs}),
     frame: () => frame() || null,
     vehicles: () => (frame() ? frame().ids.slice() : []),
     link: (sysid) => { const f = frame(); const i = f && f.row.get(sysid); return i === undefined ? null : (f.alive[i] ? "ok" : "lost"); },
     // the points a plot draws: [[t, value], ...] for "R" / "err" (key: sysid) or "d" (key: "a-b", sysid, "min")
-    series: (kind, key) => seriesOf(kind, key, plotFrames()).map(([t, v]) => [t, v]),
+    series: seriesOf,
     seek: (k) => { S.cur = Math.max(0, Math.min(S.frames.length - 1, k)); $("slider").value = S.cur; draw(); },
   };
 
@@ -43,24 +49,27 @@
     const es = new EventSource("/events");
     es.onopen = () => status("live");
     es.onmessage = (e) => {
-      S.frames.push(prep(JSON.parse(e.data)));
+      const f = prep(JSON.parse(e.data));
+      S.frames.push(f);
       S.received++;
-      const t0 = S.frames[S.frames.length - 1].t - HISTORY_S;
+      addPoints(f);
+      const t0 = f.t - HISTORY_S;
       let drop = 0;
       while (drop < S.frames.length - 1 && (S.frames[drop].t < t0 || S.frames.length - drop > MAX_FRAMES)) drop++;
       if (drop) S.frames.splice(0, drop);
+      if (S.received % 50 === 0) trimPoints(t0);
       S.cur = S.frames.length - 1;
       grow(S.frames[S.cur]);
       schedule();
     };
-    es.addEventListener("end", () => { S.ended = true; es.close(); status("run ended"); });
+    es.addEventListener("end", () => { S.ended = true; es.close(); status("run ended"); schedule(); });
     es.onerror = () => { if (!S.ended) status("reconnecting"); };
   }
 
   function replay() {
     fetch("/frames.json").then((r) => r.json()).then((frames) => {
       S.frames = frames.map(prep);
-      S.frames.forEach(grow);
+      S.frames.forEach((f) => { grow(f); addPoints(f); });
       S.cur = 0;
       const sl = $("slider");
       sl.max = S.frames.length - 1;
@@ -90,8 +99,10 @@
   }
 
   function status(text) { $("status").textContent = text; }
+  // one draw for the frames that arrived meanwhile: a task after them, not an animation frame (a
+  // background or headless page gets few of those), so every frame is drawn unless a draw is late
   function schedule() {
-    if (!S.pending) { S.pending = true; requestAnimationFrame(() => { S.pending = false; draw(); }); }
+    if (!S.pending) { S.pending = true; setTimeout(() => { S.pending = false; draw(); }, 0); }
   }
   $("colorby").onchange = schedule;
 
@@ -112,6 +123,7 @@
   function draw() {
     const f = frame();
     if (!f) return;
+    const start = performance.now();
     const n = f.ids.length, lost = f.alive.filter((a) => !a).length;
     $("t").textContent = f.t === null ? "-" : f.t.toFixed(2);
     $("count").textContent = n;
@@ -120,19 +132,22 @@
     const trail = trailFrames(f);
     view($("top"), f, trail, (p) => [p[1], p[0]], ["east, m", "north, m"], true);
     view($("side"), f, trail, (p) => [p[1], -p[2]], ["east, m", "altitude, m"], false);
-    const pf = plotFrames();
     $("dcap").innerHTML = f.dk.length && !f.dk[0].includes("-")
       ? (f.dk[0] === "min" ? "d<sub>min</sub>: the closest followers, m" : "d<sub>ij</sub>: each follower to its nearest follower, m")
       : "d<sub>ij</sub>: between followers, m";
-    plot($("plotR"), "R", keysOf(pf, "fol"), pf, f);
-    plot($("plotD"), "d", keysOf(pf, "dk"), pf, f);
-    plot($("plotE"), "err", keysOf(pf, "fol"), pf, f);
-    table(f);
+    plot($("plotR"), "R", f);
+    plot($("plotD"), "d", f);
+    plot($("plotE"), "err", f);
+    if (S.meta.kind === "replay" || S.ended || start - S.tableAt >= TABLE_MS) { table(f); S.tableAt = start; }
+    S.draws++;
+    S.drawMs += performance.now() - start;    // total: the tests read the mean cost of a draw
   }
 
   function trailFrames(f) {
-    const out = [];
-    for (let k = S.cur; k >= 0 && S.frames[k].t >= f.t - TRAIL_S; k--) out.push(S.frames[k]);
+    let k0 = S.cur;
+    while (k0 > 0 && S.frames[k0 - 1].t >= f.t - TRAIL_S) k0--;
+    const every = Math.ceil((S.cur - k0 + 1) / TRAIL_POINTS), out = [];
+    for (let k = S.cur; k >= k0; k -= every) out.push(S.frames[k]);
     return out.reverse();
   }
 
@@ -220,38 +235,50 @@
   }
 
   // ---- plots ------------------------------------------------------------------------------------
-  const plotFrames = () => S.frames;
-  function keysOf(frames, field) {
-    const seen = new Set();
-    for (const f of frames) for (const k of f[field]) seen.add(k);
-    return [...seen];
-  }
-  function seriesOf(kind, key, frames) {
-    // a replay's frames never change: each series is gathered once
-    const memo = S.meta && S.meta.kind === "replay" ? (S.memo || (S.memo = new Map())) : null;
-    const id = `${kind}/${key}`;
-    if (memo && memo.has(id)) return memo.get(id);
-    const out = [];
-    let last = null;
-    for (const f of frames) {
-      if (f.mt === null || f.mt === last) continue;    // one point per record tick
-      const i = kind === "d" ? f.drow.get(String(key)) : f.frow.get(key);
-      const arr = kind === "d" ? f.dv : f[kind];
-      if (i !== undefined && arr[i] !== null) { out.push([f.mt, arr[i]]); last = f.mt; }
+  // Each plot's points are gathered as frames arrive (once per record tick), so a draw only strokes
+  // them: per series {t, v}, and the band of all series (lowest, median, highest) drawn instead of
+  // the lines once there are too many to tell apart.
+  function addPoints(f) {
+    if (f.mt === null || f.mt === S.lastMt) return;
+    S.lastMt = f.mt;
+    for (const [kind, [kf, vf]] of Object.entries(KINDS)) {
+      const P = S.plots[kind], vals = [];
+      f[kf].forEach((k, i) => {
+        const v = f[vf][i];
+        if (v === null) return;
+        let s = P.series.get(String(k));
+        if (!s) P.series.set(String(k), s = {t: [], v: []});
+        s.t.push(f.mt); s.v.push(v); vals.push(v);
+      });
+      if (!vals.length) continue;
+      vals.sort((x, y) => x - y);
+      P.band.t.push(f.mt); P.band.lo.push(vals[0]); P.band.mid.push(vals[vals.length >> 1]); P.band.hi.push(vals[vals.length - 1]);
     }
-    if (memo) memo.set(id, out);
-    return out;
+  }
+  function trimPoints(t0) {
+    const cut = (o, keys) => {
+      let i = 0;
+      while (i < o.t.length && o.t[i] < t0) i++;
+      if (i) for (const k of keys) o[k].splice(0, i);
+    };
+    for (const P of Object.values(S.plots)) {
+      for (const [k, s] of P.series) { cut(s, ["t", "v"]); if (!s.t.length) P.series.delete(k); }
+      cut(P.band, ["t", "lo", "mid", "hi"]);
+    }
+  }
+  function seriesOf(kind, key) {
+    const s = S.plots[kind].series.get(String(key));
+    return s ? s.t.map((t, i) => [t, s.v[i]]) : [];
   }
   const hue = (key) => `hsl(${Math.round((parseInt(String(key).replace(/\D/g, "") || "0", 10) * 137.508) % 360)}, 65%, 42%)`;
 
-  function plot(cv, kind, keys, frames, f) {
+  function plot(cv, kind, f) {
     const g = cv.getContext("2d"), W = cv.width, H = cv.height, L = 44, B = 18, T = 6, R = 8;
+    const P = S.plots[kind], band = P.band, n = band.t.length;
     g.clearRect(0, 0, W, H);
-    const all = keys.map((k) => [k, seriesOf(kind, k, frames)]).filter(([, s]) => s.length);
-    let t0 = Infinity, t1 = -Infinity, v0 = Infinity, v1 = -Infinity;
-    for (const [, s] of all) for (const [t, v] of s) { t0 = Math.min(t0, t); t1 = Math.max(t1, t); v0 = Math.min(v0, v); v1 = Math.max(v1, v); }
     g.strokeStyle = "#ccc"; g.strokeRect(L, T, W - L - R, H - T - B);
-    if (!all.length) { g.fillStyle = "#999"; g.fillText("no data yet", L + 8, T + 16); return; }
+    if (!n) { g.fillStyle = "#999"; g.fillText("no data yet", L + 8, T + 16); return; }
+    let t0 = band.t[0], t1 = band.t[n - 1], v0 = Math.min(...band.lo), v1 = Math.max(...band.hi);
     if (t1 - t0 < 1e-6) t1 = t0 + 1;
     if (v1 - v0 < 1e-3) { v0 -= 0.005; v1 += 0.005; }
     const m = (v1 - v0) * 0.05; v0 -= m; v1 += m;
@@ -259,19 +286,25 @@
     g.fillStyle = "#666"; g.font = "10px system-ui";
     g.fillText(v1.toFixed(3), 2, T + 10); g.fillText(v0.toFixed(3), 2, H - B);
     g.fillText(`${t0.toFixed(1)} s`, L, H - 4); g.fillText(`${t1.toFixed(1)} s`, W - R - 44, H - 4);
-    const every = Math.max(1, Math.floor(all[0][1].length / (W - L - R)));   // about one point a pixel
-    for (const [k, s] of all) {
-      g.strokeStyle = hue(k); g.lineWidth = 1; g.beginPath();
-      g.moveTo(X(s[0][0]), Y(s[0][1]));
-      for (let i = every; i < s.length; i += every) g.lineTo(X(s[i][0]), Y(s[i][1]));
-      g.lineTo(X(s[s.length - 1][0]), Y(s[s.length - 1][1]));
-      g.stroke();
+    const every = Math.max(1, Math.floor(n / (W - L - R)));       // about one point a pixel
+    const line = (ts, vs) => {
+      g.beginPath(); g.moveTo(X(ts[0]), Y(vs[0]));
+      for (let i = every; i < ts.length; i += every) g.lineTo(X(ts[i]), Y(vs[i]));
+      g.lineTo(X(ts[ts.length - 1]), Y(vs[vs.length - 1])); g.stroke();
+    };
+    if (P.series.size <= MAX_LINES) {
+      for (const [k, s] of P.series) { g.strokeStyle = hue(k); g.lineWidth = 1; line(s.t, s.v); }
+      if (P.series.size <= 12) [...P.series.keys()].forEach((k, j) => { g.fillStyle = hue(k); g.fillText(k, W - R - 40, T + 12 + 11 * j); });
+    } else {
+      g.fillStyle = "rgba(69,123,157,0.25)"; g.beginPath(); g.moveTo(X(band.t[0]), Y(band.hi[0]));
+      for (let i = every; i < n; i += every) g.lineTo(X(band.t[i]), Y(band.hi[i]));
+      for (let i = n - 1; i >= 0; i -= every) g.lineTo(X(band.t[i]), Y(band.lo[i]));
+      g.fill();
+      g.strokeStyle = "#1d3557"; g.lineWidth = 1.5; line(band.t, band.mid);
+      g.fillStyle = "#1d3557"; g.fillText(`${P.series.size} series: median, lowest to highest`, L + 6, T + 12);
     }
     if (S.meta.kind === "replay" && f.mt !== null) {   // the slider's instant
-      g.strokeStyle = "#d62828"; g.beginPath(); g.moveTo(X(f.mt), T); g.lineTo(X(f.mt), H - B); g.stroke();
-    }
-    if (all.length <= 12) {
-      all.forEach(([k], j) => { g.fillStyle = hue(k); g.fillText(String(k), W - R - 40, T + 12 + 11 * j); });
+      g.strokeStyle = "#d62828"; g.lineWidth = 1; g.beginPath(); g.moveTo(X(f.mt), T); g.lineTo(X(f.mt), H - B); g.stroke();
     }
   }
 
