@@ -12,13 +12,13 @@ import queue
 import re
 import signal
 import subprocess
-import sys
 import threading
 import time
 
 import numpy as np
 import pytest
 
+from quadswarm.__main__ import main as quadswarm_main
 from quadswarm.gcs import flags
 from quadswarm.gcs.record import read_csv
 from tests.agentproc import REPO, agent_cmd, start_agents, stop_process
@@ -268,20 +268,20 @@ def test_250_vehicles_stay_smooth(chromium):
         b.page.close()
 
 
+@pytest.mark.fast
 @pytest.mark.parametrize("content, needle", [
     (None, "No such file"),
     ("", "empty"),
     ("t,leader\n0,1\n", "needs the columns"),
     ("t,leader,v1_n,v1_e,v1_d\nx,1,0,0,0\n", "not a number"),
 ])
-def test_view_of_a_bad_file_is_one_line_and_exit_2(tmp_path, content, needle):
+def test_view_of_a_bad_file_is_one_line_and_exit_2(tmp_path, content, needle, capsys):
     path = tmp_path / "run.csv"
     if content is not None:
         path.write_text(content)
-    p = subprocess.run([sys.executable, "-m", "quadswarm", "view", str(path)], capture_output=True, text=True,
-                       timeout=30, cwd=REPO)
-    assert p.returncode == 2 and p.stdout == ""
-    assert len(p.stderr.strip().splitlines()) == 1 and needle in p.stderr, p.stderr
+    assert quadswarm_main(["view", str(path)]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and len(err.strip().splitlines()) == 1 and needle in err, err
 
 
 @pytest.mark.fast
