@@ -19,6 +19,7 @@ import subprocess
 import sys
 import threading
 import time
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -66,7 +67,7 @@ class SyntheticService:
         self.index = FleetIndex(self.sysids)
         self.t0 = 0.0
         self.setpoints = _Setpoints()
-        self.links = {}
+        self.links = {s: SimpleNamespace(battery_remaining=80) for s in self.sysids}     # VehicleLink's
         self.recorder = Recorder(1 / 20, slot_errors=True)
         fleet = self.snapshot(0.0)
         self.plan = PathPlan(PlanConfig(np.array([[0.0, 0.0, -3.0], [10.0, 0.0, -3.0]])), 0.0, self.home[0], 0.0,

@@ -47,21 +47,23 @@ def _number(x, digits=DIGITS) -> float | None:
 
 
 def live_frame(fleet, svc) -> dict:
-    """The frame of a pass of the service: `fleet` its snapshot, `svc` the FormationService (started)."""
+    """The frame of a pass of the service: `fleet` its snapshot, `svc` the FormationService (started).
+
+    The service's loop may replace its Formation meanwhile (another thread): it is read once."""
     ids = fleet.sysids
     tgt = np.full((len(ids), 3), np.nan)
-    plan = svc.plan.sample(fleet.t, fleet)
+    plan, formation, links = svc.plan, svc.formation, svc.links
+    sample = plan.sample(fleet.t, fleet)
     if fleet.leader in fleet:
-        tgt[fleet.row(fleet.leader)] = plan.pos_ned
-    fol_now = fleet.with_pos(svc.formation.followers)
+        tgt[fleet.row(fleet.leader)] = sample.pos_ned
+    fol_now = fleet.with_pos(formation.followers)
     if fol_now:
-        tgt[fleet.rows(fol_now)] = svc.formation.slots_ned(fol_now, plan)
-    links = svc.links
+        tgt[fleet.rows(fol_now)] = formation.slots_ned(fol_now, sample)
     frame = {"t": _number(fleet.t - svc.t0, T_DIGITS), "leader": fleet.leader, "ids": list(ids),
              "pos": numbers(fleet.pos_ned), "tgt": numbers(tgt), "mode": fleet.mode.tolist(),
              "armed": fleet.armed.astype(int).tolist(), "alive": fleet.alive.astype(int).tolist(),
-             "batt": [int(getattr(links.get(s), "battery_remaining", -1)) for s in ids],
-             "path": numbers(svc.plan.path.waypoints) if hasattr(svc.plan, "path") else None}
+             "batt": [int(links[s].battery_remaining) for s in ids],
+             "path": numbers(plan.path.waypoints) if hasattr(plan, "path") else None}
     ticks = svc.recorder.record.ticks
     frame.update(_metrics(ticks[-1]) if ticks else {"mt": None, "fol": [], "R": [], "err": [], "dk": [], "dv": [],
                                                     "sep": None, "sep_pair": []})

@@ -64,7 +64,6 @@ class ViewServer:
         self._seq = 0
         self._frame = b""
         self._closing = False
-        self.frames_sent = 0
         handler = type("Handler", (_Handler,), {"view": self})
         try:
             self.httpd = ThreadingHTTPServer((host, port), handler)
@@ -152,8 +151,6 @@ class _Handler(BaseHTTPRequestHandler):
                     return
                 self.wfile.write(data if data is not None else b": keepalive\n\n")
                 self.wfile.flush()
-                if data is not None:
-                    seen = seq
-                    self.view.frames_sent += 1
+                seen = seq
         except OSError:            # the browser went away
             return

@@ -47,7 +47,7 @@
 
   function live() {
     const es = new EventSource("/events");
-    es.onopen = () => status("live");
+    es.onopen = () => status("connected");
     es.onmessage = (e) => {
       const f = prep(JSON.parse(e.data));
       S.frames.push(f);
