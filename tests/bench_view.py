@@ -13,7 +13,6 @@ plus the time the loop spends in LiveView.tick, as a share of one core. Target <
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import subprocess
 import sys
@@ -57,29 +56,29 @@ class _Setpoints:
 
 
 class SyntheticService:
-    """What the view and the Recorder read of a FormationService, for `count` vehicles on a grid."""
+    """What the view and the Recorder read of a FormationService: `count` vehicles, a leader flying a
+    10 m leg and the others holding their slots of a grid behind it, each wobbling by up to 0.2 m."""
 
     def __init__(self, count: int):
         self.sysids = tuple(range(1, count + 1))
-        side = math.ceil(math.sqrt(count))
-        k = np.arange(count)
-        self.home = np.stack([2.5 * (k // side), 2.5 * (k % side), np.full(count, -3.0)], axis=1)
         self.index = FleetIndex(self.sysids)
         self.t0 = 0.0
         self.setpoints = _Setpoints()
         self.links = {s: SimpleNamespace(battery_remaining=80) for s in self.sysids}     # VehicleLink's
         self.recorder = Recorder(1 / 20, slot_errors=True)
-        fleet = self.snapshot(0.0)
-        self.plan = PathPlan(PlanConfig(np.array([[0.0, 0.0, -3.0], [10.0, 0.0, -3.0]])), 0.0, self.home[0], 0.0,
-                             log=lambda _: None)
-        self.formation = Formation.assign(ShapeConfig("grid", 2.5), self.sysids[1:], 0.0, fleet,
-                                          self.plan.sample(0.0, fleet))
+        start = np.array([0.0, 0.0, -3.0])
+        self.plan = PathPlan(PlanConfig(np.array([start, [10.0, 0.0, -3.0]])), 0.0, start, 0.0, log=lambda _: None)
+        # each vehicle's place relative to the leader: its slot (the assignment is made on these places)
+        shape = ShapeConfig("grid", 2.5)
+        self.offset = np.vstack([np.zeros(3), shape.spec(count - 1).targets(np.zeros(3), 0.0)])
+        self.formation = Formation.assign(shape, self.sysids[1:], 0.0, self.snapshot(0.0),
+                                          self.plan.sample(0.0, self.snapshot(0.0)))
         self.recorder.start(self)
 
     def snapshot(self, t: float) -> FleetSnapshot:
         n = len(self.sysids)
         wobble = 0.2 * np.sin(t + np.arange(n))[:, None] * np.array([1.0, 1.0, 0.1])
-        pos = self.home + wobble + np.array([min(t * 0.3, 10.0), 0.0, 0.0])
+        pos = self.plan.path.sample(t).pos_ned + self.offset + wobble
         return FleetSnapshot(t, 1, self.index, np.ones(n, bool), pos, np.zeros((n, 3)), np.zeros(n),
                              np.full(n, GUIDED), np.ones(n, bool), np.ones(n, bool), np.ones(n, bool), np.full(n, t))
 

@@ -31,6 +31,10 @@ from ..record import MAX_PAIR_FOLLOWERS
 
 DIGITS = 3
 T_DIGITS = 4
+# a replay is sent to the browser at once: every row of a short run, evenly spaced rows of a long one
+MAX_REPLAY_FRAMES = 6000
+MAX_REPLAY_BYTES = 25e6
+BYTES_PER_VEHICLE = 80         # of a frame's JSON (measured: 20 kB for 250 vehicles)
 
 
 def numbers(a) -> list:
@@ -84,9 +88,10 @@ def _metrics(tick) -> dict:
             "dv": numbers(dv), "sep": _number(tick.sep), "sep_pair": list(tick.sep_pair)}
 
 
-def replay_frames(cols: dict, max_frames: int = 6000) -> list:
+def replay_frames(cols: dict, max_frames: int = MAX_REPLAY_FRAMES, max_bytes: float = MAX_REPLAY_BYTES) -> list:
     """The frames of a recorded run: `cols` is gcs.record.read_csv's {column: array}; at most
-    `max_frames`, evenly spaced. ValueError if the columns are not a --record CSV's."""
+    `max_frames`, and about `max_bytes` of JSON, evenly spaced. ValueError if the columns are not a
+    --record CSV's."""
     sysids = sorted(int(m.group(1)) for c in cols if (m := re.fullmatch(r"v(\d+)_n", c)))
     if "t" not in cols or "leader" not in cols or not sysids:
         raise ValueError("not a `quadswarm gcs --record` CSV (it needs the columns t, leader and v{K}_n)")
@@ -95,6 +100,7 @@ def replay_frames(cols: dict, max_frames: int = 6000) -> list:
     n_rows = len(cols["t"])
     if n_rows == 0:
         raise ValueError("the record has no rows")
+    max_frames = max(2, min(max_frames, int(max_bytes / (BYTES_PER_VEHICLE * len(sysids)))))
     rnd = {k: np.round(v, DIGITS) for k, v in cols.items()}
     pos = np.stack([np.stack([rnd[f"v{s}_{a}"] for a in "ned"], axis=1) for s in sysids], axis=1)   # (rows, n, 3)
     sp = np.stack([np.stack([rnd.get(f"v{s}_sp_{a}", np.full(n_rows, np.nan)) for a in "ned"], axis=1)

@@ -47,11 +47,11 @@
 
   function live() {
     const es = new EventSource("/events");
-    es.onopen = () => status("connected");
+    es.onopen = () => status(S.frames.length ? "live" : "connected, waiting for the formation to start");
     es.onmessage = (e) => {
       const f = prep(JSON.parse(e.data));
       S.frames.push(f);
-      S.received++;
+      if (++S.received === 1) status("live");
       addPoints(f);
       const t0 = f.t - HISTORY_S;
       let drop = 0;
