@@ -4,7 +4,8 @@ Real parts only: five agent processes at --speedup 10, the formation service as 
 (`quadswarm gcs ... --view 127.0.0.1:0 --record RUN.csv`), and Debian's Chromium, headless, driven by
 Playwright. One page watches the whole run, as a user would: it loads with no console error, updates
 at 10 Hz or more, shows every vehicle, draws something, marks a SIGKILLed agent lost within 5 s, and
-plots the R_i the service itself recorded. The record is then replayed in the same page.
+plots the R_i the service itself recorded. The record is then replayed in the same page. Before
+the run, a page of 250 vehicles (the bench's synthetic swarm) must stay at 10 Hz or more.
 """
 import io
 import os
@@ -129,6 +130,45 @@ def _wait(page, js: str, timeout_s: float, arg=None):
     page.wait_for_function(js, arg=arg, timeout=timeout_s * 1000)
 
 
+def test_250_vehicles_stay_smooth(chromium):
+    """The issue's size: 250 vehicles (the synthetic service of tests/bench_view.py, driven as the loop
+    drives the view): the page takes 10 frames a second or more and draws 10 or more a second. First
+    in the file, before the live run's agents share the machine."""
+    from tests.bench_view import PASS_S, SyntheticService
+    from quadswarm.gcs.view.observer import LiveView
+    svc = SyntheticService(250)
+    view = LiveView(("127.0.0.1", 0), out=open(os.devnull, "w"))
+    stop = threading.Event()
+
+    def loop():
+        t = 0.0
+        while not stop.wait(PASS_S):
+            t += PASS_S
+            fleet = svc.snapshot(t)
+            svc.recorder.tick(t, fleet, svc)
+            view.tick(t, fleet, svc)
+
+    driver = threading.Thread(target=loop, daemon=True)
+    driver.start()
+    b = Page(chromium)
+    try:
+        page = b.page
+        page.goto(view.server.url)
+        _wait(page, "qsView.state().received >= 10", 30)
+        s0, w0 = page.evaluate("qsView.state()"), time.monotonic()
+        _wait(page, f"qsView.state().received >= {s0['received'] + 40}", 20)
+        s1, wall = page.evaluate("qsView.state()"), time.monotonic() - w0
+        rate, draws = (s1["received"] - s0["received"]) / wall, (s1["draws"] - s0["draws"]) / wall
+        assert rate >= MIN_RATE_HZ and draws >= MIN_RATE_HZ, (rate, draws)
+        assert page.text_content("#count") == "250" and page.locator("#vehicles tbody tr").count() == 250
+        assert b.errors == []
+    finally:
+        stop.set()
+        driver.join(5)
+        view.finish(svc)
+        b.page.close()
+
+
 def test_page_loads_without_console_errors(live):
     page = live["page"]
     _wait(page, "qsView.state().received >= 20", 60)
@@ -228,44 +268,6 @@ def test_replay_of_the_record_with_a_slider(live, record, chromium):
             page.close()
     finally:
         assert view.stop(signal.SIGTERM) == 0
-
-
-def test_250_vehicles_stay_smooth(chromium):
-    """The issue's size: 250 vehicles (the synthetic service of tests/bench_view.py, driven as the loop
-    drives the view): the page takes 10 frames a second or more and draws each one."""
-    from tests.bench_view import PASS_S, SyntheticService
-    from quadswarm.gcs.view.observer import LiveView
-    svc = SyntheticService(250)
-    view = LiveView(("127.0.0.1", 0), out=open(os.devnull, "w"))
-    stop = threading.Event()
-
-    def loop():
-        t = 0.0
-        while not stop.wait(PASS_S):
-            t += PASS_S
-            fleet = svc.snapshot(t)
-            svc.recorder.tick(t, fleet, svc)
-            view.tick(t, fleet, svc)
-
-    driver = threading.Thread(target=loop, daemon=True)
-    driver.start()
-    b = Page(chromium)
-    try:
-        page = b.page
-        page.goto(view.server.url)
-        _wait(page, "qsView.state().received >= 10", 30)
-        s0, w0 = page.evaluate("qsView.state()"), time.monotonic()
-        _wait(page, f"qsView.state().received >= {s0['received'] + 40}", 20)
-        s1, wall = page.evaluate("qsView.state()"), time.monotonic() - w0
-        rate, draws = (s1["received"] - s0["received"]) / wall, (s1["draws"] - s0["draws"]) / wall
-        assert rate >= MIN_RATE_HZ and draws >= MIN_RATE_HZ, (rate, draws)
-        assert page.text_content("#count") == "250" and page.locator("#vehicles tbody tr").count() == 250
-        assert b.errors == []
-    finally:
-        stop.set()
-        driver.join(5)
-        view.finish(svc)
-        b.page.close()
 
 
 @pytest.mark.fast
