@@ -189,7 +189,9 @@ def test_updates_at_10_hz_or_more_one_message_each(live):
 
 def test_shows_every_vehicle_with_sysid_mode_and_armed(live):
     page = live["page"]
-    _wait(page, f"qsView.vehicles().length === {COUNT}", 10)
+    # the table is refreshed 4 times a second: wait for a refresh with every vehicle flying
+    _wait(page, """[...document.querySelectorAll("#vehicles tbody tr")].filter(
+                     (r) => [2, 3, 4].map((c) => r.cells[c].textContent).join() === "GUIDED,armed,ok").length === %d""" % COUNT, 10)
     assert sorted(page.evaluate("qsView.vehicles()")) == list(range(1, COUNT + 1))
     assert page.text_content("#count") == str(COUNT)
     rows = page.locator("#vehicles tbody tr")
@@ -205,9 +207,10 @@ def test_screenshot_is_not_blank(live):
     png = live["page"].locator("#top").screenshot()
     img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB")).astype(float)
     assert img.std() > 5.0, img.std()
-    # the vehicles themselves, drawn in the link-ok colour (#2a9d8f): a few dozen pixels each at least
-    ok = np.all(np.abs(img - [0x2a, 0x9d, 0x8f]) < 30, axis=2).sum()
-    assert ok >= 20 * COUNT, ok
+    # the vehicles, targets and trails are drawn in colour (the grid and the text are grey): a vehicle's
+    # disc is 2.5 px in radius at the least, about 20 px whatever its colour (ok, lost) or the scale
+    coloured = (img.max(axis=2) - img.min(axis=2) > 60).sum()
+    assert coloured >= 20 * COUNT, coloured
 
 
 def test_killed_vehicle_turns_lost_within_5_s(live):
