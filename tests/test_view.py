@@ -154,12 +154,12 @@ def test_250_vehicles_stay_smooth(chromium):
     try:
         page = b.page
         page.goto(view.server.url)
-        _wait(page, "qsView.state().received >= 10", 30)
+        _wait(page, "qsView.state().received >= 30", 30)      # 2 s: the browser's own start is over
         s0, w0 = page.evaluate("qsView.state()"), time.monotonic()
-        _wait(page, f"qsView.state().received >= {s0['received'] + 40}", 20)
+        _wait(page, f"qsView.state().received >= {s0['received'] + 60}", 20)
         s1, wall = page.evaluate("qsView.state()"), time.monotonic() - w0
         rate, draws = (s1["received"] - s0["received"]) / wall, (s1["draws"] - s0["draws"]) / wall
-        assert rate >= MIN_RATE_HZ and draws >= MIN_RATE_HZ, (rate, draws)
+        assert rate >= MIN_RATE_HZ and draws >= MIN_RATE_HZ, f"{rate:.1f} frames/s, {draws:.1f} draws/s"
         assert page.text_content("#count") == "250" and page.locator("#vehicles tbody tr").count() == 250
         assert b.errors == []
     finally:
