@@ -5,7 +5,7 @@
 (() => {
   const HISTORY_S = 60;        // sim s of plots kept live
   const TRAIL_S = 10;          // sim s of trail behind each vehicle
-  const TRAIL_POINTS = 60;     // at most this many points in a trail
+  const TRAIL_SEGMENTS = 5000; // trail points of all vehicles together at most (60 for each of a few)
   const MAX_FRAMES = 1500;     // live frames kept at most
   const LABELS_UP_TO = 40;     // sysid labels on the views up to this many vehicles
   const MAX_LINES = 24;        // a plot draws every series up to this many, else their band
@@ -98,7 +98,8 @@
     });
   }
 
-  function status(text) { $("status").textContent = text; }
+  function text(id, value) { const el = $(id); if (el.textContent !== value) el.textContent = value; }
+  const status = (value) => text("status", value);
   // one draw for the frames that arrived meanwhile: a task after them, not an animation frame (a
   // background or headless page gets few of those), so every frame is drawn unless a draw is late
   function schedule() {
@@ -125,16 +126,18 @@
     if (!f) return;
     const start = performance.now();
     const n = f.ids.length, lost = f.alive.filter((a) => !a).length;
-    $("t").textContent = f.t === null ? "-" : f.t.toFixed(2);
-    $("count").textContent = n;
-    $("lost").textContent = lost;
-    $("sep").textContent = f.sep === null ? "-" : `${f.sep.toFixed(3)} m` + (f.sep_pair.length ? ` (${f.sep_pair.join("-")})` : "");
-    const trail = trailFrames(f);
-    view($("top"), f, trail, (p) => [p[1], p[0]], ["east, m", "north, m"], true);
-    view($("side"), f, trail, (p) => [p[1], -p[2]], ["east, m", "altitude, m"], false);
-    $("dcap").innerHTML = f.dk.length && !f.dk[0].includes("-")
+    // the DOM only where it changed: a change costs a style pass over the whole page (250 table rows)
+    text("t", f.t === null ? "-" : f.t.toFixed(2));
+    text("count", String(n));
+    text("lost", String(lost));
+    text("sep", f.sep === null ? "-" : `${f.sep.toFixed(3)} m` + (f.sep_pair.length ? ` (${f.sep_pair.join("-")})` : ""));
+    const dcap = f.dk.length && !f.dk[0].includes("-")
       ? (f.dk[0] === "min" ? "d<sub>min</sub>: the closest followers, m" : "d<sub>ij</sub>: each follower to its nearest follower, m")
       : "d<sub>ij</sub>: between followers, m";
+    if (S.dcap !== dcap) { $("dcap").innerHTML = dcap; S.dcap = dcap; }
+    const trail = trailFrames(f);
+    view($("top"), f, trail, ["east, m", "north, m"], true);
+    view($("side"), f, trail, ["east, m", "altitude, m"], false);
     plot($("plotR"), "R", f);
     plot($("plotD"), "d", f);
     plot($("plotE"), "err", f);
@@ -146,7 +149,8 @@
   function trailFrames(f) {
     let k0 = S.cur;
     while (k0 > 0 && S.frames[k0 - 1].t >= f.t - TRAIL_S) k0--;
-    const every = Math.ceil((S.cur - k0 + 1) / TRAIL_POINTS), out = [];
+    const points = Math.max(10, Math.min(60, TRAIL_SEGMENTS / Math.max(1, f.ids.length)));
+    const every = Math.ceil((S.cur - k0 + 1) / points), out = [];
     for (let k = S.cur; k >= k0; k -= every) out.push(S.frames[k]);
     return out.reverse();
   }
@@ -161,7 +165,8 @@
     return f.alive[i] ? "#2a9d8f" : "#d62828";
   }
 
-  function view(cv, f, trail, xy, axes, top) {
+  // a view of the swarm: from above (top: east right, north up) or from the south (east right, altitude up)
+  function view(cv, f, trail, axes, top) {
     const g = cv.getContext("2d"), W = cv.width, H = cv.height, pad = 34;
     g.clearRect(0, 0, W, H);
     const b = S.bounds;
@@ -171,52 +176,60 @@
     const k = Math.min((W - 2 * pad) / span, (H - 2 * pad) / (top ? span : Math.max(y1 - y0 + 1, 1) * 1.1));
     const X = (x) => W / 2 + (x - cx) * k, Y = (y) => H / 2 - (y - cy) * k;
     axesGrid(g, W, H, pad, X, Y, k, axes);
-    const P = (arr, i) => (arr[3 * i] === null ? null : xy([arr[3 * i], arr[3 * i + 1], arr[3 * i + 2]]));
+    // pixel coordinates of point i of a flat [n, e, d, ...] array (null: unknown), without allocating
+    const has = (a, i) => a[3 * i] !== null;
+    const px = (a, i) => X(a[3 * i + 1]), py = (a, i) => Y(top ? a[3 * i] : -a[3 * i + 2]);
     if (f.path) {
       g.setLineDash([6, 4]); g.strokeStyle = "#7b8794"; g.lineWidth = 1.2; g.beginPath();
-      for (let i = 0; i * 3 < f.path.length; i++) { const p = P(f.path, i); i ? g.lineTo(X(p[0]), Y(p[1])) : g.moveTo(X(p[0]), Y(p[1])); }
+      for (let i = 0; i * 3 < f.path.length; i++) i ? g.lineTo(px(f.path, i), py(f.path, i)) : g.moveTo(px(f.path, i), py(f.path, i));
       g.stroke(); g.setLineDash([]);
     }
-    f.ids.forEach((s, i) => {          // trails: the leader's thicker (it is the formation's path flown)
-      g.strokeStyle = s === f.leader ? "rgba(38,50,56,0.8)" : "rgba(69,123,157,0.35)";
-      g.lineWidth = s === f.leader ? 2 : 1;
-      g.beginPath();
+    // one path per style, not one per vehicle: 250 vehicles are a few strokes and fills, not a thousand
+    const trails = new Path2D(), lead = new Path2D(), targets = new Path2D(), crosses = new Path2D(), discs = new Map();
+    f.ids.forEach((s) => {             // trails: the leader's thicker (it is the formation's path flown)
+      const path = s === f.leader ? lead : trails;
       let on = false;
       for (const fr of trail) {
-        const j = fr.row.get(s), p = j === undefined ? null : P(fr.pos, j);
-        if (!p) { on = false; continue; }
-        on ? g.lineTo(X(p[0]), Y(p[1])) : g.moveTo(X(p[0]), Y(p[1]));
+        const j = fr.row.get(s);
+        if (j === undefined || !has(fr.pos, j)) { on = false; continue; }
+        on ? path.lineTo(px(fr.pos, j), py(fr.pos, j)) : path.moveTo(px(fr.pos, j), py(fr.pos, j));
         on = true;
       }
-      g.stroke();
     });
+    g.lineWidth = 1; g.strokeStyle = "rgba(69,123,157,0.35)"; g.stroke(trails);
+    g.lineWidth = 2; g.strokeStyle = "rgba(38,50,56,0.8)"; g.stroke(lead);
     const r = Math.max(2.5, Math.min(7, k * 0.15));
-    f.ids.forEach((s, i) => {          // targets, and the line to each
-      const p = P(f.pos, i), q = P(f.tgt, i);
-      if (!q) return;
-      g.strokeStyle = "#9c6644"; g.lineWidth = 1;
-      g.strokeRect(X(q[0]) - r, Y(q[1]) - r, 2 * r, 2 * r);
-      if (p) { g.beginPath(); g.moveTo(X(p[0]), Y(p[1])); g.lineTo(X(q[0]), Y(q[1])); g.stroke(); }
+    f.ids.forEach((s, i) => {          // targets, the line to each, the discs by colour, the crosses
+      const p = has(f.pos, i);
+      if (has(f.tgt, i)) {
+        const tx = px(f.tgt, i), ty = py(f.tgt, i);
+        targets.rect(tx - r, ty - r, 2 * r, 2 * r);
+        if (p) { targets.moveTo(px(f.pos, i), py(f.pos, i)); targets.lineTo(tx, ty); }
+      }
+      if (!p) return;
+      const x = px(f.pos, i), y = py(f.pos, i), rr = s === f.leader ? r * 1.4 : r, c = colour(f, i);
+      if (!discs.has(c)) discs.set(c, new Path2D());
+      discs.get(c).moveTo(x + rr, y);
+      discs.get(c).arc(x, y, rr, 0, 2 * Math.PI);
+      if (!f.alive[i]) {               // lost: a cross over it, whatever the colouring
+        crosses.moveTo(x - 2 * r, y - 2 * r); crosses.lineTo(x + 2 * r, y + 2 * r);
+        crosses.moveTo(x + 2 * r, y - 2 * r); crosses.lineTo(x - 2 * r, y + 2 * r);
+      }
     });
+    g.lineWidth = 1; g.strokeStyle = "#9c6644"; g.stroke(targets);
     if (f.sep_pair.length === 2) {     // the closest pair
       const a = f.row.get(f.sep_pair[0]), c = f.row.get(f.sep_pair[1]);
-      const p = a === undefined ? null : P(f.pos, a), q = c === undefined ? null : P(f.pos, c);
-      if (p && q) { g.strokeStyle = "#d62828"; g.setLineDash([2, 2]); g.beginPath(); g.moveTo(X(p[0]), Y(p[1])); g.lineTo(X(q[0]), Y(q[1])); g.stroke(); g.setLineDash([]); }
-    }
-    g.font = "11px system-ui"; g.textBaseline = "bottom";
-    f.ids.forEach((s, i) => {
-      const p = P(f.pos, i);
-      if (!p) return;
-      const x = X(p[0]), y = Y(p[1]);
-      g.fillStyle = colour(f, i);
-      g.beginPath(); g.arc(x, y, s === f.leader ? r * 1.4 : r, 0, 2 * Math.PI); g.fill();
-      if (!f.alive[i]) {               // lost: a cross over it, whatever the colouring
-        g.strokeStyle = "#d62828"; g.lineWidth = 2; g.beginPath();
-        g.moveTo(x - 2 * r, y - 2 * r); g.lineTo(x + 2 * r, y + 2 * r); g.moveTo(x + 2 * r, y - 2 * r); g.lineTo(x - 2 * r, y + 2 * r);
-        g.stroke();
+      if (a !== undefined && c !== undefined && has(f.pos, a) && has(f.pos, c)) {
+        g.strokeStyle = "#d62828"; g.setLineDash([2, 2]); g.beginPath();
+        g.moveTo(px(f.pos, a), py(f.pos, a)); g.lineTo(px(f.pos, c), py(f.pos, c)); g.stroke(); g.setLineDash([]);
       }
-      if (f.ids.length <= LABELS_UP_TO || !f.alive[i]) {
-        g.fillStyle = "#222"; g.fillText(f.alive[i] ? String(s) : `${s} lost`, x + r + 2, y - r);
+    }
+    for (const [c, path] of discs) { g.fillStyle = c; g.fill(path); }
+    g.lineWidth = 2; g.strokeStyle = "#d62828"; g.stroke(crosses);
+    g.font = "11px system-ui"; g.textBaseline = "bottom"; g.fillStyle = "#222";
+    f.ids.forEach((s, i) => {
+      if (has(f.pos, i) && (f.ids.length <= LABELS_UP_TO || !f.alive[i])) {
+        g.fillText(f.alive[i] ? String(s) : `${s} lost`, px(f.pos, i) + r + 2, py(f.pos, i) - r);
       }
     });
   }
