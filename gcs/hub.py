@@ -31,6 +31,8 @@ from .sim_clock import SimClock
 from .tlog import TelemetryLog
 from .vehicle_link import GCS_COMPID, GCS_SYSID, VehicleLink
 
+DRAIN_BUDGET_S = 0.02     # wall s one poll may spend receiving (see Hub.poll)
+
 
 def parse_url(url: str) -> tuple[str, str, int]:
     """'udpout:H:P' / 'udpin:H:P' / 'udp:H:P' -> (mode 'out'|'in', host, port); ValueError otherwise."""
@@ -228,8 +230,11 @@ class Hub:
         except (OSError, ValueError):
             return 0
         n = 0
+        # a budget, not "until empty": on a loaded machine the vehicles send as fast as the service drains,
+        # and an unbounded drain held the loop for up to 6 s without a pass (what is left waits for the next)
+        until = time.monotonic() + DRAIN_BUDGET_S
         for s in ready:
-            while True:
+            while time.monotonic() < until:
                 try:
                     data, addr = s.recvfrom(65536)
                 except OSError:          # includes BlockingIOError: drained
