@@ -12,14 +12,18 @@ neighbour plane, unless one already listens there (then they join it) or `--zeno
 points them elsewhere; a router that dies is started again. The parent never opens a Zenoh
 session itself: Zenoh's threads must not exist when it forks.
 
-The parent prints a table (sysid, port, start), then waits. Ctrl-C / SIGTERM: every agent
-gets SIGTERM, has 5 s to stop, then SIGKILL; exit 0. An agent that dies on its own: the
-parent names it (sysid, pid, exit code or signal), stops the others and exits 1. Children
+The parent prints a table (sysid, port, start), then supervises. Ctrl-C / SIGTERM: every agent
+gets SIGTERM, has 5 s to stop, then SIGKILL. An agent that dies on its own is named on stderr
+(sysid, pid, port, exit code or signal) and the others fly on; with `--restart` it is forked
+again with the same sysid and port, on the ground at its start point (or where `--restart-at`
+puts it), after the back-off of sitl.restart (crash loops are given up); `--exit-on-death` stops
+every agent instead, and so does an agent that cannot start (its port taken). The exit code says whether any agent died (1) or none (0). Children
 ignore SIGINT (a terminal's Ctrl-C goes to the whole process group; the parent decides) and
 ask the kernel for SIGTERM if the parent dies (PR_SET_PDEATHSIG), so none outlives it.
 """
 from __future__ import annotations
 
+import contextlib
 import errno
 import gc
 import math
@@ -29,16 +33,20 @@ import socket
 import stat
 import sys
 import time
+from dataclasses import replace
 
 from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, parse_speedup, parse_triple, usage_error
 
 from .agent import single_threaded_numerics
+from .restart import RESTART_WINDOW_S, RestartPolicy
 from .config import (AgentConfig, add_network_flags, add_origin_flag, add_time_flags, add_zenoh_flags, check_time,
                      parse_origin, parse_outs, parse_zenoh)
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 PROG = "quadswarm spawn"
 STOP_GRACE_S = 5.0
+# an agent's exit codes for a setting it refused (2) or a port it cannot listen on (3): it never flew
+START_ERRORS = (2, 3)
 
 
 def build_parser() -> Parser:
@@ -59,6 +67,16 @@ def build_parser() -> Parser:
     g.add_argument("--router", default=DEFAULT_ENDPOINT, metavar="ENDPOINT",
                    help="start a Zenoh router here for the agents (or join one already listening); "
                         "'none' for none; not started when the agents are pointed at another router")
+    g = p.add_argument_group("supervision")
+    g.add_argument("--restart", action="store_true",
+                   help="start an agent that died again (same sysid and port, on the ground)")
+    g.add_argument("--restart-at", default="start", metavar="start|LAYOUT",
+                   help="where a restarted agent stands: its start point, or its place in a layout as --layout "
+                        "(line, circle, grid, FILE) with --spacing")
+    g.add_argument("--max-restarts", type=int, default=5,
+                   help=f"restarts of one agent per {RESTART_WINDOW_S:g} wall s before it is given up "
+                        "(each waits twice as long as the one before, from 0.5 s)")
+    g.add_argument("--exit-on-death", action="store_true", help="an agent that dies stops them all (exit 1)")
     p.add_argument_group("output").add_argument("--quiet", action="store_true", help="no table")
     return p
 
@@ -260,7 +278,22 @@ def configs_from_args(a) -> tuple[list[AgentConfig], str | None]:
                            wake_ms=a.wake_ms, duration=a.duration, swarm=swarm, zenoh_connect=connect,
                            zenoh_config=zenoh_config)
                for k in range(1, a.count + 1)]
+    if a.restart and a.exit_on_death:
+        raise ValueError("--restart and --exit-on-death exclude each other")
     return configs, router
+
+
+def restart_configs(a, configs: list) -> dict:
+    """{sysid: the config it is restarted with}: the same one, standing where --restart-at says.
+    Raises ValueError."""
+    RestartPolicy(a.max_restarts)             # validates --max-restarts
+    if a.restart_at == "start":
+        return {c.sysid: c for c in configs}
+    try:
+        pads = layout_positions(a.restart_at, a.count, a.spacing)
+    except ValueError as e:
+        raise ValueError(f"--restart-at: {e}".replace("--layout must", "must")) from None
+    return {c.sysid: replace(c, start_ned=pad) for c, pad in zip(configs, pads)}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -269,6 +302,7 @@ def main(argv: list[str] | None = None) -> int:
     a = parse_args_with_config(parser, argv)
     try:
         configs, router = configs_from_args(a)
+        restarts = restart_configs(a, configs)
     except ValueError as e:
         return usage_error(PROG, str(e))
     first = configs[0]
@@ -290,45 +324,48 @@ def main(argv: list[str] | None = None) -> int:
             router = None
         else:
             router_pid = _fork_router(router, zenoh_config)
-    sys.stdout.flush()
-    sys.stderr.flush()
-    gc.collect()
-    gc.freeze()
-    children: dict[int, AgentConfig] = {}
+    live: dict[int, AgentConfig] = {}
     me = os.getpid()
-    for cfg in configs:
-        if stop_requested:
-            break
-        pid = os.fork()
-        if pid == 0:
-            _child(cfg, me)
-        children[pid] = cfg
-    gc.unfreeze()
+    with _frozen():
+        for cfg in configs:
+            if stop_requested:
+                break
+            live[_fork_agent(cfg, me)] = cfg
 
     if not a.quiet:
         print(f"{'sysid':>5}  {'port':>5}  {'pid':>7}  start N,E,D (m)")
-        for pid, cfg in children.items():
+        for pid, cfg in live.items():
             n, e, d = cfg.start_ned
             print(f"{cfg.sysid:>5}  {cfg.port:>5}  {pid:>7}  {n:.2f},{e:.2f},{d:.2f}")
         sp = "max" if math.isinf(speedup) else f"{speedup:g}"
         plane = f"swarm '{swarm}' on {', '.join(connect)}" if connect else "no neighbour plane"
-        print(f"{PROG}: {len(children)} agents, speedup {sp}, streaming to {', '.join(outs) or 'no --out'}, "
+        print(f"{PROG}: {len(live)} agents, speedup {sp}, streaming to {', '.join(outs) or 'no --out'}, "
               f"{plane}; Ctrl-C to stop", flush=True)
 
-    exit_code = 0
-    live = dict(children)
+    policy = RestartPolicy(a.max_restarts)
+    due: dict[int, float] = {}            # sysid -> wall time its restart is due
+    died = False
     try:
-        while live and not stop_requested:
+        while (live or due) and not stop_requested:
             try:
                 pid, status = os.waitpid(-1, os.WNOHANG)
             except ChildProcessError:
-                break
+                pid, status = 0, 0
             if pid == 0:
+                now = time.monotonic()
+                for sysid in [k for k, t in due.items() if t <= now]:
+                    del due[sysid]
+                    cfg = restarts[sysid]
+                    with _frozen():
+                        pid = _fork_agent(cfg, me)
+                    live[pid] = cfg
+                    n, e, d = cfg.start_ned
+                    _say(f"agent sysid {sysid} restarted: pid {pid}, port {cfg.port}, on the ground at "
+                         f"{n:.2f},{e:.2f},{d:.2f}")
                 time.sleep(0.1)
                 continue
             if pid == router_pid:
-                print(f"{PROG}: error: the Zenoh router (pid {pid}) died: {_describe(status)}; starting it again",
-                      file=sys.stderr, flush=True)
+                _say(f"error: the Zenoh router (pid {pid}) died: {_describe(status)}; starting it again")
                 time.sleep(0.5)
                 router_pid = _fork_router(router, zenoh_config)
                 continue
@@ -337,15 +374,55 @@ def main(argv: list[str] | None = None) -> int:
                 continue
             if a.duration > 0 and os.WIFEXITED(status) and os.waitstatus_to_exitcode(status) == 0:
                 continue                    # finished its --duration
-            print(f"{PROG}: error: agent sysid {cfg.sysid} (pid {pid}, port {cfg.port}) died: {_describe(status)}",
-                  file=sys.stderr, flush=True)
-            exit_code = 1
-            break
+            died = True
+            what = f"error: agent sysid {cfg.sysid} (pid {pid}, port {cfg.port}) died: {_describe(status)}"
+            if a.exit_on_death:
+                _say(what + "; stopping every agent (--exit-on-death)")
+                break
+            if os.WIFEXITED(status) and os.waitstatus_to_exitcode(status) in START_ERRORS:
+                _say(what + " (it could not start: a restart would fail alike); stopping every agent")
+                break
+            if not a.restart:
+                _say(what + f"; {len(live)} fly on")
+                continue
+            delay = policy.death(cfg.sysid, time.monotonic())
+            if delay is None:
+                _say(what + f"; {policy.recent(cfg.sysid)} deaths in {RESTART_WINDOW_S:g} s: given up "
+                            f"(--max-restarts {a.max_restarts}); {len(live)} fly on")
+                continue
+            _say(what + f"; restarting it in {delay:g} s")
+            due[cfg.sysid] = time.monotonic() + delay
     finally:
         if router_pid is not None:
             live[router_pid] = None
         _stop_all(live)
-    return exit_code
+    return 1 if died else 0
+
+
+def _say(text: str) -> None:
+    print(f"{PROG}: {text}", file=sys.stderr, flush=True)
+
+
+@contextlib.contextmanager
+def _frozen():
+    """Fork agents in here: the warmed-up objects are frozen, so the children's garbage collectors
+    leave their pages shared."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    gc.collect()
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+def _fork_agent(cfg: AgentConfig, parent_pid: int) -> int:
+    """Fork one agent (the child never returns); its pid."""
+    pid = os.fork()
+    if pid == 0:
+        _child(cfg, parent_pid)
+    return pid
 
 
 def _stop_all(live: dict) -> None:

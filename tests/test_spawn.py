@@ -1,6 +1,7 @@
 """`quadswarm spawn`: N forked agents, one --out listener sees them all, Ctrl-C leaves nothing."""
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -95,26 +96,110 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
         leaked.close()
 
 
-def test_spawn_names_the_agent_that_died():
-    base = free_port_block(3)
-    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "3", "--base-port", str(base), "--out", "none",
-                                      "--speedup", "5", "--quiet"),
+def _children(proc, n, timeout=20.0):
+    """The spawn parent's n agent processes, once forked (by pid: fork order is sysid order)."""
+    deadline = time.monotonic() + timeout
+    kids = []
+    while time.monotonic() < deadline and len(kids) < n:
+        kids = psutil.Process(proc.pid).children()
+        time.sleep(0.1)
+    assert len(kids) == n
+    return sorted(kids, key=lambda k: k.pid)
+
+
+def _spawn(base, count, *extra):
+    return subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", str(count), "--base-port", str(base),
+                                      "--out", "none", "--speedup", "5", "--quiet", *extra),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_spawn_names_the_agent_that_died_and_the_others_fly_on():
+    base = free_port_block(3)
+    proc = _spawn(base, 3)
+    g = Gcs(base + 2, 3)
     try:
+        kids = _children(proc, 3)
+        g.wait_heartbeat()
+        os.kill(kids[1].pid, signal.SIGKILL)                  # sysid 2
         deadline = time.monotonic() + 20
-        kids = []
-        while time.monotonic() < deadline and len(kids) < 3:
-            kids = psutil.Process(proc.pid).children()
+        while time.monotonic() < deadline and len(psutil.Process(proc.pid).children()) != 2:
             time.sleep(0.1)
-        assert len(kids) == 3
-        victim = sorted(kids, key=lambda k: k.pid)[1]     # forked second: sysid 2
-        os.kill(victim.pid, signal.SIGKILL)
+        assert [k.pid for k in psutil.Process(proc.pid).children()] == [kids[0].pid, kids[2].pid]
+        # sysid 3 still flies: 2 s of sim time pass on it after the death
+        g.drain()
+        t = g.sim_time
+        g.wait_sim(2.0, timeout=10)
+        assert g.sim_time >= t + 2.0
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 1                            # one died: the exit code says so
+        assert f"agent sysid 2 (pid {kids[1].pid}, port {base + 1}) died: killed by SIGKILL; 2 fly on" in err, err
+        assert "Traceback" not in err
+        assert not psutil.wait_procs(kids, timeout=5)[1]
+    finally:
+        g.close()
+        stop_process(proc, signal.SIGKILL)
+
+
+def test_spawn_exit_on_death_stops_them_all():
+    base = free_port_block(3)
+    proc = _spawn(base, 3, "--exit-on-death")
+    try:
+        kids = _children(proc, 3)
+        os.kill(kids[1].pid, signal.SIGKILL)
         out, err = proc.communicate(timeout=20)
         assert proc.returncode == 1
-        assert "sysid 2" in err and "SIGKILL" in err
+        assert "sysid 2" in err and "SIGKILL" in err and "--exit-on-death" in err
         assert not psutil.wait_procs(kids, timeout=5)[1]
     finally:
         stop_process(proc, signal.SIGKILL)
+
+
+def test_spawn_restart_same_sysid_and_port_on_the_ground(tmp_path):
+    """A killed agent comes back on its port, disarmed on the ground where --restart-at puts it."""
+    base = free_port_block(2)
+    pads = tmp_path / "pads.txt"
+    pads.write_text("5,5,0\n-3,4,0\n")
+    proc = _spawn(base, 2, "--restart", "--restart-at", str(pads))
+    g = Gcs(base + 1, 2)
+    try:
+        kids = _children(proc, 2)
+        g.wait_heartbeat()
+        assert g.arm().result == M.MAV_RESULT_ACCEPTED
+        assert g.takeoff(2.0).result == M.MAV_RESULT_ACCEPTED
+        g.wait_position(0, 2, -2, 0.2, timeout=30)             # the line layout: sysid 2 at E = 2 m
+        os.kill(kids[1].pid, signal.SIGKILL)
+        deadline = time.monotonic() + 20
+        new = []
+        while time.monotonic() < deadline and not new:
+            new = [k for k in psutil.Process(proc.pid).children() if k.pid not in {kk.pid for kk in kids}]
+            time.sleep(0.1)
+        assert len(new) == 1
+        # the same sysid on the same port, a new boot: disarmed, on its pad
+        g.last.clear()
+        g.wait_until(lambda g: g.position() is not None and g.last.get("HEARTBEAT") is not None
+                     and abs(g.position()[2]) < 0.05, 20, "the restarted agent's telemetry")
+        assert not g.armed()
+        assert math.dist(g.position()[:2], (-3, 4)) < 0.05, g.position()
+        assert g.arm().result == M.MAV_RESULT_ACCEPTED        # and it flies again
+        assert psutil.Process(kids[0].pid).is_running()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=20)
+        assert proc.returncode == 1
+        assert "agent sysid 2" in err and "restarting it in 0.5 s" in err and "restarted: pid" in err, err
+    finally:
+        g.close()
+        stop_process(proc, signal.SIGKILL)
+
+
+@pytest.mark.fast
+def test_restart_back_off_and_crash_loop_limit():
+    from quadswarm.sitl.restart import RESTART_WINDOW_S, RestartPolicy
+    p = RestartPolicy(3)
+    assert [p.death(2, t) for t in (0.0, 1.0, 2.0)] == [0.5, 1.0, 2.0]
+    assert p.death(2, 3.0) is None                             # a fourth death within the minute: given up
+    assert p.death(5, 3.0) == 0.5                              # per agent
+    assert p.death(2, 3.0 + RESTART_WINDOW_S + 0.1) == 0.5     # the window slid past the old deaths
 
 
 def test_spawn_sigterm_and_port_clash():
@@ -149,6 +234,9 @@ def test_spawn_sigterm_and_port_clash():
     (["--count", "3", "--spacing", "nan"], "--spacing"),
     (["--count", "3", "--speedup", "0"], "--speedup"),
     (["--layout", "line"], "--count"),
+    (["--count", "2", "--restart", "--exit-on-death"], "exclude each other"),
+    (["--count", "2", "--max-restarts", "0"], "--max-restarts"),
+    (["--count", "2", "--restart-at", "/nonexistent/file"], "--restart-at"),
 ])
 def test_spawn_bad_flags(args, needle):
     r = subprocess.run(agent_cmd("spawn", *args), cwd=REPO, capture_output=True, text=True, timeout=30)
