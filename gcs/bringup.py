@@ -1,8 +1,11 @@
 """Bring-up: each vehicle from its first heartbeat to READY for the formation, the ArduCopter way.
 
     new -> (healthy position) wait-pos -> GUIDED -> arming -> TAKEOFF -> ready
-    any -> lost (no heartbeat for 3.5 s) -> back: new again
-    wait-pos, already flying (armed, above its ground): GUIDED and ready, no takeoff
+    any -> lost (silent for --link-timeout s of sim time, gcs.fleet) -> back: new again, its
+           streams asked for again (a restarted vehicle starts with its defaults) and a position
+           heard since it came back awaited (the last one before the loss is stale)
+    wait-pos, already flying (armed, above its ground): GUIDED and ready, no takeoff (a vehicle
+           in BRAKE or LOITER after its GCS failsafe, under a restarted service, is switched back)
 
 A vehicle is READY once it hovers at its --takeoff-alt (within 5 cm, below 10 cm/s). The
 swarm frame is fixed here too, before anyone flies: the leader's LOCAL_NED origin unless
@@ -20,7 +23,8 @@ import numpy as np
 from quadswarm.dialect import COPTER_MODES, mavlink
 from quadswarm.geodesy import Geodetic
 
-from .fleet import LINK_TIMEOUT_S
+from .fleet import DEFAULT_LINK_TIMEOUT_S
+
 
 NEW, WAIT_POS, GUIDED, ARMING, TAKEOFF, READY, LOST = "new", "wait-pos", "guided", "arming", "takeoff", "ready", "lost"
 GUIDED_MODE = COPTER_MODES["GUIDED"]
@@ -37,7 +41,8 @@ class BringupConfig:
     """takeoff_alt : m above ground, one value or {sysid: m} (key 0: the rest)
     leader : sysid of the leader (None: the lowest);  expect : vehicles to wait for (0: all addressed)
     start_timeout : wall s to wait for them before starting with those ready
-    swarm_origin : the swarm frame's origin (None: the leader's);  shared_frame : every LOCAL_NED is it"""
+    swarm_origin : the swarm frame's origin (None: the leader's);  shared_frame : every LOCAL_NED is it
+    link_timeout : sim s of silence after which a vehicle is lost (gcs.fleet)"""
 
     takeoff_alt: object = 2.0
     leader: int | None = None
@@ -45,6 +50,7 @@ class BringupConfig:
     start_timeout: float = 20.0
     swarm_origin: Geodetic | None = None
     shared_frame: bool = False
+    link_timeout: float = DEFAULT_LINK_TIMEOUT_S
 
     def __post_init__(self):
         alts = self.takeoff_alt.values() if isinstance(self.takeoff_alt, dict) else [self.takeoff_alt]
@@ -52,6 +58,8 @@ class BringupConfig:
             raise ValueError("--takeoff-alt must be 0.3..100 m")
         if self.expect < 0 or not (math.isfinite(self.start_timeout) and self.start_timeout >= 0):
             raise ValueError("--expect and --start-timeout must be >= 0")
+        if not (math.isfinite(self.link_timeout) and 0.1 <= self.link_timeout <= 60):
+            raise ValueError(f"--link-timeout must be 0.1..60 s, got {self.link_timeout:g}")
 
     def takeoff_alt_of(self, sysid: int) -> float:
         ta = self.takeoff_alt
@@ -69,6 +77,7 @@ class _Vehicle:
         self.t_phase = time.monotonic()
         self.takeoff_d = None       # swarm NED z it takes off to, m
         self.ground_d = None        # swarm NED z it stood on, m
+        self.t_back = -1.0          # wall time it was last heard again after a loss (positions before are stale)
 
 
 class Bringup:
@@ -88,6 +97,9 @@ class Bringup:
             self.first_seen_wall = time.monotonic()
         self.vehicles[link.sysid] = _Vehicle(link)
         self.log(f"vehicle {link.sysid}: heartbeat from {link.writer.addr[0]}:{link.writer.addr[1]}")
+        self._request_streams(link)
+
+    def _request_streams(self, link):
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.rate)
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, max(5.0, self.rate / 2))
         link.set_message_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0)
@@ -128,7 +140,8 @@ class Bringup:
         """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows."""
         alive = dict(zip(fleet.sysids, fleet.alive.tolist()))
         self._fix_swarm_frame(fleet, wall)
-        if fleet.leader is not None and self.hub.clock_sysid != fleet.leader and self.leader_known(fleet, wall):
+        if (fleet.leader is not None and self.hub.clock_sysid != fleet.leader and alive.get(fleet.leader)
+                and self.leader_known(fleet, wall)):
             self.hub.follow_clock(fleet.leader)
         for s, b in list(self.vehicles.items()):
             if b.phase != READY or not alive.get(s, False):
@@ -159,18 +172,19 @@ class Bringup:
         v = b.link
         if b.phase == LOST:
             if alive:
-                self.log(f"vehicle {v.sysid}: back")
-                b.phase = NEW
+                self.log(f"vehicle {v.sysid}: back (sim {fleet.t:.2f} s)")
+                b.phase, b.t_back = NEW, wall
+                self._request_streams(v)
             return
         if b.phase != NEW and not alive:
-            self.log(f"vehicle {v.sysid}: lost (no heartbeat for {LINK_TIMEOUT_S:g} s)")
+            self.log(f"vehicle {v.sysid}: lost (sim {fleet.t:.2f} s, silent for over {self.cfg.link_timeout:g} s)")
             b.phase = LOST
             return
         i = fleet.row(v.sysid) if v.sysid in fleet else None
         pos = fleet.pos_ned[i] if i is not None and fleet.has_pos[i] else None
         armed = bool(fleet.armed[i]) if i is not None else False
         if b.phase == NEW:
-            if pos is not None and v.prearm_ok():
+            if pos is not None and v.prearm_ok() and v.pos_wall > b.t_back:
                 b.phase, b.t_phase = WAIT_POS, wall
         if b.phase == WAIT_POS:
             ground = b.ground_d if b.ground_d is not None else 0.0

@@ -20,6 +20,7 @@ from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, usage
 from quadswarm.geodesy import Geodetic
 
 from .bringup import BringupConfig
+from .fleet import DEFAULT_LINK_TIMEOUT_S, LINK_TIMEOUT_MIN_WALL_S
 from .hub import LinkConfig
 from .law_approach import ApproachConfig
 from .law_avoid import AvoidConfig
@@ -27,6 +28,7 @@ from .law_potential import PotentialConfig
 from .law_trim import TrimConfig
 from .laws import METHODS, LawConfig
 from .path import parse_waypoints, read_path_file
+from .membership import LEADER_LOSS_ACTIONS, MembershipConfig
 from .mission import check_mission_file
 from .plan import PlanConfig
 from .report import ON_EXIT_MODES, ReportConfig
@@ -63,6 +65,14 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     g.add_argument("--shared-frame", action="store_true", help="treat every vehicle's LOCAL_NED as the swarm frame")
     g.add_argument("--takeoff-alt", default="2", help="m above ground; one value or SYSID:ALT,... (SYSID 0: the rest)")
     g.add_argument("--speedup-hint", type=float, default=1.0, help="expected sim speedup until it is measured")
+    g = p.add_argument_group("lost vehicles")
+    g.add_argument("--link-timeout", type=float, default=DEFAULT_LINK_TIMEOUT_S,
+                   help="sim s without a heartbeat or position after which a vehicle is lost "
+                        f"(and at least {LINK_TIMEOUT_MIN_WALL_S:g} wall s)")
+    g.add_argument("--leader-timeout", type=float, default=3.0,
+                   help="sim s the followers hold after the leader is lost before --on-leader-loss acts")
+    g.add_argument("--on-leader-loss", choices=list(LEADER_LOSS_ACTIONS), default="promote",
+                   help="promote: the lowest remaining sysid leads on along the path; land: the swarm lands")
     s = p.add_argument_group("shape")
     s.add_argument("--shape", choices=list(fm.SHAPE_KINDS), default="circle")
     s.add_argument("--size", type=float, default=1.5, help="circle radius / polygon side / spacing, m")
@@ -176,7 +186,9 @@ def config_from_args(a) -> Config:
     return Config(
         links=LinkConfig(a.count, a.base_port, a.host, tuple(a.url), a.speedup_hint),
         bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,
-                              Geodetic.parse(a.swarm_origin) if a.swarm_origin else None, a.shared_frame),
+                              Geodetic.parse(a.swarm_origin) if a.swarm_origin else None, a.shared_frame,
+                              a.link_timeout),
+        membership=MembershipConfig(a.leader_timeout, a.on_leader_loss),
         shape=ShapeConfig(a.shape, a.size, a.offsets, math.radians(a.roll), math.radians(a.pitch),
                           math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle)),
         law=law, plan=_plan(a), output=OutputConfig(a.rate),

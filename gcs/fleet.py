@@ -1,9 +1,15 @@
 """The fleet view: what the links know, frozen once per pass of the service loop.
 
 Every other stage reads vehicles only through a `FleetSnapshot`, so one pass works on one
-consistent picture, and the laws never touch a socket or the wall clock. Liveness is a
-wall-clock matter of the link (a heartbeat within LINK_TIMEOUT_S wall seconds, as
-QGroundControl judges it), so it is decided here, once, when the snapshot is taken.
+consistent picture, and the laws never touch a socket or the wall clock. Liveness is
+decided here, once, when the snapshot is taken: a vehicle is lost once it has been silent
+(no heartbeat, no position) for --link-timeout seconds of SIM time, read on the swarm clock
+when it was last heard and now, so a swarm at --speedup 10 is judged as at real time
+(QGroundControl's 3.5 s of wall time would be 35 s of flight there), and a clock that runs in
+bursts on a busy machine is no trouble; and only once silent for LINK_TIMEOUT_MIN_WALL_S of
+wall time too, so a vehicle's process paused for a few scheduler slices is not taken for dead.
+Silence is measured after the hub has drained its sockets: a service that itself stalled
+reads the datagrams that queued meanwhile before it judges anyone.
 """
 from __future__ import annotations
 
@@ -11,8 +17,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# QGroundControl declares a link lost after 3.5 s without a heartbeat; so does the service
-LINK_TIMEOUT_S = 3.5
+# sim s of silence after which a vehicle is lost (--link-timeout): twice the 1 Hz heartbeat's period,
+# and 40 periods of the 20 Hz positions the service asks for
+DEFAULT_LINK_TIMEOUT_S = 2.0
+# ... and at least this much wall time (a scheduler hiccup at a high speedup is no death)
+LINK_TIMEOUT_MIN_WALL_S = 0.15
 
 
 class FleetIndex:
@@ -56,7 +65,7 @@ class FleetSnapshot:
     mode : (n,) int
         HEARTBEAT custom_mode (ArduCopter numbering; -1 before the first heartbeat).
     armed, alive : (n,) bool
-        Armed, and heard from within LINK_TIMEOUT_S wall seconds.
+        Armed, and heard from within the link timeout (see the module docstring).
     fresh : (n,) bool
         A position arrived since the last setpoint went to this vehicle.
     t_pos : (n,) float
@@ -125,7 +134,8 @@ class FleetTable:
 
     Each VehicleLink writes its row as its messages arrive (gcs.vehicle_link), so a snapshot
     is a copy of a few arrays, whatever the number of vehicles. Columns as FleetSnapshot's,
-    plus the wall times (monotonic s) of each vehicle's last heartbeat and position.
+    plus the wall times (monotonic s) of each vehicle's last heartbeat and position, and the sim
+    time (s, the swarm clock's reading) it was last heard at (`heard_t`).
     """
 
     def __init__(self, capacity: int = 16):
@@ -144,7 +154,7 @@ class FleetTable:
                                          ("vel_ned", (3,), 0.0, float), ("yaw", (), 0.0, float),
                                          ("mode", (), -1, int), ("armed", (), False, bool),
                                          ("last_heartbeat", (), 0.0, float), ("fresh", (), False, bool),
-                                         ("pos_wall", (), 0.0, float)):
+                                         ("pos_wall", (), 0.0, float), ("heard_t", (), 0.0, float)):
             setattr(self, name, column(shape, fill, dtype))
         self.capacity = capacity
 
@@ -158,12 +168,15 @@ class FleetTable:
 
 
 class FleetView:
-    """Takes snapshots of a hub's table; `leader` is the sysid named on the command line, if any."""
+    """Takes snapshots of a hub's table; `leader` is the sysid named on the command line, if any
+    (or promoted after a leader's loss, gcs.membership); `link_timeout` is in sim s."""
 
-    def __init__(self, hub, leader: int | None = None):
+    def __init__(self, hub, leader: int | None = None, link_timeout: float = DEFAULT_LINK_TIMEOUT_S):
         self.hub = hub
         self.leader = leader
+        self.link_timeout = link_timeout
         self._index = FleetIndex(())
+
 
     def snapshot(self, wall: float) -> FleetSnapshot:
         """The fleet at wall time `wall` (monotonic s): sim time, states and liveness."""
@@ -176,6 +189,8 @@ class FleetView:
         leader = self.leader if self.leader is not None else (min(sysids) if n else None)
         # the swarm clock's reading when each sample arrived: its age in sim seconds back from t
         t_pos = t - (wall - tb.pos_wall[:n]) * clock.rate
+        silent_wall = wall - np.maximum(tb.last_heartbeat[:n], tb.pos_wall[:n])
+        lost = (t - tb.heard_t[:n] >= self.link_timeout) & (silent_wall >= LINK_TIMEOUT_MIN_WALL_S)
         return FleetSnapshot(t, leader, self._index, tb.has_pos[:n].copy(), tb.pos_ned[:n].copy(),
                              tb.vel_ned[:n].copy(), tb.yaw[:n].copy(), tb.mode[:n].copy(), tb.armed[:n].copy(),
-                             wall - tb.last_heartbeat[:n] < LINK_TIMEOUT_S, tb.fresh[:n].copy(), t_pos)
+                             ~lost, tb.fresh[:n].copy(), t_pos)

@@ -154,7 +154,9 @@ class Hub:
 
     # ---- callbacks from vehicle links ----------------------------------------------
     def on_time(self, v: VehicleLink, t_boot: float, wall: float):
-        if self.clock_sysid is None:
+        # a silent source (dead, or its link lost) would stop the clock once it has extrapolated
+        # MAX_EXTRAPOLATION_S: before that, the next vehicle heard carries it on, continuously
+        if self.clock_sysid is None or (v.sysid != self.clock_sysid and self.clock.stalls(wall)):
             self.clock_sysid = v.sysid
         if v.sysid == self.clock_sysid:
             self.clock.update(v.sysid, t_boot, wall)

@@ -16,6 +16,9 @@ shape (measured on agents at 1 m/s: R_i 1.35-1.64 m with the slack alone, 1.47-1
 leader stopped or pushed off its path strays beyond it. --anchor measured places the shape around the
 measured leader, as the thesis's eq 5.5 reads. With a mission the plan is unknown, so the
 anchor is the measured leader.
+
+A path plan can be paused (`pause(t)`, while the leader is lost, gcs.membership) and resumed
+(`resume(t)`): the path's own time stands still in between, so the plan goes on where it stood.
 """
 from __future__ import annotations
 
@@ -142,13 +145,30 @@ class PathPlan(Observer):
             log(f"path: leader at {np.round(leader_pos_ned, 2).tolist()}, flying to the first waypoint")
         self.path = Path(wps, dw, cfg.max_speed, cfg.max_accel, cfg.max_jerk, cfg.path_yaw, yaw0=leader_yaw,
                          max_yaw_rate=cfg.max_yaw_rate, max_yaw_accel=2 * cfg.max_yaw_rate)
+        self.paused_at = None                   # sim s the plan was paused at (None: running)
+        self.paused_s = 0.0                     # sim s spent paused before, in all
+
+    def pause(self, t: float):
+        """Stand the path still from sim time t (s) on."""
+        if self.paused_at is None:
+            self.paused_at = t
+
+    def resume(self, t: float):
+        """Go on along the path from where it stood (sim time t, s)."""
+        if self.paused_at is not None:
+            self.paused_s += t - self.paused_at
+            self.paused_at = None
+
+    def path_time(self, t: float) -> float:
+        """Sim time t (s) as time along the path (s from its start), pauses left out."""
+        return (t if self.paused_at is None else self.paused_at) - self.t0 - self.paused_s
 
     def describe(self) -> str:
         return f"path {self.path.duration:.1f} s"
 
     def sample(self, t: float, fleet) -> PlanSample:
         """The plan at sim time t (s), anchored as --anchor says against the leader in `fleet`."""
-        s = self.path.sample(t - self.t0)
+        s = self.path.sample(self.path_time(t))
         anchor = s.pos_ned.copy()
         lead = fleet.leader_pos_ned
         if lead is not None and fleet.alive[fleet.row(fleet.leader)]:
@@ -164,8 +184,8 @@ class PathPlan(Observer):
                           s.leg < 0 and s.yaw_rate == 0.0 and s.yaw_acc == 0.0, True, s.yaw_acc)
 
     def end_time(self) -> float:
-        """Sim time the path ends, s."""
-        return self.t0 + self.path.duration
+        """Sim time the path ends, s (never while paused)."""
+        return math.inf if self.paused_at is not None else self.t0 + self.paused_s + self.path.duration
 
     def table_waypoints(self, record) -> TableWaypoints:
         k0, n = self.first_waypoint, len(self.path.waypoints)

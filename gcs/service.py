@@ -5,7 +5,8 @@ Each pass of the loop (`FormationService._loop`, one screen) runs the stages in 
     hub.poll         MAVLink datagrams -> each vehicle's VehicleLink        (gcs.hub, gcs.vehicle_link)
     fleet view       the links -> a frozen FleetSnapshot; liveness here     (gcs.fleet)
     bring-up         new -> GUIDED -> armed -> TAKEOFF -> ready, per vehicle  (gcs.bringup)
-    membership       who follows, which slot each holds                     (gcs.slots)
+    membership       who follows and leads, which slot each holds; a lost    (gcs.membership, gcs.slots)
+                     leader: hold, then promote or land
     leader plan      the path or the mission -> one PlanSample               (gcs.plan, gcs.mission)
     formation law    (t, snapshot, sample) -> Targets, a chain of laws       (gcs.laws, gcs.law_*)
     hold trim        each steered vehicle's hold offset removed, leader too  (gcs.law_trim)
@@ -30,6 +31,7 @@ from .fleet import FleetView
 from .hub import Hub, LinkConfig
 from .law import LawInput, run_chain
 from .laws import LawConfig, build_chain, build_trim
+from .membership import FLY, HOLD, Membership, MembershipConfig
 from .mission import MissionPlan
 from .path import Path
 from .plan import PathPlan, PlanConfig
@@ -66,6 +68,7 @@ class Config:
 
     links: LinkConfig
     bringup: BringupConfig = field(default_factory=BringupConfig)
+    membership: MembershipConfig = field(default_factory=MembershipConfig)
     shape: ShapeConfig = field(default_factory=ShapeConfig)
     law: LawConfig = field(default_factory=LawConfig)
     plan: PlanConfig = field(default_factory=PlanConfig)
@@ -122,9 +125,10 @@ class FormationService:
         self.hub = Hub.connect(cfg.links)
         if cfg.report.tlog:
             self.hub.open_tlog(cfg.report.tlog)
-        self.view = FleetView(self.hub, cfg.bringup.leader)
+        self.view = FleetView(self.hub, cfg.bringup.leader, cfg.bringup.link_timeout)
         self.bringup = Bringup(cfg.bringup, self.hub, cfg.bringup.expect or cfg.links.addressed, cfg.output.rate,
                                cfg.plan.mission is not None, self.log)
+        self.members = Membership(cfg.membership, cfg.shape, self.view, self.bringup, self.hub, self.log)
         self.hub.on_new_vehicle = self.bringup.add
         self.laws = build_chain(cfg.law, 1.0 / cfg.output.rate)
         self.trim = build_trim(cfg.law)
@@ -134,7 +138,6 @@ class FormationService:
         self.fleet = None
         self.plan = None
         self.t0 = 0.0
-        self.formation = Formation.assign(cfg.shape, (), 0.0, None, None)
         self._stop = threading.Event()
         self._plan_over = False
         self._last_pass = 0.0
@@ -152,6 +155,10 @@ class FormationService:
     @property
     def started(self) -> bool:
         return self.plan is not None
+
+    @property
+    def formation(self):
+        return self.members.formation
 
     @property
     def followers(self) -> tuple:
@@ -195,12 +202,16 @@ class FormationService:
                 continue
             t = fleet.t
             plan = self.plan.sample(t, fleet)
-            self._update_formation(fleet, plan)
-            if self.setpoints.due(fleet, self.formation.followers, t, wall, self._gap):
+            state = self.members.step(fleet, self.plan, plan)
+            if state == FLY and self.setpoints.due(fleet, self.followers, t, wall, self._gap):
                 self._fly(t, fleet, plan)
+            elif state == HOLD:
+                hold = self.members.hold_targets()
+                if self.setpoints.due(fleet, hold.sysids, t, wall, self._gap):
+                    self.setpoints.send(t, fleet, plan, hold, False)
             for o in (self.plan, *self.observers):
                 o.tick(t, fleet, self)
-            if self._over(t):
+            if self._over(t) or self.members.landed(fleet):
                 break
 
     def _wait_for_traffic(self, wall_start):
@@ -233,27 +244,13 @@ class FormationService:
             plan = PathPlan(c.plan, t0, fleet.leader_pos_ned, float(fleet.yaw[fleet.row(lead)]), self.log)
         self.t0, self.plan = t0, plan
         sample = plan.sample(fleet.t, fleet)
-        self._assign([s for s in self.bringup.ready() if s != lead], fleet, sample, "start")
+        self.members.assign([s for s in self.bringup.ready() if s != lead], fleet, sample, "start", turn=False)
         self.log(f"formation started at sim {t0:.2f} s: leader {lead}, method {c.law.method}, shape {c.shape.shape}, "
                  + plan.describe())
         for o in self.observers:
             o.start(self)
         t = self.now()
         self._fly(t, fleet, plan.sample(t, fleet), force=True)
-
-    def _assign(self, followers, fleet, plan, reason):
-        self.formation = f = Formation.assign(self.cfg.shape, followers, fleet.t, fleet, plan)
-        if f.followers:
-            self.log(f"formation: {len(f.followers)} followers {list(f.followers)} -> slots "
-                     f"{[f.slot_of[s] for s in f.followers]} ({reason})")
-
-    def _update_formation(self, fleet, plan):
-        want = tuple(sorted(s for s in self.bringup.ready() if s != fleet.leader))
-        have = self.formation.followers
-        if want != have:
-            joined, left = sorted(set(want) - set(have)), sorted(set(have) - set(want))
-            why = ", ".join(filter(None, [f"joined {joined}" if joined else "", f"left {left}" if left else ""]))
-            self._assign(want, fleet, plan, why)
 
     def _fly(self, t, fleet, plan, force=False):
         targets = run_chain(self.laws, LawInput.build(t, fleet, plan, self.formation))

@@ -47,6 +47,10 @@ class SimClock:
                 self.rate = r
         self.valid = True
 
+    def stalls(self, wall: float) -> bool:
+        """Has the source been silent for most of MAX_EXTRAPOLATION_S (of sim time) at `wall`?"""
+        return bool(self._samples) and (wall - self._samples[-1][0]) * self.rate > 0.5 * MAX_EXTRAPOLATION_S
+
     def now(self, wall: float | None = None) -> float:
         """Sim time, s, at wall time `wall` (monotonic s; default: now)."""
         if not self._samples:

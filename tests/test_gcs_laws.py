@@ -20,6 +20,7 @@ from quadswarm.gcs.law_potential import PotentialConfig, PotentialMeasuredLaw, P
 from quadswarm.gcs.law_template import TemplateConfig, TemplateLaw
 from quadswarm.gcs.law_trim import HoldTrim, TrimConfig
 from quadswarm.gcs import laws
+from quadswarm.gcs.path import SCurve
 from quadswarm.gcs.plan import PlanSample
 from quadswarm.gcs.slots import Formation, ShapeConfig
 from quadswarm.gcs.vehicle_link import VehicleLink
@@ -236,12 +237,15 @@ def test_trim_integrates_only_holds_not_transients():
     fleet0 = circle_fleet(err=0.8)
     formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, fleet0, sample)
     trim, glide, geo = HoldTrim(TrimConfig()), ApproachLaw(ApproachConfig()), GeometricLaw()
-    for k in range(60):                      # 3 s: the glide of 0.8 m (about 1.5 s), then 1.5 s on the slot
+    c = ApproachConfig()
+    glide_s = SCurve(0.8, c.speed, c.accel, c.jerk).duration
+    for k in range(int((glide_s + 1.5) / 0.05)):      # the glide of 0.8 m, then 1.5 s on the slot
         t = 0.05 * k
         fleet = snapshot(fleet0.pos_ned, t=t)
         inp = LawInput.build(t, fleet, sample, formation)
         trim(t, fleet, sample, glide(inp, geo(inp, None)))
-    assert 1.0 < trim._still_since[trim._row[2]] < 2.0     # the hold clock restarted while the target moved
+    # the hold clock restarted while the target moved, so it ran from the glide's end on
+    assert glide_s - 0.5 < trim._still_since[trim._row[2]] < glide_s + 0.1
     assert np.allclose(trim.trim_of(2), 0)
 
 
