@@ -139,7 +139,7 @@ class Membership:
         self.events.append(("leader lost", t, lead))
         if hasattr(plan, "pause"):
             plan.pause(t)
-        fol = fleet.with_pos(s for s in self.bringup.ready() if s != lead)
+        fol = fleet.with_pos(sorted(s for s in self.bringup.ready() if s != lead))
         rows = fleet.rows(fol)
         z = np.zeros((len(fol), 3))
         self._hold = Targets(fol, fleet.pos_ned[rows].copy(), z, fleet.yaw[rows].copy(), z)

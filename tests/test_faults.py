@@ -12,6 +12,7 @@ Times are sim times (the service's clock, or each agent's own Zenoh `t`); wall t
 """
 from __future__ import annotations
 
+import json
 import math
 import signal
 import subprocess
@@ -121,3 +122,197 @@ def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted():
     last = res.record.ticks[-1]
     assert last.followers == (2, 3, 4) and np.all(last.err <= SETTLE_BAND_M), last.err
     assert np.allclose(last.R, 1.5, atol=SETTLE_BAND_M), last.R
+
+
+@pytest.mark.parametrize("action", ["promote", "land"])
+def test_leader_killed_followers_hold_then_promote_or_land(action):
+    starts = {1: (0, 0, 0), 2: (-2, 2, 0), 3: (-2, -2, 0), 4: (2, 0, 0)}
+    goal = np.array([8.0, 0.0, -2.0])
+    timeout = MembershipConfig().leader_timeout
+    with start_agents(count=4, speedup=SPEED, per_agent_args=_per_agent(starts)) as fleet:
+        cfg = Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=SPEED),
+                     bringup=BringupConfig(start_timeout=30), shape=ShapeConfig(size=1.5),
+                     membership=MembershipConfig(on_leader_loss=action),
+                     plan=PlanConfig(waypoints=np.array([[0, 0, -2], goal]), dwell=[3.0, 8.0]),
+                     run=RunConfig(quiet=True, max_wall=150))
+        svc = FormationService(cfg)
+        th, out = _run_in_thread(svc)
+        try:
+            deadline = time.monotonic() + 120
+            wait_until(lambda: svc.started and len(svc.followers) == 3, deadline, "three followers")
+            depart = svc.plan.path.depart[0]
+            wait_until(lambda: svc.plan.path_time(svc.now()) > depart + 5.0, deadline, "mid-leg")
+            t_kill = svc.now()
+            progress_at_kill = svc.plan.path_time(t_kill)
+            fleet.procs[1].send_signal(signal.SIGKILL)
+            th.join(120)
+            assert not th.is_alive()
+        finally:
+            svc.stop()
+            th.join(10)
+        res = out["res"]
+        ev = {k: (t, s) for k, t, s in svc.members.events}
+        t_lost, lost = ev["leader lost"]
+        assert lost == 1 and 0 < t_lost - t_kill <= NOTICE_S
+        hold = svc.members.hold_targets()
+        assert hold.sysids == (2, 3, 4)
+        t0 = res.t_start_sim
+        kind = "promoted" if action == "promote" else "land"
+        t_act, who = ev[kind]
+        assert timeout <= t_act - t_lost <= timeout + 0.2, (t_act, t_lost)
+        # the followers held where they were when the loss was noticed. Flying at 0.5 m/s they trail their
+        # reference by 0.65 s x 0.5 m/s (gcs.plan) and brake at 2 m/s^2 (WPNAV_ACCEL) from it, so they stop
+        # up to 0.33 + 0.06 m beyond; back within 10 cm 2.5 s after the notice
+        worst = 0.0
+        for k in res.record.ticks:
+            if t_lost - t0 <= k.t <= t_act - t0:
+                off = np.linalg.norm(k.pos[1:] - hold.pos_ned, axis=1)
+                assert off.max() < (0.4 if k.t < t_lost - t0 + 2.5 else 0.1), (k.t, off)
+                worst = max(worst, off.max())
+        said = (f"\nleader lost: noticed {t_lost - t_kill:.2f} s after the kill, followers held (at most "
+                f"{worst:.2f} m off) for {t_act - t_lost:.2f} s, then {kind}")
+        if action == "promote":
+            assert who == 2                                   # the lowest remaining sysid
+            assert svc.view.leader == 2 and res.followers == (3, 4)
+            # the path's progress was kept: the plan stood still from the loss to the promotion
+            assert svc.plan.paused_s == pytest.approx(t_act - t_lost, abs=1e-6)
+            assert progress_at_kill < t_lost - svc.plan.t0 < progress_at_kill + NOTICE_S
+            # and flown to its end by the new leader, the two others in the n-2 shape around it
+            last = res.record.ticks[-1]
+            assert last.leader == 2 and np.linalg.norm(last.pos[0] - goal) < 0.1, last.pos[0]
+            assert np.allclose(last.R, 1.5, atol=SETTLE_BAND_M), last.R
+            formed = _settled_at(res.record, (3, 4), t_act - t0, math.inf)
+            print(said + f" (vehicle 2); 3 and 4 on their new slots {formed - (t_act - t0):.2f} s later (sim)")
+        else:
+            assert any("landing the swarm" in e for e in res.events)
+            # the run ended on its own once every vehicle still heard had landed and disarmed
+            f = svc.fleet
+            rows = f.rows((2, 3, 4))
+            assert not f.armed[rows].any() and np.all(np.abs(f.pos_ned[rows, 2]) < 0.05), f.pos_ned[rows]
+            print(said + f"; every vehicle landed and disarmed {f.t - t_act:.1f} s later (sim)")
+
+
+@pytest.mark.fast
+def test_gcs_failsafe_7_with_hold_0_brakes_for_good_as_arducopter():
+    from quadswarm.sitl.autopilot import BRAKE
+    from tests.test_agent_autopilot import Sim
+    s = Sim(FS_GCS_TIMEOUT=2, FS_GCS_HOLD=0)
+    s.fly_to(3)
+    s.p.set("FS_GCS_ENABLE", 7)
+    s.ap.gcs_heartbeat()
+    s.run(2.1)                                  # sim seconds: the failsafe counts sim time
+    assert s.ap.failsafe and s.ap.mode.number == BRAKE
+    s.run(120)
+    assert s.ap.mode.number == BRAKE and s.v.armed and s.v.pos_ned[2] == pytest.approx(-3, abs=0.05)
+    assert "GCS Failsafe: BRAKE" in s.texts() and not any("LAND in" in t for t in s.texts())
+
+
+def _gcs(base, speed, *args):
+    """`quadswarm gcs` as a process of its own; its output lines gather in the returned list."""
+    proc = subprocess.Popen(agent_cmd("gcs", "--count", "4", "--base-port", str(base), "--speedup-hint", str(speed),
+                                      "--shape", "circle", "--size", "1.2", "--max-speed", "1", *args),
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.DEVNULL)
+    lines: list = []
+    threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True).start()
+    return proc, lines
+
+
+def _watcher(conf, swarm, speed):
+    """A StateObserver (tests.zobserver) that also keeps, per agent and from every sample its own sim
+    time `t`: the first t of each mode (and of "disarmed") and the lowest point (largest D) since `arm()`."""
+    from tests.zobserver import StateObserver
+
+    class Watch(StateObserver):
+        def arm(self):
+            with self.lock:
+                self.first, self.low_d = {}, {}
+
+        def _on(self, sample):
+            super()._on(sample)
+            d = json.loads(sample.payload.to_bytes())
+            with self.lock:
+                s = d["sysid"]
+                self.first.setdefault((s, d["mode"] if d["armed"] else "disarmed"), d["t"])
+                self.low_d[s] = max(self.low_d.get(s, -math.inf), d["pos_ned"][2])
+
+        def until(self, pred, timeout, what):
+            self.wait(lambda o: pred({s: d for s, (_, d) in o.latest.items()}), timeout, what)
+
+    w = Watch(conf, swarm, speed)
+    w.arm()
+    return w
+
+
+def test_service_killed_mid_leg_agents_keep_apart_brake_land_and_a_new_service_takes_over(tmp_path):
+    from tests.agentproc import router
+    from tests.zobserver import client_config
+    speed, swarm = 5, f"faults{int(time.time() * 1000) % 100000}"
+    BRAKE, LAND, GUIDED = "BRAKE", "LAND", "GUIDED"          # the Zenoh state names the mode
+    fs_timeout, short_hold, avd_dist = 2.0, 3.0, 1.0
+    starts = {1: (0, 0, 0), 2: (-1.5, 1.5, 0), 3: (-1.5, -1.5, 0), 4: (1.5, 1.5, 0)}
+    per = _per_agent(starts)
+    for k in starts:                    # sysid 4 lands after a short brake; the others brake and hold
+        f = tmp_path / f"agent{k}.parm"
+        f.write_text(f"FS_GCS_ENABLE 7\nFS_GCS_TIMEOUT {fs_timeout:g}\nFS_GCS_HOLD {short_hold if k == 4 else 600:g}\n"
+                     f"AVD_DIST {avd_dist:g}\n")
+        per[k] += ["--params", str(f)]
+    procs = []
+    with router() as ep, start_agents(count=4, speedup=speed, per_agent_args=per, zenoh=ep, swarm=swarm) as fleet:
+        watch = obs = _watcher(client_config(ep), swarm, speed)
+        try:
+            gcs1, out1 = _gcs(fleet.base_port, speed, "--path", "0,0,-2;10,0,-2", "--dwell", "2")
+            procs.append(gcs1)
+            # mid-leg: the leader 4 m along it at 1 m/s
+            watch.until(lambda d: 1 in d and d[1]["pos_ned"][0] > 4.0 and math.hypot(*d[1]["vel_ned"][:2]) > 0.8,
+                        120, "the leader mid-leg")
+            assert gcs1.poll() is None
+            with obs.lock:
+                t_kill = {s: d["t"] for s, (_, d) in obs.latest.items()}
+            watch.arm()
+            obs.reset_closest()
+            gcs1.send_signal(signal.SIGKILL)
+            gcs1.wait(10)
+            # every agent brakes on its own; 4 lands after its short hold and disarms; the others stop
+            watch.until(lambda d: len(d) == 4 and ((4, "disarmed") in watch.first) and all(
+                (s, BRAKE) in watch.first and math.hypot(*d[s]["vel_ned"]) < 0.05 for s in (1, 2, 3)),
+                60, "brake, land and stop")
+            closest, pair = obs.closest, obs.closest_pair
+            brake = {s: watch.first[(s, BRAKE)] - t_kill[s] for s in range(1, 5)}
+            land = watch.first[(4, LAND)] - watch.first[(4, BRAKE)]
+            # a new service: the three still braked in the air are taken over, the landed one takes off again
+            watch.arm()
+            gcs2, out2 = _gcs(fleet.base_port, speed, "--path", "8,0,-2", "--dwell", "8")
+            procs.append(gcs2)
+            watch.until(lambda d: gcs2.poll() is not None, 150, "the new service's run")
+            assert gcs2.returncode == 0, "".join(out2)
+            with obs.lock:
+                final = {s: d for s, (_, d) in obs.latest.items()}
+            low = dict(watch.low_d)
+        finally:
+            for p in procs:
+                stop_process(p, signal.SIGKILL)
+            obs.close()
+    # the GCS failsafe: brake FS_GCS_TIMEOUT s after the last GCS heartbeat (1 Hz of sim time, so 1-2 s
+    # after the kill), on each agent's own sim clock (on wall time it would be 10 s of sim here); the
+    # agents' times at the kill are their last states the observer had, up to 0.1 wall s (0.5 sim s) old
+    # on a busy machine; 4 lands FS_GCS_HOLD s later
+    assert all(fs_timeout - 1.05 <= b <= fs_timeout + 0.5 for b in brake.values()), brake
+    assert land == pytest.approx(short_hold, abs=0.1), land
+    # nobody closer than AVD_DIST - 10 % while they drifted to a stop
+    assert closest >= 0.9 * avd_dist, (closest, pair)
+    text2 = "".join(out2)
+    for s in (1, 2, 3):
+        assert f"vehicle {s}: already flying in GUIDED" in text2 and f"vehicle {s}: GUIDED, armed, takeoff" not in text2
+        assert low[s] < -1.5, low                         # never near the ground: no new take-off
+    assert "vehicle 4: GUIDED, armed, takeoff" in text2
+    # re-formed around the leader at the new waypoint
+    lead = np.array(final[1]["pos_ned"])
+    assert np.linalg.norm(lead - [8, 0, -2]) < 0.1, lead
+    R = [math.dist(final[s]["pos_ned"], lead) for s in (2, 3, 4)]
+    assert np.allclose(R, 1.2, atol=SETTLE_BAND_M), R
+    assert all(final[s]["mode"] == GUIDED and final[s]["armed"] for s in range(1, 5))
+    print(f"\nservice killed mid-leg: closest pair {closest:.2f} m {pair} while drifting to a stop "
+          f"(AVD_DIST {avd_dist:g} m); BRAKE {min(brake.values()):.2f}-{max(brake.values()):.2f} s after the kill, "
+          f"LAND {land:.2f} s after BRAKE (sim); a new service took 1-3 over in flight and re-formed, R = "
+          f"{', '.join(f'{r:.3f}' for r in R)} m")

@@ -1,10 +1,16 @@
 """Failsafes: what the autopilot does on its own when something it relies on goes away.
 
 The GCS failsafe (FS_GCS_*, ArduCopter's numbers): a ground station seen once and then silent for
-FS_GCS_TIMEOUT s of sim time makes the vehicle RTL (1), LAND (5), or BRAKE and LAND after
-FS_GCS_HOLD s (7); on the ground it disarms; a landing already under way goes on. Its HEARTBEAT
-coming back clears it. Off by default (FS_GCS_ENABLE 0, as ArduCopter ships): heartbeats come on
-wall time, so at a high speedup a 1 Hz heartbeat is seconds of sim time apart.
+FS_GCS_TIMEOUT s of sim time makes the vehicle RTL (1), LAND (5), or BRAKE (7); on the ground it
+disarms; a landing already under way goes on. Its HEARTBEAT coming back clears it (the mode stays:
+the ground station takes the vehicle back). Off by default (FS_GCS_ENABLE 0, as ArduCopter ships):
+a ground station that heartbeats on wall time is seconds of sim time apart at a high speedup
+(quadswarm's gcs heartbeats at 1 Hz of sim time).
+
+Action 7 is ArduCopter's set_mode_brake_or_land_with_pause: BRAKE (LAND only where BRAKE cannot be
+entered, without a position; this vehicle always has one). ArduCopter then holds in BRAKE for good;
+quadswarm adds FS_GCS_HOLD, the sim s after which the braked vehicle lands (0: hold for good, as
+ArduCopter), so a swarm whose ground station is gone does not hover until its batteries are flat.
 
 A failsafe is an object with `active` and `check()` (called after every physics step); the
 autopilot keeps them in `Autopilot.failsafes`, so a battery or neighbour-link failsafe is a sibling.
@@ -25,7 +31,7 @@ class GcsFailsafe:
         self.seen = False           # a ground station has been heard at all
         self.last_t = 0.0           # sim time of its last HEARTBEAT
         self.active = False
-        self._land_at = None        # action 7: sim time the BRAKE hold ends in LAND
+        self._land_at = None        # action 7: sim time the BRAKE hold ends in LAND (None: it does not)
 
     def heartbeat(self) -> None:
         ap = self.ap
@@ -62,9 +68,10 @@ class GcsFailsafe:
             ap.say("GCS Failsafe: RTL", Severity.CRITICAL)
             ap.set_mode(RTL)
         elif action == ACTION_BRAKE_LAND:
-            ap.say(f"GCS Failsafe: BRAKE, LAND in {p['FS_GCS_HOLD']:.0f} s", Severity.CRITICAL)
+            hold = p["FS_GCS_HOLD"]
+            ap.say("GCS Failsafe: BRAKE" + (f", LAND in {hold:.0f} s" if hold > 0 else ""), Severity.CRITICAL)
             ap.set_mode(BRAKE)
-            self._land_at = ap.t + p["FS_GCS_HOLD"]
+            self._land_at = ap.t + hold if hold > 0 else None
         else:
             ap.say("GCS Failsafe: LAND", Severity.CRITICAL)
             ap.set_mode(LAND)

@@ -59,7 +59,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("ARMING_CHECK", 1, 0, 1, "i", "1: run the pre-arm checks, 0: skip them"),
     ParamDef("FS_GCS_ENABLE", 0, 0, 7, "i", "GCS failsafe: 0 off, 1 RTL, 5 LAND, 7 BRAKE then LAND after FS_GCS_HOLD"),
     ParamDef("FS_GCS_TIMEOUT", 5, 2, 120, "f", "GCS failsafe: seconds without a GCS HEARTBEAT"),
-    ParamDef("FS_GCS_HOLD", 10, 0, 600, "f", "GCS failsafe 7: seconds to hold (BRAKE) before landing"),
+    ParamDef("FS_GCS_HOLD", 10, 0, 600, "f", "GCS failsafe 7: seconds to hold (BRAKE) before landing; 0 holds for good (ArduCopter)"),
     ParamDef("BATT_CAPACITY", 20000, 100, 1000000, "f", "battery capacity, mAh (3S pack; the thesis motors draw ~350 W)"),
     ParamDef("BATT_ARM_VOLT", 0, 0, 13, "f", "pre-arm: minimum battery voltage, V"),
     ParamDef("SIM_GPS_DISABLE", 0, 0, 1, "i", "1: simulate a lost GPS (no fix, unhealthy, arming refused)"),
