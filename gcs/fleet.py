@@ -4,10 +4,11 @@ Every other stage reads vehicles only through a `FleetSnapshot`, so one pass wor
 consistent picture, and the laws never touch a socket or the wall clock. Liveness is
 decided here, once, when the snapshot is taken: a vehicle is lost once it has been silent
 (no heartbeat, no position) for --link-timeout seconds of SIM time, read on the swarm clock
-when it was last heard and now, so a swarm at --speedup 10 is judged as at real time
-(QGroundControl's 3.5 s of wall time would be 35 s of flight there), and a clock that runs in
-bursts on a busy machine is no trouble; and only once silent for LINK_TIMEOUT_MIN_WALL_S of
-wall time too, so a vehicle's process paused for a few scheduler slices is not taken for dead.
+when it was last heard and now (run on at its rate if every vehicle is silent), so a swarm at
+--speedup 10 is judged as at real time (QGroundControl's 3.5 s of wall time would be 35 s of
+flight there), and a clock that runs in bursts on a busy machine is no trouble; and only once
+silent for LINK_TIMEOUT_MIN_WALL_S of wall time too, so a vehicle's process paused for a few
+scheduler slices is not taken for dead.
 Silence is measured after the hub has drained its sockets: a service that itself stalled
 reads the datagrams that queued meanwhile before it judges anyone.
 """
@@ -190,7 +191,7 @@ class FleetView:
         # the swarm clock's reading when each sample arrived: its age in sim seconds back from t
         t_pos = t - (wall - tb.pos_wall[:n]) * clock.rate
         silent_wall = wall - np.maximum(tb.last_heartbeat[:n], tb.pos_wall[:n])
-        lost = (t - tb.heard_t[:n] >= self.link_timeout) & (silent_wall >= LINK_TIMEOUT_MIN_WALL_S)
+        lost = (clock.running(wall) - tb.heard_t[:n] >= self.link_timeout) & (silent_wall >= LINK_TIMEOUT_MIN_WALL_S)
         return FleetSnapshot(t, leader, self._index, tb.has_pos[:n].copy(), tb.pos_ned[:n].copy(),
                              tb.vel_ned[:n].copy(), tb.yaw[:n].copy(), tb.mode[:n].copy(), tb.armed[:n].copy(),
                              ~lost, tb.fresh[:n].copy(), t_pos)

@@ -25,11 +25,11 @@ class ApproachConfig:
 
     kind: str = "smooth"
     speed: float = 1.0
-    # well inside the autopilot's own limits (ArduCopter's PSC_JERK_XY 5 m/s^3, WPNAV_ACCEL 2 m/s^2): a
-    # glide at 2 m/s^2 and 10 m/s^3, fed forward with its acceleration, is more than the vehicle's
-    # reference can follow; it overshot a 1.5 m glide by 0.46 m and swung 1.4 m back (5.4 s to settle
-    # into 5 cm, measured on the agent); at 1.5 and 3 it settles as the glide ends (2.2 s), 2 cm over
-    accel: float = 1.5
+    accel: float = 2.0
+    # well inside the autopilot's own jerk limit (ArduCopter's PSC_JERK_XY, 5 m/s^3): a glide at 10 m/s^3,
+    # fed forward with its acceleration, is more than the vehicle's shaped reference can follow; it
+    # overshot a 1.5 m glide by 0.46 m and swung 1.4 m back (5.4 s to settle into 5 cm, measured on the
+    # agent); at 3 m/s^3 it settles as the glide ends (2.2 s), 1 cm over, from 0.3 to 5 m
     jerk: float = 3.0
 
     def __post_init__(self):

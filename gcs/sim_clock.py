@@ -47,6 +47,14 @@ class SimClock:
                 self.rate = r
         self.valid = True
 
+    def running(self, wall: float) -> float:
+        """Sim time at `wall` as if the swarm had run on at the measured rate (no MAX_EXTRAPOLATION_S cap):
+        how long a silence has lasted in sim seconds, even when every vehicle is silent."""
+        if not self._samples:
+            return self.now(wall)
+        w, s = self._samples[-1]
+        return max(s + max(wall - w, 0.0) * self.rate, self._last_out)
+
     def stalls(self, wall: float) -> bool:
         """Has the source been silent for most of MAX_EXTRAPOLATION_S (of sim time) at `wall`?"""
         return bool(self._samples) and (wall - self._samples[-1][0]) * self.rate > 0.5 * MAX_EXTRAPOLATION_S

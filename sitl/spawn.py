@@ -17,7 +17,8 @@ gets SIGTERM, has 5 s to stop, then SIGKILL. An agent that dies on its own is na
 (sysid, pid, port, exit code or signal) and the others fly on; with `--restart` it is forked
 again with the same sysid and port, on the ground at its start point (or where `--restart-at`
 puts it), after the back-off of sitl.restart (crash loops are given up); `--exit-on-death` stops
-every agent instead, and so does an agent that cannot start (its port taken). The exit code says whether any agent died (1) or none (0). Children
+every agent instead, and so does an agent that cannot start (its port taken). The exit code
+says whether any agent died (1) or none (0). Children
 ignore SIGINT (a terminal's Ctrl-C goes to the whole process group; the parent decides) and
 ask the kernel for SIGTERM if the parent dies (PR_SET_PDEATHSIG), so none outlives it.
 """

@@ -85,7 +85,7 @@ def test_fleet_view_from_real_mavlink_messages():
     assert fleet.pos_ned.tolist() == [[1.0, 0.5, -2.0], [-2.0, 0.5, -2.0]] and fleet.armed.all()
     assert fleet.alive.all() and list(fleet.mode) == [4, 4] and fleet.fresh.all()
     assert fleet.t_pos[0] == pytest.approx(fleet.t - 1.0)    # a position 1 wall s old at speedup 1
-    assert not FleetView(hub).snapshot(wall=104.0).alive.any()   # no heartbeat for 4 s: lost
+    assert not FleetView(hub).snapshot(wall=104.0).alive.any()   # silent for 4 s of sim time: lost (--link-timeout 2)
 
 
 def test_geometric_targets_are_the_slots_with_the_shape_motion_fed_forward():
