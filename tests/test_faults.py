@@ -368,3 +368,52 @@ def test_service_killed_mid_leg_agents_keep_apart_brake_land_and_a_new_service_t
           f"(AVD_DIST {avd_dist:g} m); BRAKE {min(brake.values()):.2f}-{max(brake.values()):.2f} s after the kill, "
           f"LAND {land:.2f} s after BRAKE (sim); a new service took 1-3 over in flight and re-formed, R = "
           f"{', '.join(f'{r:.3f}' for r in R)} m")
+
+
+@pytest.mark.fast
+def test_a_ring_of_survivors_turns_to_move_them_least():
+    """Three followers on a 1.5 m ring, one gone: the n-1 ring is turned so the two move least, and
+    neither crosses near the leader (the unturned ring sends one 120 degrees round, 0.75 m from it)."""
+    from quadswarm.gcs.membership import Membership
+    from tests.test_gcs_laws import LEADER, circle_fleet, plan, snapshot
+    fleet = circle_fleet()
+    two = snapshot(fleet.pos_ned[:3])                         # sysids 1 (leader), 2, 3: 4 is gone
+    members = Membership(MembershipConfig(), ShapeConfig(), None, None, None, lambda text: None)
+    members.assign((2, 3), two, plan(), "left [4]", turn=False)
+    plain = members.formation.slots_assigned
+    members.assign((2, 3), two, plan(), "left [4]")
+    turned = members.formation.slots_assigned
+    moves = [np.linalg.norm(s - two.pos_ned[1:], axis=1) for s in (plain, turned)]
+    assert moves[1].sum() < moves[0].sum() - 1.0, moves       # 1.5 m of moves instead of 4.1 m
+    assert np.allclose(np.linalg.norm(turned - LEADER, axis=1), 1.5)           # the same ring
+    # the straight glides to the turned slots keep a ring's chord away from the leader
+    for p, s in zip(two.pos_ned[1:], turned):
+        u = np.clip(np.dot(LEADER - p, s - p) / max(np.dot(s - p, s - p), 1e-12), 0, 1)
+        assert np.linalg.norm(p + u * (s - p) - LEADER) > 1.25
+
+
+@pytest.mark.fast
+def test_a_paused_path_goes_on_where_it_stood():
+    from quadswarm.gcs.plan import PathPlan
+    from tests.test_gcs_laws import snapshot
+    cfg = PlanConfig(waypoints=np.array([[0, 0, -2], [4, 0, -2]], float), dwell=[1.0])
+    p = PathPlan(cfg, 10.0, np.array([0, 0, -2.0]), 0.0, log=lambda text: None)
+    fleet = snapshot(np.array([[0, 0, -2.0]]))
+    at = p.sample(14.0, fleet).pos_ned
+    p.pause(14.0)
+    assert np.allclose(p.sample(17.0, fleet).pos_ned, at) and p.end_time() == math.inf
+    p.resume(19.0)
+    assert np.allclose(p.sample(19.0, fleet).pos_ned, at)
+    assert p.path_time(25.0) == pytest.approx(25.0 - 10.0 - 5.0)
+    assert p.end_time() == pytest.approx(10.0 + 5.0 + p.path.duration)
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (["--count", "4", "--on-leader-loss", "pray"], "invalid choice"),
+    (["--count", "4", "--leader-timeout", "nan"], "--leader-timeout"),
+    (["--count", "4", "--link-timeout", "0"], "--link-timeout"),
+])
+def test_fault_flags_one_line_exit_2(argv, needle):
+    r = subprocess.run(agent_cmd("gcs", *argv), cwd=REPO, capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and needle in r.stderr and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) <= 2, r.stderr
