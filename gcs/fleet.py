@@ -21,8 +21,10 @@ import numpy as np
 # sim s of silence after which a vehicle is lost (--link-timeout): twice the 1 Hz heartbeat's period,
 # and 40 periods of the 20 Hz positions the service asks for
 DEFAULT_LINK_TIMEOUT_S = 2.0
-# ... and at least this much wall time (a scheduler hiccup at a high speedup is no death)
-LINK_TIMEOUT_MIN_WALL_S = 0.15
+# ... and at least this much wall time: a loaded machine (the full test suite on 2 cores) leaves an agent
+# process unscheduled for a few tenths of a second, which at --speedup 5 is seconds of sim time. Above
+# --speedup 4 this bound, not --link-timeout, sets how soon a vehicle is found lost.
+LINK_TIMEOUT_MIN_WALL_S = 0.5
 
 
 class FleetIndex:

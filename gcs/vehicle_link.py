@@ -226,10 +226,10 @@ class VehicleLink:
             tb.pos_wall[r] = wall
             tb.fresh[r] = True
             self.hub.on_time(self, self.t_boot, wall)
-            tb.heard_t[r] = self.hub.clock.now(wall)
+            tb.heard_t[r] = self.hub.clock.running(wall)
         elif mid == mavlink.MAVLINK_MSG_ID_HEARTBEAT:
             tb.last_heartbeat[r] = wall
-            tb.heard_t[r] = self.hub.clock.now(wall)
+            tb.heard_t[r] = self.hub.clock.running(wall)
             tb.mode[r] = m.custom_mode
             tb.armed[r] = bool(m.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             self.autopilot = m.autopilot

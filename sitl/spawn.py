@@ -72,8 +72,8 @@ def build_parser() -> Parser:
     g.add_argument("--restart", action="store_true",
                    help="start an agent that died again (same sysid and port, on the ground)")
     g.add_argument("--restart-at", default="start", metavar="start|LAYOUT",
-                   help="where a restarted agent stands: its start point, or its place in a layout as --layout "
-                        "(line, circle, grid, FILE) with --spacing")
+                   help="where a restarted agent stands: its start point, or its place in a layout of the "
+                        "start layout's kinds (line, circle, grid, FILE of N,E[,D] lines), spaced as that")
     g.add_argument("--max-restarts", type=int, default=5,
                    help=f"restarts of one agent per {RESTART_WINDOW_S:g} wall s before it is given up "
                         "(each waits twice as long as the one before, from 0.5 s)")

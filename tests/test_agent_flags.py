@@ -16,9 +16,10 @@ pytestmark = pytest.mark.fast
     (build_parser, ("identity and network:", "vehicle:", "time:", "neighbour plane (Zenoh):"),
      ("--sysid", "--port", "--base-port", "--bind", "--out", "--start", "--yaw", "--origin", "--speedup",
       "--wake-ms", "--duration", "--swarm", "--zenoh-connect")),
-    (spawn.build_parser, ("swarm:", "network:", "vehicles:", "time:", "neighbour plane (Zenoh):", "output:"),
+    (spawn.build_parser, ("swarm:", "network:", "vehicles:", "time:", "neighbour plane (Zenoh):", "supervision:",
+                          "output:"),
      ("--layout", "--spacing", "--base-port", "--bind", "--out", "--origin", "--speedup", "--wake-ms", "--duration",
-      "--swarm", "--zenoh-connect", "--router")),
+      "--swarm", "--zenoh-connect", "--router", "--restart-at", "--max-restarts")),
 ])
 def test_help_groups_the_flags_and_shows_each_default_once(build, groups, with_defaults):
     text = build().format_help()
