@@ -21,21 +21,24 @@ ON_SLOT_M = 1e-3
 
 @dataclass(frozen=True)
 class ApproachConfig:
-    """kind : "smooth" (glide) or "step";  speed, accel, jerk : the glide's limits, m/s, m/s^2, m/s^3."""
+    """kind : "smooth" (glide) or "step";  speed, accel, jerk : the glide's limits, m/s, m/s^2, m/s^3
+    reassign_jerk : m/s^3, the jerk of the glides after a re-assignment (the start glides at `jerk`)"""
 
     kind: str = "smooth"
     speed: float = 1.0
     accel: float = 2.0
-    # well inside the autopilot's own jerk limit (ArduCopter's PSC_JERK_XY, 5 m/s^3): a glide at 10 m/s^3,
-    # fed forward with its acceleration, is more than the vehicle's shaped reference can follow; it
-    # overshot a 1.5 m glide by 0.46 m and swung 1.4 m back (5.4 s to settle into 5 cm, measured on the
-    # agent); at 3 m/s^3 it settles as the glide ends (2.2 s), 1 cm over, from 0.3 to 5 m
-    jerk: float = 3.0
+    jerk: float = 10.0
+    # a re-assignment's glides (a vehicle lost or back): inside the autopilot's own jerk limit (ArduCopter's
+    # PSC_JERK_XY, 5 m/s^3). A glide at 10 m/s^3, fed forward with its acceleration, is more than the
+    # vehicle's shaped reference can follow: it overshot a 1.5 m glide by 0.46 m and swung 1.4 m back
+    # (5.4 s to settle into 5 cm, measured on the agent); at 3 m/s^3 it settles as the glide ends (2.2 s),
+    # 1 cm over, from 0.3 to 5 m. The start keeps `jerk`: its dwell budgets were measured with it.
+    reassign_jerk: float = 3.0
 
     def __post_init__(self):
         if self.kind not in ("smooth", "step"):
             raise ValueError(f"--approach must be smooth or step, got {self.kind!r}")
-        for name in ("speed", "accel", "jerk"):
+        for name in ("speed", "accel", "jerk", "reassign_jerk"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"approach {name} must be > 0, got {v:g}")
@@ -51,13 +54,14 @@ class ApproachLaw:
 
     def _start(self, formation):
         c = self.cfg
+        jerk = c.jerk if self._formation is None else c.reassign_jerk
         self._formation = formation
         self._glides = {}
         for s, p, slot in zip(formation.followers, formation.pos_assigned, formation.slots_assigned):
             e0 = p - slot
             length = float(np.linalg.norm(e0))
             if length > ON_SLOT_M:
-                self._glides[s] = (e0, length, SCurve(length, c.speed, c.accel, c.jerk))
+                self._glides[s] = (e0, length, SCurve(length, c.speed, c.accel, jerk))
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         if inp.formation is not self._formation:

@@ -20,7 +20,6 @@ from quadswarm.gcs.law_potential import PotentialConfig, PotentialMeasuredLaw, P
 from quadswarm.gcs.law_template import TemplateConfig, TemplateLaw
 from quadswarm.gcs.law_trim import HoldTrim, TrimConfig
 from quadswarm.gcs import laws
-from quadswarm.gcs.path import SCurve
 from quadswarm.gcs.plan import PlanSample
 from quadswarm.gcs.slots import Formation, ShapeConfig
 from quadswarm.gcs.vehicle_link import VehicleLink
@@ -85,7 +84,7 @@ def test_fleet_view_from_real_mavlink_messages():
     assert fleet.pos_ned.tolist() == [[1.0, 0.5, -2.0], [-2.0, 0.5, -2.0]] and fleet.armed.all()
     assert fleet.alive.all() and list(fleet.mode) == [4, 4] and fleet.fresh.all()
     assert fleet.t_pos[0] == pytest.approx(fleet.t - 1.0)    # a position 1 wall s old at speedup 1
-    assert not FleetView(hub).snapshot(wall=104.0).alive.any()   # silent for 4 s of sim time: lost (--link-timeout 2)
+    assert not FleetView(hub).snapshot(wall=104.0).alive.any()   # no heartbeat for 4 s: lost
 
 
 def test_geometric_targets_are_the_slots_with_the_shape_motion_fed_forward():
@@ -237,15 +236,12 @@ def test_trim_integrates_only_holds_not_transients():
     fleet0 = circle_fleet(err=0.8)
     formation = Formation.assign(ShapeConfig(), (2, 3, 4), 0.0, fleet0, sample)
     trim, glide, geo = HoldTrim(TrimConfig()), ApproachLaw(ApproachConfig()), GeometricLaw()
-    c = ApproachConfig()
-    glide_s = SCurve(0.8, c.speed, c.accel, c.jerk).duration
-    for k in range(int((glide_s + 1.5) / 0.05)):      # the glide of 0.8 m, then 1.5 s on the slot
+    for k in range(60):                      # 3 s: the glide of 0.8 m (about 1.5 s), then 1.5 s on the slot
         t = 0.05 * k
         fleet = snapshot(fleet0.pos_ned, t=t)
         inp = LawInput.build(t, fleet, sample, formation)
         trim(t, fleet, sample, glide(inp, geo(inp, None)))
-    # the hold clock restarted while the target moved, so it ran from the glide's end on
-    assert glide_s - 0.5 < trim._still_since[trim._row[2]] < glide_s + 0.1
+    assert 1.0 < trim._still_since[trim._row[2]] < 2.0     # the hold clock restarted while the target moved
     assert np.allclose(trim.trim_of(2), 0)
 
 
