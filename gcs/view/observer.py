@@ -16,7 +16,7 @@ import time
 
 from quadswarm.dialect import COPTER_MODE_NAMES
 
-from ..fleet import LINK_TIMEOUT_S
+from ..fleet import DEFAULT_LINK_TIMEOUT_S as LINK_TIMEOUT_S
 from ..observer import Observer
 from .frames import live_frame
 from .server import ViewServer

@@ -60,7 +60,7 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
     ParamDef("ARMING_CHECK", 1, 0, 1, "i", "1: run the pre-arm checks, 0: skip them"),
     ParamDef("FS_GCS_ENABLE", 0, 0, 7, "i", "GCS failsafe: 0 off, 1 RTL, 5 LAND, 7 BRAKE then LAND after FS_GCS_HOLD"),
     ParamDef("FS_GCS_TIMEOUT", 5, 2, 120, "f", "GCS failsafe: seconds without a GCS HEARTBEAT"),
-    ParamDef("FS_GCS_HOLD", 10, 0, 600, "f", "GCS failsafe 7: seconds to hold (BRAKE) before landing"),
+    ParamDef("FS_GCS_HOLD", 10, 0, 600, "f", "GCS failsafe 7: seconds to hold (BRAKE) before landing; 0 holds for good (ArduCopter)"),
     ParamDef("FENCE_ENABLE", 0, 0, 1, "i", "geofence on (1) or off (0): the circle and the altitude limit below"),
     ParamDef("FENCE_RADIUS", 300, 5, 10000, "f", "geofence circle around home, m: a target beyond it is refused, "
              "flying out of it triggers FENCE_ACTION"),
