@@ -5,7 +5,7 @@ import importlib
 
 SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_zenoh",
           "tests.bench_fuzz", "tests.bench_peer", "tests.bench_clock", "tests.bench_testing", "tests.bench_signing",
-          "tests.bench_view")
+          "tests.bench_view", "tests.bench_soak")
 
 
 def main() -> None:

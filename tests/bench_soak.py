@@ -1,0 +1,178 @@
+"""Soak: a swarm in formation for a long sim time, with shape changes, followers killed and restarted,
+and the formation service killed and started again. `make bench` runs a short version; the issue's run:
+
+    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 3
+
+What it does, on one sim clock (the spawn's board, `spawn --board FILE`): `spawn --restart` flies the
+agents; a `quadswarm gcs` holds them in a shape; every --phase-minutes the service is stopped and a new
+one started with the next shape (it takes the flying swarm over, no new take-off), once by SIGKILL;
+every --kill-minutes a follower is SIGKILLed (spawn restarts it on the ground, the service gives it a
+slot again). It reports: crashes (agent deaths it did not cause, service deaths it did not cause),
+resident memory of the agents (mean, from /proc) and of the service at the start and at the end, the
+minimum separation over the run (ground truth from the board, between airborne vehicles) and the longest
+re-form time: sim seconds from each event until the swarm, having moved, has every airborne vehicle slower
+than 5 cm/s for 1 s (an event after which nothing moves within 30 s counts as 30 s).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from quadswarm.sitl.board import Board
+from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
+
+SHAPES = ("circle", "grid", "v", "polygon", "line", "wedge")
+STILL_MPS, STILL_S, AIRBORNE_M = 0.05, 1.0, 0.5
+
+
+def rss_mb(pid: int) -> float:
+    try:
+        with open(f"/proc/{pid}/status") as f:
+            for line in f:
+                if line.startswith("VmRSS:"):
+                    return int(line.split()[1]) / 1024.0
+    except FileNotFoundError:
+        pass
+    return float("nan")
+
+
+def service(count, base, shape, size, speedup):
+    return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
+                                      f"--size={size}", "--duration=0", "--on-exit=hold", "--quiet",
+                                      f"--speedup-hint={speedup}"),
+                            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
+
+
+class Watch:
+    """Ground truth from the board: minimum separation between airborne vehicles, and stillness."""
+
+    def __init__(self, board: Board):
+        self.board = board
+        self.min_sep = np.inf
+        self.still_since = None
+        self.moved = False          # something moved since the last event (a re-form has begun)
+
+    def sample(self) -> float:
+        s = self.board.slots
+        live = self.board.live(2.0)
+        t = float(s["t"][live].max()) if live.any() else 0.0
+        pos, vel = s["pos_ned"][live], s["vel_ned"][live]
+        up = -pos[:, 2] > AIRBORNE_M
+        if up.sum() >= 2:
+            p = pos[up]
+            d = np.linalg.norm(p[:, None] - p[None], axis=2)
+            d[np.diag_indices_from(d)] = np.inf
+            self.min_sep = min(self.min_sep, float(d.min()))
+        moving = np.linalg.norm(vel[up], axis=1).max() if up.any() else 0.0
+        if moving >= STILL_MPS:
+            self.still_since, self.moved = None, True
+        elif self.still_since is None:
+            self.still_since = t
+        return t
+
+    def event(self) -> None:
+        self.still_since, self.moved = None, False
+
+    def settled(self, t: float, since: float) -> bool:
+        """Moved since the event and still again for STILL_S (or never moved within 30 s sim)."""
+        if not self.moved:
+            return t - since > 30.0
+        return self.still_since is not None and t - self.still_since >= STILL_S
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--agents", type=int, default=12)
+    ap.add_argument("--sim-minutes", type=float, default=6.0)
+    ap.add_argument("--phase-minutes", type=float, default=2.0)
+    ap.add_argument("--kill-minutes", type=float, default=1.5)
+    ap.add_argument("--speedup", type=float, default=3.0)
+    a = ap.parse_args(argv)
+    n = a.agents
+    size = max(2.0, 0.6 * n / np.pi)          # circle radius that spaces n followers ~1.2 m apart
+    base = free_port_block(n)
+    with tempfile.TemporaryDirectory() as d:
+        path = os.path.join(d, "soak.board")
+        swarm = subprocess.Popen(agent_cmd("spawn", f"--count={n}", f"--base-port={base}", f"--speedup={a.speedup:g}",
+                                           "--layout=grid", "--spacing=3", "--restart", "--max-restarts=100",
+                                           "--quiet", f"--board={path}", "--out=none",
+                                           f"--router=tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"),
+                                 cwd=REPO, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        svc = None
+        try:
+            deadline = time.monotonic() + 60
+            while not os.path.exists(path) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            time.sleep(1.0)
+            board = Board.open(path)
+            watch = Watch(board)
+            svc = service(n, base, SHAPES[0], size, a.speedup)
+            rss0, svc_rss0 = None, None
+            phase, kills, events = 0, 0, []
+            t_end = a.sim_minutes * 60.0
+            t = watch.sample()
+            t_start = t
+            next_phase, next_kill = t + a.phase_minutes * 60, t + a.kill_minutes * 60
+            reform, pending = [], None
+            while t - t_start < t_end:
+                time.sleep(0.05)
+                t = watch.sample()
+                if svc.poll() is not None:
+                    events.append(f"service died unasked at sim {t:.0f} s: {svc.stderr.read()[-300:]}")
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], size, a.speedup)
+                if rss0 is None and t - t_start > 60:
+                    rss0 = np.nanmean([rss_mb(int(p)) for p in board.slots["pid"] if p])
+                    svc_rss0 = rss_mb(svc.pid)
+                if pending is not None and watch.settled(t, pending[1]):
+                    reform.append((pending[0], t - pending[1] - STILL_S))
+                    pending = None
+                if t >= next_phase:
+                    phase += 1
+                    sig = signal.SIGKILL if phase == 2 else signal.SIGTERM
+                    stop_process(svc, sig)
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], size, a.speedup)
+                    pending, next_phase = (f"shape {SHAPES[phase % len(SHAPES)]}"
+                                           + (" after a SIGKILLed service" if sig == signal.SIGKILL else ""), t), \
+                        t + a.phase_minutes * 60
+                    watch.event()
+                elif t >= next_kill:
+                    k = 2 + kills % (n - 1)
+                    pid = int(board.slots["pid"][k - 1])
+                    os.kill(pid, signal.SIGKILL)
+                    kills += 1
+                    pending, next_kill = (f"follower {k} killed", t), t + a.kill_minutes * 60
+                    watch.event()
+            rss1 = np.nanmean([rss_mb(int(p)) for p in board.slots["pid"] if p])
+            svc_rss1 = rss_mb(svc.pid)
+        finally:
+            if svc is not None:
+                stop_process(svc)
+            stop_process(swarm)
+        log = swarm.stderr.read()
+        deaths = [line for line in log.splitlines() if " died" in line]
+        restarts = sum("restarted:" in line for line in log.splitlines())
+        unasked = [line for line in deaths if "SIGKILL" not in line]
+    print(f"soak: {n} agents, {a.sim_minutes:g} sim min at {a.speedup:g}x, {phase} service restarts (one SIGKILL), "
+          f"{kills} followers killed and {restarts} restarted by spawn")
+    print(f"  crashes: {len(unasked)} agent deaths not caused by the soak, {sum('unasked' in e for e in events)} "
+          "service deaths" + ("".join("\n    " + x for x in unasked + events)))
+    print(f"  memory: agents {rss0:.1f} -> {rss1:.1f} MB RSS each (mean); service {svc_rss0:.1f} -> {svc_rss1:.1f} MB")
+    print(f"  minimum separation between airborne vehicles: {watch.min_sep:.2f} m (floor 0.5 m: ratio "
+          f"{watch.min_sep / 0.5:.2f})")
+    worst = max(reform, key=lambda r: r[1]) if reform else ("none settled", float("nan"))
+    print(f"  re-form (still within {STILL_MPS * 100:.0f} cm/s): {len(reform)} of {phase + kills} events settled; "
+          f"longest {worst[1]:.1f} s sim ({worst[0]})")
+    sys.stdout.flush()
+
+
+if __name__ == "__main__":
+    main()
