@@ -26,7 +26,9 @@ from tests import netns
 from tests.agentproc import REPO, Gcs
 from tests.zobserver import StateObserver, client_config
 
-SPEED = 10
+# 5x, not 10x: inside the whole suite the closest pair (leader and a follower during assembly) once came to
+# 0.84 m against the 0.9 m bound at 10x, while alone it held in every run (agents a wake or two apart in sim time)
+SPEED = 5
 PORT = 7447
 BASE = 14560
 AVD_DIST = 1.0
