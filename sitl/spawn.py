@@ -101,31 +101,37 @@ def _listening(endpoint: str) -> bool:
     return False
 
 
-def _router_child(endpoint: str, zenoh_config: str | None, parent_pid: int) -> None:
-    """Runs in a forked child: the swarm's Zenoh router; never returns."""
+def fork_helper(body, own_session: bool = False) -> int:
+    """Fork one of the swarm's helper processes (the Zenoh router, the clock server); returns its pid.
+    The child ignores Ctrl-C (the parent stops it), closes every inherited socket, dies with the parent,
+    and exits with body()'s code (1 if it raises)."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    parent = os.getpid()
+    pid = os.fork()
+    if pid:
+        return pid
     code = 1
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)
-        # a session of its own is a scheduler group of its own (autogroup): a few hundred agents
-        # busy on their wake-ups cannot starve the router every one of them depends on
-        os.setsid()
+        if own_session:
+            os.setsid()
         _close_inherited_sockets()
         _set_pdeathsig()
-        if os.getppid() != parent_pid:
+        if os.getppid() != parent:                # the parent died between fork and prctl
             os._exit(1)
-        from .router import serve
-        code = serve([endpoint], [], zenoh_config, lambda text: print(f"{PROG}: {text}", file=sys.stderr, flush=True))
+        code = body()
     finally:
         os._exit(code)
 
 
 def _fork_router(endpoint: str, zenoh_config: str | None) -> int:
-    sys.stdout.flush()
-    sys.stderr.flush()
-    pid = os.fork()
-    if pid == 0:
-        _router_child(endpoint, zenoh_config, os.getppid())
-    return pid
+    def body():
+        from .router import serve
+        return serve([endpoint], [], zenoh_config, _say)
+    # a session of its own is a scheduler group of its own (autogroup): a few hundred agents
+    # busy on their wake-ups cannot starve the router every one of them depends on
+    return fork_helper(body, own_session=True)
 
 
 def layout_positions(layout: str, count: int, spacing: float) -> list[tuple[float, float, float]]:
@@ -179,11 +185,11 @@ def warm_up() -> None:
         v.vel_ned, v.power_w, v.volts, v.euler, v.rates_body  # noqa: B018 - compile the read-outs too
 
 
-def _set_pdeathsig() -> None:
+def _set_pdeathsig(sig: int = signal.SIGTERM) -> None:
     try:
         import ctypes
         libc = ctypes.CDLL(None, use_errno=True)
-        libc.prctl(1, signal.SIGTERM, 0, 0, 0)     # PR_SET_PDEATHSIG
+        libc.prctl(1, sig, 0, 0, 0)     # PR_SET_PDEATHSIG
     except Exception:
         pass
 

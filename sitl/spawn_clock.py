@@ -8,9 +8,7 @@ that serves the epoch to standalone agents (`clock_zenoh.py`).
 from __future__ import annotations
 
 import dataclasses
-import os
 import signal
-import sys
 import threading
 
 from .board import Board
@@ -36,7 +34,6 @@ class SpawnClock:
         self.lockstep = lockstep
         self.epoch = None
         self.speedup = speedup
-        self._server_pid = None
 
     def start(self) -> None:
         """The epoch: now, just before the first fork."""
@@ -52,28 +49,14 @@ class SpawnClock:
 
     def serve_over_zenoh(self, swarm: str, connect, zenoh_config: str | None) -> int:
         """Fork the child that answers quadswarm/<swarm>/clock with this epoch; returns its pid."""
-        from .spawn import PROG, _close_inherited_sockets, _set_pdeathsig
-        sys.stdout.flush()
-        sys.stderr.flush()
-        parent = os.getpid()
-        pid = os.fork()
-        if pid == 0:
-            code = 1
-            try:
-                signal.signal(signal.SIGINT, signal.SIG_IGN)
-                _close_inherited_sockets()
-                _set_pdeathsig()
-                if os.getppid() != parent:
-                    os._exit(1)
-                from .clock_zenoh import serve
-                stop = threading.Event()
-                signal.signal(signal.SIGTERM, lambda *_: stop.set())
-                code = serve(self.epoch, swarm, connect, zenoh_config, stop,
-                             lambda text: print(f"{PROG}: {text}", file=sys.stderr, flush=True))
-            finally:
-                os._exit(code)
-        self._server_pid = pid
-        return pid
+        from .spawn import _say, fork_helper
+
+        def body():
+            from .clock_zenoh import serve
+            stop = threading.Event()
+            signal.signal(signal.SIGTERM, lambda *_: stop.set())
+            return serve(self.epoch, swarm, connect, zenoh_config, stop, _say)
+        return fork_helper(body)
 
     def close(self) -> None:
         self.board.close()

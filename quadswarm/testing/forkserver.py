@@ -30,11 +30,6 @@ import time
 STOP_GRACE_S = 3.0          # wall s an agent has to stop on SIGTERM before SIGKILL
 
 
-def _pdeathsig_kill() -> None:
-    import ctypes
-    ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGKILL, 0, 0, 0)     # PR_SET_PDEATHSIG
-
-
 def _as_child(log_path: str, parent_pid: int) -> None:
     """In a freshly forked child: stdio to its log file, die with the server."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -46,7 +41,8 @@ def _as_child(log_path: str, parent_pid: int) -> None:
     os.dup2(fd, 2)
     os.close(fd)
     os.close(null)
-    _pdeathsig_kill()
+    from quadswarm.sitl.spawn import _set_pdeathsig
+    _set_pdeathsig(signal.SIGKILL)      # SIGKILL: a paused (SIGSTOPped) agent dies too
     if os.getppid() != parent_pid:               # the server died between fork and prctl
         os._exit(1)
 
