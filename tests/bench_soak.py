@@ -25,6 +25,7 @@ import tempfile
 import time
 
 import numpy as np
+import psutil
 
 from quadswarm.sitl.board import Board
 from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
@@ -35,13 +36,9 @@ STILL_MPS, STILL_S, AIRBORNE_M = 0.05, 1.0, 0.5
 
 def rss_mb(pid: int) -> float:
     try:
-        with open(f"/proc/{pid}/status") as f:
-            for line in f:
-                if line.startswith("VmRSS:"):
-                    return int(line.split()[1]) / 1024.0
-    except FileNotFoundError:
-        pass
-    return float("nan")
+        return psutil.Process(pid).memory_info().rss / 2**20
+    except psutil.NoSuchProcess:
+        return float("nan")
 
 
 def service(count, base, shape, size, speedup):
