@@ -22,6 +22,7 @@ import numpy as np
 SLOT = np.dtype([("wall", "<f8"), ("t", "<f8"), ("pos_ned", "<f8", 3), ("vel_ned", "<f8", 3),
                  ("state", "<i8"), ("pid", "<i8")], align=True)
 EMPTY, RUNNING, STOPPED = 0, 1, 2
+START_GRACE_S = 10.0     # wall s an expected agent may take to write its slot the first time
 
 
 class Board:
@@ -71,10 +72,13 @@ class Board:
         self.slots[sysid - 1]["state"] = STOPPED
 
     def live(self, stall_s: float, now: float | None = None) -> np.ndarray:
-        """Mask of the slots whose agent runs and wrote within stall_s wall seconds."""
+        """Mask of the slots whose agent runs and wrote within stall_s wall seconds; an expected agent
+        that has not written yet (pid 0) gets START_GRACE_S, since a fork's first write can take longer
+        than a stall, and a barrier that dropped it would race ahead of it."""
         now = time.monotonic() if now is None else now
         s = self.slots
-        return (s["state"] == RUNNING) & (now - s["wall"] < stall_s)
+        age = now - s["wall"]
+        return (s["state"] == RUNNING) & ((age < stall_s) | ((s["pid"] == 0) & (age < START_GRACE_S)))
 
     def skew(self, stall_s: float = 1.0) -> float:
         """Sim seconds between the most advanced and the least advanced live agent, now (nan: none)."""

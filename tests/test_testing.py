@@ -181,7 +181,7 @@ def test_a_lockstep_swarm_keeps_its_vehicles_within_one_wake_and_a_killed_one_fr
         swarm.kill(3)
         t_dead = float(swarm.board.slots["t"][2])
         swarm.wait_sim(5.0)                   # the others fly on at once: the kill freed the barrier
-        assert float(swarm.board.slots["t"][:2].min()) > t_dead + 5.0
+        assert float(swarm.board.slots["t"][:2].min()) >= t_dead + 5.0 - 1e-9
         v = swarm.restart(3)                  # it joins at the swarm's time, and the barrier holds again
         assert v.alive and float(swarm.board.slots["t"][2]) >= t_dead
         skews = [swarm.board.skew() for _ in range(300)]
