@@ -174,6 +174,7 @@ def test_unsigned_and_wrong_key_clients_cannot_arm_or_move_a_signed_agent(tmp_pa
         owner = fleet.gcs(1, signing_key=KEY, source_system=254, heartbeat_hz=2)
         owner.wait_heartbeat()
         owner.wait_sim(1.0)
+        owner.wait_until(lambda g: g.position() is not None, 10, "the owner's first position")
         start = owner.position()
         unsigned = fleet.gcs(1, heartbeat_hz=0)
         sent = 1 + _attack(unsigned)                              # its first HEARTBEAT, then the attack
