@@ -88,7 +88,10 @@ class Board:
     def close(self) -> None:
         """Unmap; the board's maker also removes its file."""
         self.slots = None
-        self.mem.close()
+        try:
+            self.mem.close()
+        except BufferError:
+            pass        # a caller still holds a view of the slots (a traceback's frame): unmapped when it goes
         if self.owner and self.path is not None:
             try:
                 os.unlink(self.path)

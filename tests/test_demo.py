@@ -25,7 +25,10 @@ D = 1.5 * math.sqrt(3)
 def runs(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("demo"))
     scenario = demo.Scenario.load()
-    res = {m: demo.fly(scenario, m, out, log=lambda *_: None, speedup=SPEEDUP, dwell_first=15.0, dwell=12.0,
+    # The first dwell is longer than the demo's 15 s: the potential field's inter-follower mode decays with a time
+    # constant of about 2.5 s (measured on run_potential.csv), so at 15 s d_ij is still 0.2-0.35 mm from the shape
+    # (at the thesis band's edge); at 20 s it is below 0.05 mm.
+    res = {m: demo.fly(scenario, m, out, log=lambda *_: None, speedup=SPEEDUP, dwell_first=20.0, dwell=12.0,
                        gcs_out="none") for m in ("geometric", "potential")}
     return res, out
 

@@ -323,11 +323,12 @@ class Swarm:
 
     # ------------------------------------------------------------------ what happened
     def sim_time(self, sysid: int) -> float:
-        """Vehicle sysid's sim time (s since its boot) at its latest Zenoh state."""
-        with self.truth.cond:
-            if sysid not in self.truth.latest:
-                raise SwarmError(f"no state heard from vehicle sysid {sysid}")
-            return float(self.truth.latest[sysid][1]["t"])
+        """Vehicle sysid's sim time (s on the swarm clock) at its latest wake-up, read from the shared
+        board: Zenoh states arrive late by a delivery, which at speedup max is seconds of sim time."""
+        self[sysid]
+        if self.board is None or self.board.slots["pid"][sysid - 1] == 0:
+            raise SwarmError(f"vehicle sysid {sysid} has not run a step yet")
+        return float(self.board.slots["t"][sysid - 1])
 
     def states(self) -> dict[int, dict]:
         """Each running vehicle's latest Zenoh state (design.md's JSON: t, pos_ned, vel_ned, yaw, armed, mode)."""
@@ -394,8 +395,10 @@ class Swarm:
                 self.truth.cond.wait(0.1)
 
     def _sim_or_zero(self, sysid: int) -> float:
-        doc = self.truth.latest.get(sysid)
-        return float(doc[1]["t"]) if doc else 0.0
+        try:
+            return self.sim_time(sysid)
+        except SwarmError:
+            return 0.0
 
     # ------------------------------------------------------------------ failure report
     def _tail(self, name: str) -> str:
