@@ -12,5 +12,6 @@ def test_mavsdk_script_takes_off_to_its_altitude_and_lands(swarm):
     peak_true = -rec["d"].min()
     assert abs(peak_true - 3.0) < 0.15               # the takeoff altitude, with the reference's overshoot
     assert abs(peak_believed - peak_true) < 0.05     # MAVSDK's view is the simulator's
-    last = swarm.states()[1]
-    assert not last["armed"] and abs(last["pos_ned"][2]) < 0.02
+    # MAVSDK saw the disarm in a HEARTBEAT; the published state that says so may still be on its way
+    swarm.wait_until(lambda s: not s.states()[1]["armed"], 2.0, "the disarm in the published state")
+    assert abs(swarm.states()[1]["pos_ned"][2]) < 0.02

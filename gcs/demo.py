@@ -127,7 +127,7 @@ class Scenario:
         starts = self.starts(run)
         argv = ["--config", self.path, f"--count={len(starts)}", f"--base-port={base_port}",
                 "--takeoff-alt=" + ",".join(f"{k}:{p[2]:g}" for k, p in enumerate(starts, 1)),
-                f"--speedup-hint={speedup or self.speedup:g}", *run.gcs_argv()]
+                f"--speedup-hint={_hint(speedup or self.speedup):g}", *run.gcs_argv()]
         argv += (["--quiet"] if quiet else []) + ([f"--record={record}"] if record else [])
         argv += [f"--dwell={dwell:g}"] if dwell is not None else []
         cfg = flags.config_from_args(flags.parse(argv, "quadswarm demo"))
@@ -135,6 +135,11 @@ class Scenario:
         n = len(cfg.plan.waypoints) if cfg.plan.waypoints is not None else 1
         first = self.dwell_first if dwell_first is None else dwell_first
         return dataclasses.replace(cfg, plan=dataclasses.replace(cfg.plan, dwell=(first,) + (dw,) * (n - 1)))
+
+
+def _hint(speedup: float) -> float:
+    """The service's speedup hint: a swarm at --speedup max runs at some tens, as measured here."""
+    return speedup if math.isfinite(speedup) else 50.0
 
 
 def start_swarm(positions_alt, base_port: int, speedup: float, layout_dir: str, extra=(),
@@ -148,7 +153,7 @@ def start_swarm(positions_alt, base_port: int, speedup: float, layout_dir: str, 
         f.writelines(f"{x},{y},0\n" for x, y, _alt in positions_alt)
     router = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
     cmd = [sys.executable, "-m", "quadswarm", "spawn", "--count", str(len(positions_alt)), "--layout", layout,
-           "--base-port", str(base_port), "--speedup", f"{speedup:g}", "--out", gcs_out, "--router", router,
+           "--base-port", str(base_port), "--speedup", f"{speedup:g}" if math.isfinite(speedup) else "max", "--out", gcs_out, "--router", router,
            "--swarm", f"demo{os.getpid()}", "--quiet", *extra]
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
 
@@ -164,16 +169,22 @@ def stop_swarm(proc: subprocess.Popen) -> None:
 
 
 def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=None, quiet=True, log=print,
-        pf_mode="2d", speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT):
+        pf_mode="2d", speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT, lockstep=False):
     """Spawn the agents (streaming to `gcs_out` as well), fly one run of the scenario with `method`,
-    stop them; returns the service Result."""
+    stop them; returns the service Result. With `lockstep` the agents and the service step on one
+    swarm clock (gcs.lockstep), and the run is repeatable: the same CSV every time."""
     run = scenario.run_for(method, pf_mode)
     speedup = speedup or scenario.speedup
     base = base_port or free_port_block(len(scenario.starts(run)))
     rec = os.path.join(out_dir, f"run_{method}.csv") if out_dir else None
     cfg = scenario.gcs_config(run, base, rec, quiet, speedup, dwell_first, dwell)
     tmp = tempfile.mkdtemp(prefix="quadswarm-demo-")
-    swarm = start_swarm(scenario.starts(run), base, speedup, tmp, gcs_out=gcs_out)
+    extra = ()
+    if lockstep:
+        board = os.path.join(tmp, "swarm.board")
+        extra = ("--lockstep", "--lockstep-gcs", "--board", board)
+        cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, lockstep=board))
+    swarm = start_swarm(scenario.starts(run), base, speedup, tmp, extra, gcs_out=gcs_out)
     try:
         t = time.monotonic()
         svc = FormationService(cfg)

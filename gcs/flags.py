@@ -137,6 +137,9 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     r.add_argument("--settle-band", type=float, default=0.05, help="settle band around the slot, m")
     r.add_argument("--converge-band", type=float, default=0.01, help="convergence band on R_i and d_ij, m")
     r.add_argument("--max-wall", type=float, default=None, help="stop after this many wall seconds")
+    r.add_argument("--lockstep", metavar="BOARD", default=None,
+                   help="step on the swarm clock of `quadswarm spawn --lockstep --lockstep-gcs --board BOARD`: the "
+                        "agents wait for each pass of the service, and the same run gives the same CSV")
     r.add_argument("--on-exit", choices=list(ON_EXIT_MODES), default="hold",
                    help="what the vehicles do when the service ends (hold: keep the last setpoint in GUIDED)")
     r.add_argument("--quiet", action="store_true")
@@ -203,7 +206,8 @@ def config_from_args(a) -> Config:
                           ShapeConfig.parse_slots(a.slots)),
         law=law, plan=_plan(a), output=OutputConfig(a.rate),
         report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit, tlog=a.tlog),
-        run=RunConfig(a.duration, a.max_wall, quiet=a.quiet, view=parse_address(a.view) if a.view else None))
+        run=RunConfig(a.duration, a.max_wall, quiet=a.quiet, view=parse_address(a.view) if a.view else None,
+                      lockstep=a.lockstep))
 
 
 # ---- --config FILE, where FILE may be a demo scenario --------------------------------------

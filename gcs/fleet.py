@@ -49,7 +49,8 @@ class FleetIndex:
 
 @dataclass(frozen=True, eq=False)
 class FleetSnapshot:
-    """Every known vehicle at one instant, rows in the order the vehicles were first heard.
+    """Every known vehicle at one instant, rows in ascending sysid order (whatever order they were heard in,
+    so sums over the fleet add in the same order in every run).
 
     Attributes
     ----------
@@ -72,7 +73,7 @@ class FleetSnapshot:
     fresh : (n,) bool
         A position arrived since the last setpoint went to this vehicle.
     t_pos : (n,) float
-        Swarm sim time at which each last position arrived, s (positions of different
+        Swarm sim time at which each last position was sampled, s (positions of different
         vehicles are sampled at different instants).
     """
 
@@ -137,8 +138,8 @@ class FleetTable:
 
     Each VehicleLink writes its row as its messages arrive (gcs.vehicle_link), so a snapshot
     is a copy of a few arrays, whatever the number of vehicles. Columns as FleetSnapshot's,
-    plus the wall times (monotonic s) of each vehicle's last heartbeat and position, and the sim
-    time (s, the swarm clock's reading) it was last heard at (`heard_t`).
+    plus the wall times (monotonic s) of each vehicle's last heartbeat and position, its last position's
+    time_boot (s, `pos_boot`) and the sim time (s, the swarm clock's reading) it was last heard at (`heard_t`).
     """
 
     def __init__(self, capacity: int = 16):
@@ -157,7 +158,8 @@ class FleetTable:
                                          ("vel_ned", (3,), 0.0, float), ("yaw", (), 0.0, float),
                                          ("mode", (), -1, int), ("armed", (), False, bool),
                                          ("last_heartbeat", (), 0.0, float), ("fresh", (), False, bool),
-                                         ("pos_wall", (), 0.0, float), ("heard_t", (), 0.0, float)):
+                                         ("pos_wall", (), 0.0, float), ("pos_boot", (), 0.0, float),
+                                         ("heard_t", (), 0.0, float)):
             setattr(self, name, column(shape, fill, dtype))
         self.capacity = capacity
 
@@ -179,6 +181,7 @@ class FleetView:
         self.leader = leader
         self.link_timeout = link_timeout
         self._index = FleetIndex(())
+        self._order = None          # table rows in sysid order (None: they already are)
 
 
     def snapshot(self, wall: float) -> FleetSnapshot:
@@ -187,13 +190,18 @@ class FleetView:
         t = clock.now(wall)
         n = tb.n
         if n != len(self._index.sysids):          # vehicles are added, never removed
-            self._index = FleetIndex(tb.sysids[:n])
+            order = np.argsort(tb.sysids[:n], kind="stable")
+            self._order = None if np.array_equal(order, np.arange(n)) else order
+            self._index = FleetIndex(sorted(tb.sysids[:n]))
+        order = self._order
+
+        def col(a):
+            return a[:n].copy() if order is None else a[order]
         sysids = self._index.sysids
         leader = self.leader if self.leader is not None else (min(sysids) if n else None)
-        # the swarm clock's reading when each sample arrived: its age in sim seconds back from t
-        t_pos = t - (wall - tb.pos_wall[:n]) * clock.rate
-        silent_wall = wall - np.maximum(tb.last_heartbeat[:n], tb.pos_wall[:n])
-        lost = (clock.running(wall) - tb.heard_t[:n] >= self.link_timeout) & (silent_wall >= LINK_TIMEOUT_MIN_WALL_S)
-        return FleetSnapshot(t, leader, self._index, tb.has_pos[:n].copy(), tb.pos_ned[:n].copy(),
-                             tb.vel_ned[:n].copy(), tb.yaw[:n].copy(), tb.mode[:n].copy(), tb.armed[:n].copy(),
-                             ~lost, tb.fresh[:n].copy(), t_pos)
+        pos_wall = col(tb.pos_wall)
+        t_pos = clock.sample_time(t, wall, pos_wall, col(tb.pos_boot))
+        silent_wall = wall - np.maximum(col(tb.last_heartbeat), pos_wall)
+        lost = (clock.running(wall) - col(tb.heard_t) >= self.link_timeout) & (silent_wall >= LINK_TIMEOUT_MIN_WALL_S)
+        return FleetSnapshot(t, leader, self._index, col(tb.has_pos), col(tb.pos_ned), col(tb.vel_ned), col(tb.yaw),
+                             col(tb.mode), col(tb.armed), ~lost, col(tb.fresh), t_pos)

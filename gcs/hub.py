@@ -109,6 +109,7 @@ class Hub:
         self._hb_mav = MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
         share(self.signing, self._hb_mav)
         self._last_hb = 0.0
+        self._last_hb_t = -math.inf
         self.msgs_in = 0
         self.tlog: TelemetryLog | None = None   # --tlog: every packet seen and sent
 
@@ -198,7 +199,7 @@ class Hub:
     # ---- I/O ---------------------------------------------------------------------
     def heartbeat(self, wall: float):
         """GCS HEARTBEAT to every configured target and every known vehicle."""
-        self._last_hb = wall
+        self._last_hb, self._last_hb_t = wall, self.clock.now()
         self.signing.tick()
         m = self._hb_mav.heartbeat_encode(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
                                           mavlink.MAV_STATE_ACTIVE)
@@ -218,11 +219,18 @@ class Hub:
                 v.writer.send_unlogged(buf)
                 sent.add(key)
 
-    def poll(self, timeout: float) -> int:
-        """Wait up to `timeout` wall s for data, then drain every socket. Returns messages handled."""
+    def _heartbeat_due(self, wall: float) -> bool:
+        """1 Hz of SIM time (a vehicle's GCS failsafe counts sim seconds): on a stepped clock (gcs.lockstep)
+        exactly, else from the wall clock at the measured rate, at most 20 per wall second."""
+        if self.clock.stepped:
+            return self.clock.now() - self._last_hb_t >= 1.0 - 1e-9
+        return wall - self._last_hb >= min(1.0, max(0.05, 1.0 / max(self.clock.rate, 1e-6)))
+
+    def poll(self, timeout: float, budget: float = DRAIN_BUDGET_S) -> int:
+        """Wait up to `timeout` wall s for data, then drain every socket for up to `budget` wall s (inf:
+        until empty). Returns messages handled."""
         wall = time.monotonic()
-        # 1 Hz of SIM time (a vehicle's GCS failsafe counts sim seconds), at most 20 per wall second
-        if wall - self._last_hb >= min(1.0, max(0.05, 1.0 / max(self.clock.rate, 1e-6))):
+        if self._heartbeat_due(wall):
             self.heartbeat(wall)
         if not self.socks:
             time.sleep(max(0.0, timeout))
@@ -234,7 +242,7 @@ class Hub:
         n = 0
         # a budget, not "until empty": on a loaded machine the vehicles send as fast as the service drains,
         # and an unbounded drain held the loop for up to 6 s without a pass (what is left waits for the next)
-        until = time.monotonic() + DRAIN_BUDGET_S
+        until = time.monotonic() + budget
         for s in ready:
             while time.monotonic() < until:
                 try:

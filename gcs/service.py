@@ -31,6 +31,7 @@ from .fence import Fences
 from .fleet import FleetView
 from .hub import Hub, LinkConfig
 from .law import LawInput, run_chain
+from .lockstep import BoardClock, ServiceBarrier
 from .laws import LawConfig, build_chain, build_trim
 from .membership import FLY, HOLD, Membership, MembershipConfig
 from .mission import MissionPlan
@@ -50,13 +51,15 @@ class RunConfig:
     """duration : sim s after the start (None: until the plan ends; 0: forever)
     max_wall : give up after this many wall s (None: never)
     pass_gap : wall s between the loop's wake-ups, at most;  quiet : print nothing
-    view : (host, port) to serve the live view on (gcs.view), or None"""
+    view : (host, port) to serve the live view on (gcs.view), or None
+    lockstep : the swarm's board file to step on (gcs.lockstep), or None"""
 
     duration: float | None = None
     max_wall: float | None = None
     pass_gap: float = 0.005
     quiet: bool = False
     view: tuple | None = None
+    lockstep: str | None = None
 
     def __post_init__(self):
         for name, v in (("--duration", self.duration), ("--max-wall", self.max_wall)):
@@ -126,7 +129,10 @@ class FormationService:
         self.cfg = cfg
         self.out = out if out is not None else sys.stdout
         self.events: list = []
+        self.barrier = ServiceBarrier(cfg.run.lockstep) if cfg.run.lockstep else None
         self.hub = Hub.connect(cfg.links)
+        if self.barrier is not None:
+            self.hub.clock = BoardClock(cfg.links.speedup_hint)
         if cfg.report.tlog:
             self.hub.open_tlog(cfg.report.tlog)
         self.view = FleetView(self.hub, cfg.bringup.leader, cfg.bringup.link_timeout)
@@ -188,6 +194,9 @@ class FormationService:
             self._loop(wall_start)
         except KeyboardInterrupt:
             self.log("interrupted")
+        finally:
+            if self.barrier is not None:       # before the on-exit action, which waits on the vehicles
+                self.barrier.leave()
         return self._finish(time.monotonic() - wall_start)
 
     # ---- the loop ------------------------------------------------------------------
@@ -223,6 +232,8 @@ class FormationService:
         """Pace the loop, then wait for datagrams; the wall time after, or None to stop (--max-wall)."""
         c = self.cfg.run
         wall = time.monotonic()
+        if self.barrier is not None:
+            return self._barrier_pass(wall_start, wall)
         # wake at most every pass_gap (and 4 times a setpoint period): datagrams that arrive meanwhile
         # are handled in one batch, since a wake-up costs more than a message
         self._gap = min(c.pass_gap, 0.25 / (self.cfg.output.rate * max(self.clock.rate, 1e-3)))
@@ -237,6 +248,38 @@ class FormationService:
         if self.plan is not None:
             timeout = min(timeout, max(0.0, self.clock.wall_at(self.recorder.next_tick, wall) - wall))
         self.hub.poll(timeout)
+        return time.monotonic()
+
+    def _barrier_pass(self, wall_start, wall):
+        """One wake-up of the swarm in lockstep (gcs.lockstep): release it, wait for it, read everything."""
+        c, b = self.cfg.run, self.barrier
+        self._gap = 0.0            # a pass per wake-up: each fresh position is used
+        if c.max_wall is not None and wall - wall_start > c.max_wall:
+            self.log(f"stopping: {c.max_wall:g} s wall limit")
+            return None
+        if b.release is None:
+            try:
+                t = b.join(self._stop)
+            except ValueError as e:                # no board at that path
+                self.log(str(e))
+                print(f"quadswarm gcs: error: {e}", file=sys.stderr)
+                return None
+            if t is None:
+                self.log(f"lockstep: no agent on the board {b.path}")
+                return None
+            self.log(f"lockstep: stepping with the swarm from sim {t:.2f} s")
+        else:
+            b.step()
+        seen = len(b.changes)
+        t = b.wait(self._stop)
+        if t is None:
+            return None
+        for when, left, back in b.changes[seen:]:
+            self.log(f"lockstep: sim {when:.2f} s: " + "; ".join(
+                [f"vehicle(s) {left} out of the barrier (silent for {b.stall_s:g} wall s)"] * bool(left)
+                + [f"vehicle(s) {back} back in it"] * bool(back)) + ": this run is not repeatable")
+        self.hub.clock.set(t)
+        self.hub.poll(0.0, budget=math.inf)
         return time.monotonic()
 
     def _start(self, fleet):
@@ -315,7 +358,12 @@ def main(argv=None) -> int:
     if isinstance(cfg, int):
         return cfg
     try:
-        res = FormationService(cfg, observers=[LiveView(cfg.run.view)] if cfg.run.view else []).run()
+        svc = FormationService(cfg, observers=[LiveView(cfg.run.view)] if cfg.run.view else [])
+    except ValueError as exc:              # --lockstep: no such board
+        print(f"quadswarm gcs: error: {exc}", file=sys.stderr)
+        return 2
+    try:
+        res = svc.run()
     except (RuntimeError, OSError) as exc:   # the vehicles refused (a mission upload), a log that cannot be written
         print(f"quadswarm gcs: {exc}", file=sys.stderr)
         return 1

@@ -24,6 +24,8 @@ class SimClock:
     output is continuous when the reference vehicle changes, and never runs backwards.
     """
 
+    stepped = False          # gcs.lockstep's BoardClock: sim time set by the swarm's barrier
+
     def __init__(self, speedup_hint: float = 1.0):
         self.rate = float(speedup_hint)
         self.source = None
@@ -70,6 +72,12 @@ class SimClock:
             out = self._last_out
         self._last_out = out
         return out
+
+    def sample_time(self, t: float, wall: float, pos_wall, pos_boot):
+        """Sim time (s) at which samples received at wall times `pos_wall` were taken, for a snapshot at
+        sim `t`, wall `wall`: their age on the wall clock at the clock's rate (the vehicles' own
+        time_boot, `pos_boot`, is on clocks of their own)."""
+        return t - (wall - pos_wall) * self.rate
 
     def wall_at(self, t_sim: float, wall_now: float) -> float:
         """Wall time, s, at which the clock will read t_sim (an estimate at the current rate)."""

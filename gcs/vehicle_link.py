@@ -245,7 +245,7 @@ class VehicleLink:
             if self.frame is not None:
                 self._set_ned()
             self.t_boot = m.time_boot_ms * 1e-3
-            tb.pos_wall[r] = wall
+            tb.pos_wall[r], tb.pos_boot[r] = wall, self.t_boot
             tb.fresh[r] = True
             self.hub.on_time(self, self.t_boot, wall)
             tb.heard_t[r] = self.hub.clock.running(wall)

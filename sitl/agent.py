@@ -43,7 +43,7 @@ from .mavlink.signing import SigningService, startup_key
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
-from .swarm_clock import Lockstep
+from .swarm_clock import BoardNeighbours, Lockstep
 from .zenoh_plane import NeighbourLink, PlaneSettings, ZenohPlane
 
 IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.next_dt)
@@ -80,13 +80,11 @@ class Agent:
         else:
             self.state = VehicleState(cfg.sysid, uid, cfg.origin, int(time.time() * 1e6))
             self.pacer = Pacer(cfg.speedup, vehicle.t)
-        self.slot = SlotWriter(board, cfg.sysid) if board is not None else None
+        self.slot = SlotWriter(board, cfg.sysid, self.dt) if board is not None else None
         if cfg.lockstep and self.slot is None:
             raise ValueError("lockstep needs the swarm's board (spawn --lockstep)")
         self.lockstep = Lockstep(self.slot) if cfg.lockstep else None
         self._refresh_state()
-        if self.slot is not None:
-            self.slot.write(vehicle.t, self.state.pos_ned, self.state.vel_ned)
         self.host = Host(self.transport.mav, self.state, self.ap, self.params, self.set_param)
         self.registry = Registry(cfg.sysid, lambda text: self.host.statustext(Severity.ERROR, text))
         self.signing = self.transport.signing
@@ -101,10 +99,14 @@ class Agent:
         self._settlers = [s for s in mavlink_services if overrides(s, "settle")]
         self.neighbour_link = None
         if cfg.zenoh_connect:
-            plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config))
-            self.neighbour_link = NeighbourLink(plane, self.state, self.params, self.ap.set_neighbours,
+            plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config,
+                                                        observer_only=cfg.lockstep))
+            feed = None if self.lockstep is not None else self.ap.set_neighbours
+            self.neighbour_link = NeighbourLink(plane, self.state, self.params, feed,
                                                 lambda text: self.host.statustext(Severity.WARNING, text))
             self.services.insert(0, self.neighbour_link)
+        if self.lockstep is not None:           # neighbours from the board: exact, and the same every run
+            self.services.insert(0, BoardNeighbours(self.lockstep, self.state, self.params, self.ap.set_neighbours))
         self.running = True
         for prob in self.param_problems:
             self.host.statustext(Severity.WARNING, prob)
@@ -189,14 +191,22 @@ class Agent:
             v.start_clock(round(self.lockstep.slowest() / v.dt))
         elif v.t == 0.0 and self.cfg.epoch is not None:
             v.start_clock(self.cfg.epoch.first_step(self.dt, v.dt))    # the swarm's time from the first wake-up
+        if self.slot is not None:
+            # the first write, once the agent is built: a barrier waits for an expected slot until then
+            # (START_GRACE_S), and would drop one written early whose agent is slow to build (1 s)
+            self._refresh_state()
+            self.slot.write(v.t, self.state.pos_ned, self.state.vel_ned)
         end_t = v.t + self.cfg.duration if self.cfg.duration > 0 else math.inf
         perf = time.perf_counter
         while self.running and v.t < end_t - 1e-9:
             if self.lockstep is not None:
-                self.lockstep.wait(v.t, self.serve)
+                self.lockstep.wait(v.t, self.serve, lambda: self.running)
+                if not self.running:
+                    break
             w0 = perf()
-            # paced: datagrams were handled while waiting for this tick, no need to look again
-            self.wake(self.next_dt(), look=not pacer.paced)
+            # paced: datagrams were handled while waiting for this tick, no need to look again; in lockstep,
+            # look: what a lockstep service sent before releasing this step must act in it, every run
+            self.wake(self.next_dt(), look=not pacer.paced or self.lockstep is not None)
             delay = pacer.woke(perf() - w0, v.t)
             # sleep until the next tick in poll(): a datagram that arrives meanwhile is handled at
             # once (replies and ACKs go out without waiting for the tick; physics waits for it)

@@ -317,7 +317,7 @@ def main(argv: list[str] | None = None) -> int:
         configs, router = configs_from_args(a)
         if a.clock == "zenoh" and not configs[0].zenoh_connect:
             raise ValueError("--clock zenoh serves the clock over Zenoh: it needs --router or --zenoh-connect")
-        clock = SpawnClock(len(configs), configs[0].speedup, a.lockstep, a.board)
+        clock = SpawnClock(len(configs), configs[0].speedup, a.lockstep, a.board, a.lockstep_gcs)
         restarts = restart_configs(a, configs)
     except ValueError as e:
         return usage_error(PROG, str(e))

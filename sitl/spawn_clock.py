@@ -23,14 +23,21 @@ def add_clock_flags(g) -> None:
     g.add_argument("--board", metavar="FILE",
                    help="keep the agents' shared board in this file (e.g. /dev/shm/swarm.board) for tools to read: "
                         "each agent's sim time, position and liveness (without it: anonymous memory)")
+    g.add_argument("--lockstep-gcs", action="store_true",
+                   help="with --lockstep and --board FILE: the agents wait at sim 0 (up to 60 wall s) for "
+                        "`quadswarm gcs --lockstep FILE`, which then steps with them: the same run gives the same CSV")
 
 
 class SpawnClock:
-    def __init__(self, count: int, speedup: float, lockstep: bool, board_path: str | None):
+    def __init__(self, count: int, speedup: float, lockstep: bool, board_path: str | None, lockstep_gcs=False):
+        if lockstep_gcs and not (lockstep and board_path):
+            raise ValueError("--lockstep-gcs needs --lockstep and --board FILE (the service opens the board)")
         try:
             self.board = Board(count, board_path)
         except OSError as e:
             raise ValueError(f"--board {board_path}: {e.strerror}") from None
+        if lockstep_gcs:
+            self.board.expect_service()
         self.lockstep = lockstep
         self.epoch = None
         self.speedup = speedup

@@ -17,6 +17,16 @@ ArduPilot's shared-memory lockstep proposal, without a coordinator: each agent r
 the shared board (`board.py`). An agent that stops writing (killed, frozen by SIGSTOP, stuck) is
 out of the barrier after `stall_s` wall seconds, so one agent can never freeze the swarm; one that
 comes back is waited for again. While waiting the agent keeps answering MAVLink.
+
+In lockstep the neighbours an agent keeps clear of (on-board avoidance) come from the board
+(`BoardNeighbours`), not from the Zenoh plane: every agent's state at the previous wake-up, exact,
+and the same in every run, where a Zenoh sample arrives when the scheduler lets it. The plane still
+publishes every state for observers.
+
+A formation service can take part (`quadswarm gcs --lockstep FILE`, gcs/lockstep.py): it writes to
+the board's service slot the sim time up to which the agents may run, and moves it on one wake-up
+after it has read their telemetry and sent its setpoints. Every datagram it sent is then on the
+agents' sockets before they step, so each setpoint acts at the same sim instant in every run.
 """
 from __future__ import annotations
 
@@ -84,16 +94,19 @@ class Lockstep:
         return float(b.slots["t"][live].min()) if live.any() else math.inf
 
     def ready(self, t: float) -> bool:
-        """Every other live agent has reached sim time t (s)."""
-        return self._others_min() >= t - 1e-9
+        """Every other live agent has reached sim time t (s), and a formation service taking part lets
+        this agent's next wake-up (to t + step) run."""
+        return (self._others_min() >= t - 1e-9
+                and self.board.service_release(self.stall_s) >= t + self.writer.step - 1e-9)
 
     def slowest(self) -> float:
         """Where an agent (re)starting now joins: the least advanced other live agent's time, else 0."""
         t = self._others_min()
         return 0.0 if math.isinf(t) else t
 
-    def wait(self, t: float, serve) -> None:
-        """Block until `ready(t)`; serve(timeout_s) handles datagrams while it waits (it may return early).
+    def wait(self, t: float, serve, running=lambda: True) -> None:
+        """Block until `ready(t)` or until running() is false (the agent was told to stop); serve(timeout_s)
+        handles datagrams while it waits (it may return early).
 
         It yields the CPU rather than sleeping for the first SPIN_S: the agent it waits for is runnable,
         and a sleep's wake-up latency (50-100 us and more on a loaded machine) would be paid once per
@@ -109,5 +122,19 @@ class Lockstep:
                 serve(0.0)
             else:
                 serve(0.001)
-            if self.ready(t):
+            if self.ready(t) or not running():
                 return
+
+
+class BoardNeighbours:
+    """In lockstep, the agent's per-wake neighbour feed: the other agents' states at the wake-up this one
+    began, from the board, brought forward one wake-up along their velocity, within ZN_RANGE (m).
+    set_neighbours(sysid, [(sysid, pos_ned, vel_ned, range m)], nearest first) as the Zenoh feed's."""
+
+    def __init__(self, lockstep: Lockstep, state, params, set_neighbours):
+        self.lockstep, self.state, self.params, self.set_neighbours = lockstep, state, params, set_neighbours
+
+    def tick(self) -> None:
+        st, ls = self.state, self.lockstep
+        k = round(st.t / ls.writer.step) - 1             # the wake-up just integrated began at k * step
+        self.set_neighbours(st.sysid, ls.board.near_at(k, st.sysid, st.pos_ned, self.params["ZN_RANGE"], ls.stall_s))

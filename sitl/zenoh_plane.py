@@ -57,6 +57,8 @@ class PlaneSettings:
     sensing_range: float = 5.0         # D, m
     stale_s: float = 0.5               # sim s after which a silent neighbour is dropped
     lease_ms: int = 1000
+    # lockstep: neighbours come from the swarm's board; publish the observer state only, no cells, never block
+    observer_only: bool = False
 
 
 def session_config(connect, config_file: str | None, lease_ms: int = 1000) -> zenoh.Config:
@@ -145,9 +147,12 @@ class ZenohPlane:
         sw = self.s.swarm
         # BLOCK, not Zenoh's default DROP: a loaded router must not thin the 20 Hz an observer is promised;
         # a hung router cannot stall the vehicle, the 1 s lease closes the session long before the
-        # socket buffer fills at this rate
-        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid),
-                                                         congestion_control=zenoh.CongestionControl.BLOCK)
+        # socket buffer fills at this rate. In lockstep, DROP: there 20 Hz of sim time is up to a thousand
+        # puts a wall second, a starved router held them (and the agent) for over a second, and the
+        # agent fell out of the swarm's barrier; its neighbours come from the board, and it neither publishes
+        # nor follows cells (a cell's declaration waits on the router too)
+        cc = zenoh.CongestionControl.DROP if self.s.observer_only else zenoh.CongestionControl.BLOCK
+        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid), congestion_control=cc)
         self._token = self.session.liveliness().declare_token(nb.token_key(sw, self.sysid))
         self._alive = self.session.liveliness().declare_subscriber(
             nb.all_tokens(sw), handler=zenoh.handlers.FifoChannel(FIFO_DEPTH), history=True)
@@ -243,14 +248,16 @@ class ZenohPlane:
             if self.session is None:
                 return
         try:
-            self._follow_cells(pos_ned)
+            if not self.s.observer_only:
+                self._follow_cells(pos_ned)
             self._hear(t)
             if t >= self._next_pub_t:
                 period = 1.0 / self.s.rate_hz
                 self._next_pub_t = max(self._next_pub_t + period, t) if self._next_pub_t >= 0 else t + period
-                self._cell_sn += 1
-                self._cell_pub.put(nb.pack_cell(self.sysid, t, pos_ned, vel_ned, yaw, armed),
-                                   source_info=zenoh.SourceInfo(self._cell_pub.id, self._cell_sn))
+                if self._cell_pub is not None:
+                    self._cell_sn += 1
+                    self._cell_pub.put(nb.pack_cell(self.sysid, t, pos_ned, vel_ned, yaw, armed),
+                                       source_info=zenoh.SourceInfo(self._cell_pub.id, self._cell_sn))
                 self._state_pub.put(nb.state_json(self.sysid, t, pos_ned, vel_ned, yaw, armed, mode))
                 self.stats["published"] += 1
         except Exception as e:       # a session error must never stop the vehicle: start over
@@ -270,6 +277,7 @@ class NeighbourLink:
     say(text): how the agent tells its ground station (a STATUSTEXT) that someone publishes on its keys."""
 
     def __init__(self, plane: ZenohPlane, state, params, set_neighbours, say=None):
+        """set_neighbours: the autopilot's feed, or None when another source feeds it (lockstep's board)."""
         self.plane, self.state, self.params, self.set_neighbours = plane, state, params, set_neighbours
         self.say = say
         self._impostors_told = 0
@@ -287,7 +295,8 @@ class NeighbourLink:
         st, plane = self.state, self.plane
         self._follow_params()
         plane.tick(st.t, st.pos_ned, st.vel_ned, st.euler[2], st.armed, COPTER_MODE_NAMES.get(st.mode, str(st.mode)))
-        self.set_neighbours(st.sysid, plane.table.near(st.pos_ned, plane.s.sensing_range, st.t))
+        if self.set_neighbours is not None:
+            self.set_neighbours(st.sysid, plane.table.near(st.pos_ned, plane.s.sensing_range, st.t))
         st.zn_connected = plane.connected
         st.zn_neighbours = len(plane.table)
         st.zn_heard = plane.stats["heard"]

@@ -41,6 +41,16 @@ def agent_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "quadswarm", *args]
 
 
+def until(pred, timeout: float, what: str, poll_s: float = 0.01) -> None:
+    """Wait (wall clock) until pred() holds; AssertionError naming `what` after timeout s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return
+        time.sleep(poll_s)
+    raise AssertionError(f"timed out: {what}")
+
+
 def stop_process(proc: subprocess.Popen, sig=signal.SIGTERM, timeout: float = 10.0) -> int | None:
     if proc.poll() is None:
         try:

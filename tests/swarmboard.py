@@ -10,16 +10,26 @@ from quadswarm.sitl.board import Board
 from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
 
 
+def ran(board) -> bool:
+    """Every agent has run a step."""
+    return bool((board.slots["t"] > 0).all())
+
+
+def started(board) -> bool:
+    """Every agent has written its slot (it may stand at sim 0, waiting for a lockstep service)."""
+    return bool((board.slots["pid"] != 0).all())
+
+
 @contextlib.contextmanager
-def spawned(tmp_path, count, speedup, *extra, timeout=30.0):
-    """Yields (spawn process, its board, base port) once every agent has run; stops it on exit."""
+def spawned(tmp_path, count, speedup, *extra, timeout=30.0, ready=ran):
+    """Yields (spawn process, its board, base port) once `ready(board)`; stops it on exit."""
     path = os.path.join(str(tmp_path), "swarm.board")
     base = free_port_block(count)
     proc = subprocess.Popen(agent_cmd("spawn", f"--count={count}", f"--speedup={speedup}", f"--base-port={base}",
                                       "--out=none", "--zenoh-connect=none", "--router=none", "--quiet",
                                       f"--board={path}", *extra), cwd=REPO, stdin=subprocess.DEVNULL)
     try:
-        board = _open(path, proc, timeout)
+        board = _open(path, proc, timeout, ready)
         yield proc, board, base
         board.close()
     finally:
@@ -27,13 +37,13 @@ def spawned(tmp_path, count, speedup, *extra, timeout=30.0):
     assert not os.path.exists(path), "spawn left its board file behind"
 
 
-def _open(path, proc, timeout=30.0):
+def _open(path, proc, timeout, ready):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         assert proc.poll() is None, "spawn exited"
         with contextlib.suppress(FileNotFoundError, ValueError):
             board = Board.open(path)
-            if (board.slots["t"] > 0).all():           # every agent has run
+            if ready(board):
                 return board
             board.close()
         time.sleep(0.05)

@@ -6,22 +6,12 @@ timers run on wall time, so the agent runs at a modest speedup here.
 from __future__ import annotations
 
 import threading
-import time
 
 import pytest
 
-from tests.agentproc import start_agents
+from tests.agentproc import start_agents, until
 
 mavsdk = pytest.importorskip("mavsdk")
-
-
-def _until(pred, timeout, what):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if pred():
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"timed out: {what}")
 
 
 def test_mavsdk_health_takeoff_offboard_hold_land():
@@ -37,13 +27,13 @@ def test_mavsdk_health_takeoff_offboard_hold_land():
             system = m.first_autopilot(15.0)
             assert system is not None
             tel, act = Telemetry(system), Action(system)
-            _until(lambda: (lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable)(
+            until(lambda: (lambda h: h.is_global_position_ok and h.is_home_position_ok and h.is_armable)(
                 tel.health()), 15, "MAVSDK health ok")
             assert Param(system).get_param_float("WPNAV_SPEED") == 500.0
             act.set_takeoff_altitude(4.0)
             act.arm()
             act.takeoff()
-            _until(lambda: tel.position().relative_altitude_m > 3.85, 20, "takeoff to 4 m")
+            until(lambda: tel.position().relative_altitude_m > 3.85, 20, "takeoff to 4 m")
             assert tel.in_air()
             off = Offboard(system)
             target = PositionNedYaw(3.0, 2.0, -4.0, 0.0)
@@ -57,7 +47,7 @@ def test_mavsdk_health_takeoff_offboard_hold_land():
             th = threading.Thread(target=stream, daemon=True)
             th.start()
             try:
-                _until(lambda: (lambda p: abs(p.north_m - 3) < 0.1 and abs(p.east_m - 2) < 0.1)(
+                until(lambda: (lambda p: abs(p.north_m - 3) < 0.1 and abs(p.east_m - 2) < 0.1)(
                     tel.position_velocity_ned().position), 20, "offboard setpoint reached")
             finally:
                 stop.set()
@@ -65,7 +55,7 @@ def test_mavsdk_health_takeoff_offboard_hold_land():
             off.stop()
             act.hold()
             act.land()
-            _until(lambda: not tel.armed(), 40, "landed and disarmed")
+            until(lambda: not tel.armed(), 40, "landed and disarmed")
             p = tel.position_velocity_ned().position
             assert abs(p.down_m) < 0.05
         finally:
@@ -96,14 +86,14 @@ def test_mavsdk_mission_plugin_upload_is_accepted_and_flown():
                 items.append(MissionItem(latitude_deg=p.lat, longitude_deg=p.lon, relative_altitude_m=4.0,
                                          is_fly_through=False, speed_m_s=3.0, vehicle_action=action))
             mission.upload_mission(MissionPlan(items))          # raises MissionError unless accepted
-            _until(lambda: tel.health().is_armable, 15, "armable")
+            until(lambda: tel.health().is_armable, 15, "armable")
             act.set_takeoff_altitude(4.0)
             act.arm()
             act.takeoff()
-            _until(lambda: tel.position().relative_altitude_m > 3.8, 20, "takeoff to 4 m")
+            until(lambda: tel.position().relative_altitude_m > 3.8, 20, "takeoff to 4 m")
             mission.start_mission()
-            _until(lambda: not tel.armed(), 60, "mission flown, landed and disarmed")
-            _until(mission.is_mission_finished, 10, "MAVSDK: mission finished")
+            until(lambda: not tel.armed(), 60, "mission flown, landed and disarmed")
+            until(mission.is_mission_finished, 10, "MAVSDK: mission finished")
             progress = mission.mission_progress()
             assert progress.current == progress.total == 3
             p = tel.position_velocity_ned().position

@@ -164,7 +164,9 @@ def test_leader_killed_followers_hold_then_promote_or_land(action):
         # reference by 0.65 s x v (gcs.plan) and brake at 2 m/s^2 (WPNAV_ACCEL) from it, so they stop up to
         # 0.65 v + v^2 / 4 beyond (v from their positions at the notice); back within 10 cm 2.5 s after it
         ticks = [k for k in res.record.ticks if t_lost - t0 <= k.t <= t_act - t0]
-        v = np.linalg.norm(ticks[2].pos[1:] - ticks[0].pos[1:], axis=1) / (ticks[2].t - ticks[0].t)
+        # v over the 0.1 s before the notice: after it they already brake, and a speed taken there was low
+        before = [k for k in res.record.ticks if t_lost - t0 - 0.1 - 1e-9 <= k.t <= t_lost - t0]
+        v = np.linalg.norm(before[-1].pos[1:] - before[0].pos[1:], axis=1) / (before[-1].t - before[0].t)
         stop = 0.65 * v + v ** 2 / 4 + 0.05
         worst = 0.0
         for k in ticks:

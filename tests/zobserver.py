@@ -26,11 +26,13 @@ def client_config(endpoint: str) -> zenoh.Config:
 class StateObserver:
     """Every agent's latest state, a count per agent, and the closest approach of any two armed agents.
 
-    Samples of different agents arrive at different instants: each new one is compared with the
-    others brought to the same wall instant along their velocity (sim s = wall s x speed)."""
+    Samples of different agents are taken at different instants: each new one is compared with the
+    others brought to its instant along their velocity. With `shared_clock` (the agents on one swarm
+    clock) the instant is the samples' own sim time `t`; else the wall time each arrived (sim s = wall s
+    x speed), which a loaded machine's delivery jitter blurs by tens of milliseconds."""
 
-    def __init__(self, conf: zenoh.Config, swarm: str, speed: float = 1.0):
-        self.speed = speed
+    def __init__(self, conf: zenoh.Config, swarm: str, speed: float = 1.0, shared_clock: bool = False):
+        self.speed, self.shared_clock = speed, shared_clock
         self.latest: dict[int, tuple[float, dict]] = {}
         self.counts: dict[int, int] = {}
         self.closest = math.inf
@@ -48,7 +50,7 @@ class StateObserver:
             if doc["armed"]:
                 for other, (w, d) in self.latest.items():
                     if other != sysid and d["armed"]:
-                        dt = (wall - w) * self.speed
+                        dt = doc["t"] - d["t"] if self.shared_clock else (wall - w) * self.speed
                         p = [d["pos_ned"][i] + d["vel_ned"][i] * dt for i in range(3)]
                         r = math.dist(p, doc["pos_ned"])
                         if r < self.closest:
