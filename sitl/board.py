@@ -94,25 +94,31 @@ class Board:
             return float(s["t"])
         return math.inf
 
-    def near_at(self, k: int, me: int, pos_ned, radius: float, stall_s: float) -> list:
+    def near_at(self, k: int, me: int, pos_ned, radius: float, stall_s: float, step: float) -> list:
         """[(sysid, pos_ned, vel_ned, range m)], nearest first, of the live agents other than sysid `me`
-        within `radius` of pos_ned at wake-up k (sim time k * step), each brought forward one wake-up
-        along its velocity. For agents in lockstep: the same values whenever it is read while the
-        reader is at wake-up k or k + 1."""
+        within `radius` of pos_ned at wake-up k (sim time k * step, step the reader's), each brought
+        forward one wake-up along its velocity. For agents in lockstep: the same values whenever it is
+        read while the reader is at wake-up k or k + 1. It runs every wake-up of every agent, so it
+        touches the fields once each and returns at the first empty answer."""
         s = self.slots
-        step = s["step"]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            at = np.rint(s["t"] / step)
-        use = self.live(stall_s) & (step > 0) & ((at == k) | (at == k + 1))
+        t_k = k * step
+        t = s["t"]
+        use = self.live(stall_s) & (t >= t_k - 1e-6) & (t <= t_k + step + 1e-6)
         use[me - 1] = False
         idx = np.flatnonzero(use)
         if not idx.size:
             return []
-        pos = s["pos_hist"][idx, k % 2] + s["vel_hist"][idx, k % 2] * step[idx, None]
-        r = np.linalg.norm(pos - np.asarray(pos_ned, dtype=float), axis=1)
-        inside = np.flatnonzero(r <= radius)
-        order = inside[np.lexsort((idx[inside], r[inside]))]
-        return [(int(idx[n]) + 1, tuple(pos[n].tolist()), tuple(s["vel_hist"][idx[n], k % 2].tolist()), float(r[n]))
+        b = k % 2
+        vel = s["vel_hist"][idx, b]
+        d = s["pos_hist"][idx, b] + vel * step - np.asarray(pos_ned, dtype=float)
+        r2 = np.einsum("ij,ij->i", d, d)
+        inside = np.flatnonzero(r2 <= radius * radius)
+        if not inside.size:
+            return []
+        pos = d[inside] + np.asarray(pos_ned, dtype=float)
+        r = np.sqrt(r2[inside])
+        order = np.lexsort((idx[inside], r))
+        return [(int(idx[inside[n]]) + 1, tuple(pos[n].tolist()), tuple(vel[inside[n]].tolist()), float(r[n]))
                 for n in order]
 
     def clear(self, sysid: int) -> None:

@@ -137,4 +137,5 @@ class BoardNeighbours:
     def tick(self) -> None:
         st, ls = self.state, self.lockstep
         k = round(st.t / ls.writer.step) - 1             # the wake-up just integrated began at k * step
-        self.set_neighbours(st.sysid, ls.board.near_at(k, st.sysid, st.pos_ned, self.params["ZN_RANGE"], ls.stall_s))
+        self.set_neighbours(st.sysid, ls.board.near_at(k, st.sysid, st.pos_ned, self.params["ZN_RANGE"], ls.stall_s,
+                                                       ls.writer.step))

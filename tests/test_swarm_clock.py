@@ -153,12 +153,12 @@ def test_board_neighbours_are_one_wake_up_back_whatever_the_others_reached():
     k = 7
     for sysid, pos in ((1, (0.0, 0.0, -2.0)), (2, (1.0, 0.0, -2.0)), (3, (0.0, 3.0, -2.0)), (4, (40.0, 0.0, -2.0))):
         writers[sysid].write(k * step, pos, (0.5, 0.0, 0.0))
-    first = board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0)
+    first = board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0, step)
     # nearest first, itself and the one beyond the range left out, brought forward one wake-up at 0.5 m/s
     assert [n[0] for n in first] == [2, 3]
     assert first[0][1] == pytest.approx((1.0 + 0.5 * step, 0.0, -2.0)) and first[0][3] == pytest.approx(1.0 + 0.5 * step)
     writers[2].write((k + 1) * step, (9.0, 9.0, -9.0), (0.0, 0.0, 0.0))      # vehicle 2 stepped on meanwhile
-    assert board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0) == first
+    assert board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0, step) == first
     board.slots["wall"][2] -= 2.0                                            # vehicle 3 stalled: out
-    assert [n[0] for n in board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0)] == [2]
+    assert [n[0] for n in board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0, step)] == [2]
     board.close()
