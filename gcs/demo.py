@@ -228,6 +228,9 @@ def _parser(scn: Scenario, gcs_dwell: float):
     p.add_argument("--base-port", type=int, default=None, help="first agent port (unset: a free block)")
     p.add_argument("--gcs-out", default=GCS_OUT,
                    help="every agent also streams here, so QGroundControl shows the formation live (none: off)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="the agents and the service step on one swarm clock (gcs.lockstep): the same CSVs every run, "
+                        "whatever else loads the machine")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="print the service's log")
     return p
@@ -277,7 +280,8 @@ def main(argv=None) -> int:
     for m in methods:
         try:
             results[m] = fly(scn, m, a.out_dir, a.base_port, quiet=not a.verbose, pf_mode=a.pf_mode,
-                             speedup=a.speedup, dwell_first=a.dwell_first, dwell=a.dwell, gcs_out=a.gcs_out)
+                             speedup=a.speedup, dwell_first=a.dwell_first, dwell=a.dwell, gcs_out=a.gcs_out,
+                             lockstep=a.lockstep)
         except RuntimeError as exc:
             print(f"demo: {exc}", file=sys.stderr)
             return 1

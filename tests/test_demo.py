@@ -1,6 +1,9 @@
 """The thesis's section 6.4 scenario flown by real agent processes over loopback (issue 4).
 
-One flight per method (module fixture), faster than real time; every assertion is on sim time.
+One flight per method (module fixture), faster than real time; every assertion is on sim time. The
+fixture flies in lockstep (`demo --lockstep`, gcs.lockstep): paced, a stall of the loaded machine during a
+leg once knocked a follower 0.28 m off and the potential field's slow mode (tau ~ 3 s) still showed 1.7 mm of
+it at the next dwell; in lockstep the run is the same whatever else runs. The command-line test flies paced.
 """
 import math
 import os
@@ -16,7 +19,7 @@ from quadswarm.gcs import demo
 from tests.agentproc import udp_listener
 from tests.separation import assert_separated
 
-SPEEDUP = 10
+SPEEDUP = 10            # the demo's own: lockstep follows it (agents paced, the service in the barrier)
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 D = 1.5 * math.sqrt(3)
 
@@ -29,7 +32,7 @@ def runs(tmp_path_factory):
     # constant of about 2.5 s (measured on run_potential.csv), so at 15 s d_ij is still 0.2-0.35 mm from the shape
     # (at the thesis band's edge); at 20 s it is below 0.05 mm.
     res = {m: demo.fly(scenario, m, out, log=lambda *_: None, speedup=SPEEDUP, dwell_first=20.0, dwell=12.0,
-                       gcs_out="none") for m in ("geometric", "potential")}
+                       gcs_out="none", lockstep=True) for m in ("geometric", "potential")}
     return res, out
 
 
