@@ -37,17 +37,13 @@ class BoardClock:
     the time every agent of the barrier stands at."""
 
     stepped = True
-    valid = True
 
     def __init__(self, speedup_hint: float = 1.0):
         self.t = 0.0
-        self.rate = float(speedup_hint)     # only paces the hub's polls; nothing on sim time reads it
-        self.source = None
+        self.rate = float(speedup_hint)     # SimClock's attribute; nothing on a stepped clock reads it
 
-    def set(self, t: float, rate: float | None = None) -> None:
+    def set(self, t: float) -> None:
         self.t = t
-        if rate is not None and rate > 0:
-            self.rate = rate
 
     def now(self, wall: float | None = None) -> float:
         return self.t
@@ -79,7 +75,6 @@ class ServiceBarrier:
         self.path, self.stall_s = path, stall_s
         self.board = self.slot = None
         self.release = None             # sim s the agents may run to; None until joined
-        self.passes = 0
         self.changes: list = []         # (sim s, sysids that left, sysids that came back) of the barrier
         self._live = None
         self._alive = threading.Event()
@@ -130,7 +125,7 @@ class ServiceBarrier:
             self.slot["wall"] = time.monotonic()
             time.sleep(TOUCH_S)
 
-    def step(self) -> float:
+    def step(self) -> None:
         """Let the agents run one wake-up further (the shortest step among the live ones)."""
         b = self.board
         live = b.live(self.stall_s)
@@ -139,13 +134,11 @@ class ServiceBarrier:
         if steps.size:
             self.release += float(steps.min())
             self.slot["t"] = self.release
-        self.passes += 1
-        return self.release
 
     def wait(self, stop: threading.Event) -> float | None:
         """Until every live agent stands at the release (its next step would pass it); the least advanced
-        one's time (s), or None if `stop` was set or no agent was live for START_GRACE_S. It yields the CPU at first (the
-        agents it waits for are runnable), then sleeps in millisecond waits (a stalled agent)."""
+        one's time (s), or None if `stop` was set or no agent was live for START_GRACE_S. It yields the
+        CPU for SPIN_S (the agents it waits for are runnable), then sleeps in millisecond waits."""
         b = self.board
         now = time.monotonic()
         spin_until, gone_since = now + SPIN_S, None
