@@ -73,7 +73,7 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     g = p.add_argument_group("lost vehicles")
     g.add_argument("--link-timeout", type=float, default=DEFAULT_LINK_TIMEOUT_S,
                    help="sim s without a heartbeat or position after which a vehicle is lost "
-                        f"(and at least {LINK_TIMEOUT_MIN_WALL_S:g} wall s)")
+                        f"(and at least {LINK_TIMEOUT_MIN_WALL_S:g} wall s, except with --lockstep)")
     g.add_argument("--leader-timeout", type=float, default=3.0,
                    help="sim s the followers hold after the leader is lost before --on-leader-loss acts")
     g.add_argument("--on-leader-loss", choices=list(LEADER_LOSS_ACTIONS), default="promote",

@@ -8,7 +8,8 @@ when it was last heard and now (run on at its rate if every vehicle is silent), 
 --speedup 10 is judged as at real time (QGroundControl's 3.5 s of wall time would be 35 s of
 flight there), and a clock that runs in bursts on a busy machine is no trouble; and only once
 silent for LINK_TIMEOUT_MIN_WALL_S of wall time too, so a vehicle's process paused for a few
-scheduler slices is not taken for dead.
+scheduler slices is not taken for dead. In lockstep (gcs.lockstep) the floor goes: there sim time
+waits for a descheduled agent, so --link-timeout alone decides, at any speedup.
 Silence is measured after the hub has drained its sockets: a service that itself stalled
 reads the datagrams that queued meanwhile before it judges anyone.
 """
@@ -202,6 +203,8 @@ class FleetView:
         pos_wall = col(tb.pos_wall)
         t_pos = clock.sample_time(t, wall, pos_wall, col(tb.pos_boot))
         silent_wall = wall - np.maximum(col(tb.last_heartbeat), pos_wall)
-        lost = (clock.running(wall) - col(tb.heard_t) >= self.link_timeout) & (silent_wall >= LINK_TIMEOUT_MIN_WALL_S)
+        # on a stepped clock (gcs.lockstep) sim time itself waits for a descheduled agent: no wall floor
+        floor = 0.0 if clock.stepped else LINK_TIMEOUT_MIN_WALL_S
+        lost = (clock.running(wall) - col(tb.heard_t) >= self.link_timeout) & (silent_wall >= floor)
         return FleetSnapshot(t, leader, self._index, col(tb.has_pos), col(tb.pos_ned), col(tb.vel_ned), col(tb.yaw),
                              col(tb.mode), col(tb.armed), ~lost, col(tb.fresh), t_pos)
