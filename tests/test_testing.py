@@ -237,3 +237,26 @@ def test_ctrl_c_or_a_killed_test_process_leaves_no_process(sig):
             proc.wait()
         if workdir:                   # kept: the run ended in an exception, or never got to clean up
             shutil.rmtree(workdir, ignore_errors=True)
+
+
+def test_a_signed_swarm_flies_for_the_key_holder_only():
+    key = bytes(range(32))
+    with Swarm(count=1, speedup=10, signing_key=key) as swarm:
+        assert os.stat(swarm.signing_key_file).st_mode & 0o777 == 0o600
+        stranger = Gcs(swarm[1].port, 1, heartbeat_hz=0)
+        owner = Gcs(swarm[1].port, 1, signing_key=key, source_system=254, heartbeat_hz=2)
+        try:
+            stranger.send("command_long", 1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 2989, 0, 0, 0, 0, 0)  # forced
+            owner.wait_heartbeat()
+            swarm.wait_sim(1.0)
+            assert not swarm.states()[1]["armed"]
+            bad = owner.param_get("STAT_SIGN_BAD", timeout=2.0)
+            assert bad is not None and bad.param_value >= 1
+            assert owner.set_mode("GUIDED").result == M.MAV_RESULT_ACCEPTED
+            assert owner.arm().result == M.MAV_RESULT_ACCEPTED
+            swarm.wait_until(lambda s: s.states()[1]["armed"], 2.0, "armed by the key holder")
+        finally:
+            stranger.close()
+            owner.close()
+    with pytest.raises(ValueError, match="32 bytes"):
+        Swarm(signing_key=b"too short")

@@ -39,6 +39,15 @@ def test_formation_service_flies_the_marked_swarm(swarm, formation_service):
     assert swarm.min_separation() > 1.8
 
 
+@pytest.mark.swarm(count=2, speedup=10, signing_key=bytes(range(32)))
+def test_formation_service_signs_for_a_signed_swarm(swarm, formation_service):
+    """A signed swarm's service gets the key (`--signing-key`), so the formation flies: the agents refuse an
+    unsigned service's every command (tests/test_signing.py)."""
+    svc = formation_service("--shape", "line", "--size", "2", "--path", "0,0,-2;0,0,-2", "--dwell", "2")
+    assert "--signing-key" in svc.cmd and svc.wait(timeout=120) == 0, svc.stderr[-2000:]
+    assert max(svc.record()["R_2"][-5:]) == pytest.approx(2.0, abs=0.05)
+
+
 INNER = '''
 import os
 os.environ["MAVLINK20"] = "1"

@@ -28,7 +28,8 @@ class FormationService:
         hint = f"{swarm.speedup:g}" if math.isfinite(swarm.speedup) else "100"
         self.cmd = [sys.executable, "-m", "quadswarm", "gcs", "--count", str(len(swarm)), "--base-port",
                     str(swarm.base_port), "--speedup-hint", hint,
-                    *(["--record", self.record_path] if record else []), *map(str, flags)]
+                    *(["--record", self.record_path] if record else []),
+                    *(["--signing-key", swarm.signing_key_file] if swarm.signing_key_file else []), *map(str, flags)]
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
 

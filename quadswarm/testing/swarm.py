@@ -96,11 +96,13 @@ class Swarm:
     and truth.csv go (default: a temporary directory, removed on a clean exit, kept after an error,
     which gets a note saying where).
     start_timeout: wall s to wait for every vehicle's first heartbeat and Zenoh state.
+    signing_key: 32 bytes: every agent signs with it and refuses what is not signed with it (MAVLink 2
+    signing); `signing_key_file` (in the workdir, 0600) holds it, and `formation_service` passes it on.
     """
 
     def __init__(self, count: int = 4, speedup: float | str = 10, layout: str = "line", params: dict | None = None,
                  lockstep: bool = False, *, spacing: float = 2.0, out=(), workdir: str | os.PathLike | None = None,
-                 start_timeout: float = 30.0, wake_ms: float = DEFAULT_WAKE_MS):
+                 start_timeout: float = 30.0, wake_ms: float = DEFAULT_WAKE_MS, signing_key: bytes | None = None):
         if not isinstance(count, int) or not 1 <= count <= 250:
             raise ValueError(f"Swarm(count=...) must be 1..250, got {count!r}")
         self.count = count
@@ -114,6 +116,10 @@ class Swarm:
         if not (math.isfinite(wake_ms) and 2 <= wake_ms <= 1000):
             raise ValueError(f"Swarm(wake_ms=...) must be 2..1000 sim ms, got {wake_ms!r}")
         self.params = dict(params or {})
+        if signing_key is not None and not (isinstance(signing_key, bytes) and len(signing_key) == 32):
+            raise ValueError("Swarm(signing_key=...) must be 32 bytes (MAVLink 2 signing)")
+        self.signing_key = signing_key
+        self.signing_key_file: str | None = None    # in the workdir, 0600, given to every agent (and the service)
         self.lockstep = bool(lockstep)
         self.board: Board | None = None     # the agents' shared board (sim time, truth, liveness)
         self._epoch = None
@@ -198,7 +204,7 @@ class Swarm:
                 if not os.path.exists(params_file):
                     with open(params_file, "w", encoding="utf-8") as f:
                         f.writelines(f"{name} {value}\n" for name, value in self.params.items())
-            cfg = {"sysid": v.sysid, "port": v.port, "base_port": self.base_port,
+            cfg = {"sysid": v.sysid, "port": v.port, "base_port": self.base_port, "signing_key_file": self._key_file(),
                    "outs": [self.monitor.endpoint, *self.out], "start_ned": list(v.start_ned), "speedup": self.speedup,
                    "params_file": params_file, "wake_ms": self.wake_ms, "swarm": self.name,
                    "zenoh_connect": [self.router], "lockstep": self.lockstep,
@@ -207,6 +213,16 @@ class Swarm:
         pids = self._launcher.request("agents", agents=agents, board=self.board.path)["pids"]
         for v, pid in zip(vehicles, pids):
             v.pid, v.paused = pid, False
+
+    def _key_file(self) -> str | None:
+        if self.signing_key is None:
+            return None
+        if self.signing_key_file is None:
+            self.signing_key_file = self.path("signing.key")
+            fd = os.open(self.signing_key_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+            with os.fdopen(fd, "wb") as f:
+                f.write(self.signing_key)
+        return self.signing_key_file
 
     def _wait_up(self, vehicles: list[Vehicle], heartbeats_before: dict[int, int], timeout: float) -> None:
         """Until each vehicle has sent a heartbeat and a Zenoh state since it was (re)started."""
