@@ -27,6 +27,7 @@ import threading
 import time
 
 from quadswarm.ports import free_port_block
+from quadswarm.signing import key_from_passphrase
 
 from . import flags, tables
 from .service import Config, FormationService
@@ -169,10 +170,12 @@ def stop_swarm(proc: subprocess.Popen) -> None:
 
 
 def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=None, quiet=True, log=print,
-        pf_mode="2d", speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT, lockstep=False):
+        pf_mode="2d", speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT, lockstep=False,
+        signing_passphrase: str | None = None):
     """Spawn the agents (streaming to `gcs_out` as well), fly one run of the scenario with `method`,
     stop them; returns the service Result. With `lockstep` the agents and the service step on one
-    swarm clock (gcs.lockstep), and the run is repeatable: the same CSV every time."""
+    swarm clock (gcs.lockstep), and the run is repeatable: the same CSV every time. With
+    `signing_passphrase` everything is MAVLink 2 signed with its key (as MAVProxy's `signing setup`)."""
     run = scenario.run_for(method, pf_mode)
     speedup = speedup or scenario.speedup
     base = base_port or free_port_block(len(scenario.starts(run)))
@@ -184,6 +187,10 @@ def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=N
         board = os.path.join(tmp, "swarm.board")
         extra = ("--lockstep", "--lockstep-gcs", "--board", board)
         cfg = dataclasses.replace(cfg, run=dataclasses.replace(cfg.run, lockstep=board))
+    if signing_passphrase:
+        extra += ("--signing-passphrase", signing_passphrase)
+        cfg = dataclasses.replace(cfg, links=dataclasses.replace(cfg.links, signing_key=key_from_passphrase(
+            signing_passphrase)))
     swarm = start_swarm(scenario.starts(run), base, speedup, tmp, extra, gcs_out=gcs_out)
     try:
         t = time.monotonic()
@@ -231,6 +238,9 @@ def _parser(scn: Scenario, gcs_dwell: float):
     p.add_argument("--lockstep", action="store_true",
                    help="the agents and the service step on one swarm clock (gcs.lockstep): the same CSVs every run, "
                         "whatever else loads the machine")
+    p.add_argument("--signing-passphrase", metavar="TEXT",
+                   help="sign every agent's and the service's MAVLink with SHA-256 of TEXT (MAVProxy's `signing setup "
+                        "TEXT`): a ground station without the key can watch but not command")
     p.add_argument("--no-plots", action="store_true")
     p.add_argument("--verbose", action="store_true", help="print the service's log")
     return p
@@ -281,7 +291,7 @@ def main(argv=None) -> int:
         try:
             results[m] = fly(scn, m, a.out_dir, a.base_port, quiet=not a.verbose, pf_mode=a.pf_mode,
                              speedup=a.speedup, dwell_first=a.dwell_first, dwell=a.dwell, gcs_out=a.gcs_out,
-                             lockstep=a.lockstep)
+                             lockstep=a.lockstep, signing_passphrase=a.signing_passphrase)
         except RuntimeError as exc:
             print(f"demo: {exc}", file=sys.stderr)
             return 1

@@ -91,9 +91,11 @@ def test_plots_from_the_demo_csv(runs):
 
 def test_demo_command_line(tmp_path):
     """`quadswarm demo` end to end (short dwells to keep the suite quick): tables, plots, exit 0; every vehicle
-    streams to --gcs-out as to QGroundControl (here a port of the test's own, not 14550)."""
+    streams to --gcs-out as to QGroundControl (here a port of the test's own, not 14550), signed with the
+    --signing-passphrase key, which the stand-in ground station, keyless, can still read."""
     sock, port = udp_listener()
     seen = {}                      # sysid -> message types heard by the stand-in ground station
+    unsigned = []
     stop = threading.Event()
 
     def listen():
@@ -108,13 +110,14 @@ def test_demo_command_line(tmp_path):
             for m in mav.parse_buffer(data) or []:
                 if m.get_type() != "BAD_DATA":
                     seen.setdefault(m.get_srcSystem(), set()).add(m.get_type())
+                    unsigned.append(not m.get_msgbuf()[2] & mavlink.MAVLINK_IFLAG_SIGNED)  # no key: flag only
 
     th = threading.Thread(target=listen, daemon=True)
     th.start()
     try:
         p = subprocess.run([sys.executable, "-m", "quadswarm", "demo", "--out-dir", str(tmp_path), "--dwell-first",
                             "6", "--dwell", "4", "--speedup", "15", "--method", "geometric",
-                            "--gcs-out", f"udp:127.0.0.1:{port}"], cwd=REPO, capture_output=True, text=True,
+                            "--gcs-out", f"udp:127.0.0.1:{port}", "--signing-passphrase", "demo"], cwd=REPO, capture_output=True, text=True,
                            timeout=240)
     finally:
         stop.set()
@@ -126,6 +129,7 @@ def test_demo_command_line(tmp_path):
     names = set(os.listdir(tmp_path))
     assert {"run_geometric.csv", "tables.txt", "run_geometric_R.png", "run_geometric_d.png"} <= names
     assert sorted(seen) == [1, 2, 3, 4], seen
+    assert len(unsigned) > 100 and not any(unsigned)
     from quadswarm.gcs.record import read_csv
     assert_separated(read_csv(str(tmp_path / "run_geometric.csv")))
     assert all({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE"} <= types for types in seen.values()), seen
