@@ -12,7 +12,7 @@ Slot fields: wall (time.monotonic of the agent's last write, s), t (sim s reache
 frame), vel_ned (m/s), state (0 never written, 1 running, 2 stopped cleanly), pid, step (sim s one
 wake-up integrates), pos_hist / vel_hist (the same at the last two wake-ups, by the parity of the
 wake-up's number t / step: in lockstep no agent is ever two wake-ups ahead of another, so the entry
-of wake-up k is intact until every agent has passed it; `Board.states_at` reads it).
+of wake-up k is intact until every agent has passed it; `Board.near_at` reads it).
 
 After the agents' slots comes one more, the formation service's (`Board.service`): a service that
 steps on the swarm clock (`quadswarm gcs --lockstep FILE`) writes there, as `t`, the sim time up to

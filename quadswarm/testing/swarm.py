@@ -341,7 +341,7 @@ class Swarm:
     def sim_time(self, sysid: int) -> float:
         """Vehicle sysid's sim time (s on the swarm clock) at its latest wake-up, read from the shared
         board: Zenoh states arrive late by a delivery, which at speedup max is seconds of sim time."""
-        self[sysid]
+        self[sysid]                 # KeyError: no such vehicle
         if self.board is None or self.board.slots["pid"][sysid - 1] == 0:
             raise SwarmError(f"vehicle sysid {sysid} has not run a step yet")
         return float(self.board.slots["t"][sysid - 1])
