@@ -43,6 +43,21 @@ def _per_agent(starts):
     return {k: ["--start=" + ",".join(f"{v:g}" for v in s)] for k, s in starts.items()}
 
 
+RING_STARTS = {1: (0, 0, 0), 2: (-2, 2, 0), 3: (-2, -2, 0), 4: (2, 0, 0)}
+
+
+def _ring_agents():
+    """Four agents at RING_STARTS, the leader in the middle."""
+    return start_agents(count=4, speedup=SPEED, per_agent_args=_per_agent(RING_STARTS))
+
+
+def _ring_config(fleet, plan: PlanConfig, **stages) -> Config:
+    """The service flying those four in a 1.5 m ring along `plan` (other stages' configs by keyword)."""
+    return Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=SPEED),
+                  bringup=BringupConfig(start_timeout=30), shape=ShapeConfig(size=1.5), plan=plan,
+                  run=RunConfig(quiet=True, max_wall=150), **stages)
+
+
 def _run_in_thread(svc):
     out = {}
     th = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
@@ -69,13 +84,8 @@ def _settled_at(record, followers, t_from, t_to, band=SETTLE_BAND_M):
 
 
 def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted():
-    starts = {1: (0, 0, 0), 2: (-2, 2, 0), 3: (-2, -2, 0), 4: (2, 0, 0)}
-    with start_agents(count=4, speedup=SPEED, per_agent_args=_per_agent(starts)) as fleet:
-        cfg = Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=SPEED),
-                     bringup=BringupConfig(start_timeout=30), shape=ShapeConfig(size=1.5),
-                     plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[600.0]),
-                     run=RunConfig(quiet=True, max_wall=150))
-        svc = FormationService(cfg)
+    with _ring_agents() as fleet:
+        svc = FormationService(_ring_config(fleet, PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[600.0])))
         th, out = _run_in_thread(svc)
         try:
             deadline = time.monotonic() + 90
@@ -92,7 +102,7 @@ def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted():
             # the same agent again, on the ground where it started
             fleet.procs[4] = subprocess.Popen(
                 agent_cmd("agent", "--sysid", "4", "--base-port", str(fleet.base_port), "--speedup", str(SPEED),
-                          "--out", "none", "--zenoh-connect", "none", *_per_agent(starts)[4]),
+                          "--out", "none", "--zenoh-connect", "none", *_per_agent(RING_STARTS)[4]),
                 cwd=REPO, stdin=subprocess.DEVNULL)
             # an agent process starts in 2-6 s of wall time on a busy machine: 20-60 s of this sim
             wait_until(lambda: svc.followers == (2, 3, 4), deadline + 30, "the restarted follower to rejoin")
@@ -126,16 +136,11 @@ def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted():
 
 @pytest.mark.parametrize("action", ["promote", "land"])
 def test_leader_killed_followers_hold_then_promote_or_land(action):
-    starts = {1: (0, 0, 0), 2: (-2, 2, 0), 3: (-2, -2, 0), 4: (2, 0, 0)}
     goal = np.array([8.0, 0.0, -2.0])
     timeout = MembershipConfig().leader_timeout
-    with start_agents(count=4, speedup=SPEED, per_agent_args=_per_agent(starts)) as fleet:
-        cfg = Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=SPEED),
-                     bringup=BringupConfig(start_timeout=30), shape=ShapeConfig(size=1.5),
-                     membership=MembershipConfig(on_leader_loss=action),
-                     plan=PlanConfig(waypoints=np.array([[0, 0, -2], goal]), dwell=[3.0, 8.0]),
-                     run=RunConfig(quiet=True, max_wall=150))
-        svc = FormationService(cfg)
+    with _ring_agents() as fleet:
+        svc = FormationService(_ring_config(fleet, PlanConfig(waypoints=np.array([[0, 0, -2], goal]), dwell=[3.0, 8.0]),
+                                            membership=MembershipConfig(on_leader_loss=action)))
         th, out = _run_in_thread(svc)
         try:
             deadline = time.monotonic() + 120
