@@ -20,6 +20,7 @@ what a test waits for is sim time (`wait_sim`, `wait_until`'s ``sim_s``), the ag
 """
 from __future__ import annotations
 
+import csv
 import itertools
 import math
 import os
@@ -31,6 +32,8 @@ import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
+
+import numpy as np    # the board (sitl.board) needs it anyway
 
 from quadswarm.cli import parse_speedup
 from quadswarm.ports import free_port_block
@@ -285,9 +288,6 @@ class Swarm:
 
     def record(self) -> dict:
         """truth.csv so far as columns: name -> numpy array (``mode`` strings, the rest numbers)."""
-        import csv
-
-        import numpy as np
         self.truth.flush()
         with open(self.record_path, newline="", encoding="utf-8") as f:
             rows = list(csv.reader(f))
@@ -353,7 +353,6 @@ class Swarm:
 
     def positions(self):
         """{sysid: numpy array (n, e, d)}: ground truth, swarm-frame NED (m), from the agents' Zenoh states."""
-        import numpy as np
         return {k: np.array(doc["pos_ned"]) for k, doc in self.states().items()}
 
     def min_separation(self) -> float:
