@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import json
 import os
 import time
 
@@ -67,6 +68,33 @@ def write_key_file(path: str, key: bytes) -> None:
     with os.fdopen(fd, "wb") as f:
         f.write(key)
     os.replace(tmp, path)
+
+
+def save_streams(path: str, state: "SigningState") -> None:
+    """Keep each stream's last accepted timestamp (atomically, owner-only), so that a restart does not
+    reopen the one-minute window to frames captured before it."""
+    rows = [[*stream, stamp] for stream, stamp in sorted(state.stream_timestamps.items())]
+    write_key_file(path, json.dumps({"streams": rows}).encode())
+
+
+def load_streams(path: str, state: "SigningState") -> int:
+    """Restore what `save_streams` kept (a stream's timestamp only ever rises); the number of streams
+    restored. ValueError for a file that is not such a record; a missing file restores nothing."""
+    try:
+        with open(path, "rb") as f:
+            rows = json.loads(f.read(1 << 20))["streams"]
+    except FileNotFoundError:
+        return 0
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"signing streams {path}: unreadable ({e})") from None
+    ok = [r for r in rows if isinstance(r, list) and len(r) == 4
+          and all(type(v) is int and 0 <= v < 2**48 for v in r)]
+    if len(ok) != len(rows):
+        raise ValueError(f"signing streams {path}: {len(rows) - len(ok)} malformed row(s)")
+    for link, sysid, compid, stamp in ok:
+        key = (link, sysid, compid)
+        state.stream_timestamps[key] = max(stamp, state.stream_timestamps.get(key, 0))
+    return len(ok)
 
 
 def key_from_flags(key_file: str | None, passphrase: str | None) -> bytes | None:

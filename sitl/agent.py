@@ -39,7 +39,7 @@ from .mavlink import build_services
 from .mavlink.host import Host
 from .mavlink.registry import Registry
 from .mavlink.service import overrides
-from .mavlink.signing import SigningService, startup_key
+from .mavlink.signing import SigningService, startup_key, streams_file
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
@@ -91,9 +91,11 @@ class Agent:
         if key is not None:
             self.signing.enable(key)
         mavlink_services = build_services(self.host, self.registry, self.dt)
-        signing = SigningService(self.host, self.signing, key_store)
+        signing = SigningService(self.host, self.signing, key_store,
+                                 streams_file(cfg.signing_key_file, cfg.params_file, cfg.sysid))
         signing.register(self.registry)
         mavlink_services.insert(0, signing)
+        self._signing_service = signing
         self.streams = next(s for s in mavlink_services if isinstance(s, StreamService))
         self.services = [s for s in mavlink_services if overrides(s, "tick")]
         self._settlers = [s for s in mavlink_services if overrides(s, "settle")]
@@ -218,6 +220,7 @@ class Agent:
                 delay = pacer.delay(v.t)
 
     def close(self) -> None:
+        self._signing_service.save()
         if self.slot is not None:
             self.slot.stop()
         if self.neighbour_link is not None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import os
 import socket
 import subprocess
 import time
@@ -25,8 +26,9 @@ import pytest
 
 from quadswarm.dialect import mavlink
 from quadswarm.signing import (NEW_STREAM_WINDOW, REFUSED, MAVLink, SigningState, clock_timestamp,
-                               key_from_passphrase, share)
-from tests.agentproc import REPO, Gcs, M, agent_cmd, free_port_block, mavutil, start_agents, stop_process, udp_listener
+                               key_from_passphrase, load_streams, save_streams, share)
+from tests.agentproc import (REPO, Gcs, M, agent_cmd, free_port_block, mavutil, start_agents, stop_process, udp_listener,
+                             until)
 
 KEY = key_from_passphrase("quadswarm test key")
 WRONG = key_from_passphrase("not the key")
@@ -89,6 +91,24 @@ def test_timestamp_rules_per_stream_and_the_one_minute_window():
     enc = mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
     msgs = p.parse_buffer(bytes(enc.heartbeat_encode(6, 8, 0, 0, 0).pack(enc)))
     assert [m.reason for m in msgs] == [REFUSED]
+
+
+@pytest.mark.fast
+def test_kept_streams_round_trip_only_rise_and_refuse_a_damaged_record(tmp_path):
+    kept = SigningState()
+    kept.stream_timestamps.update({(0, 255, 190): 500, (3, 254, 1): 7})
+    path = str(tmp_path / "agent1.streams")
+    save_streams(path, kept)
+    assert os.stat(path).st_mode & 0o777 == 0o600
+    fresh = SigningState()
+    fresh.stream_timestamps[(0, 255, 190)] = 900                   # heard since: newer than the record
+    assert load_streams(path, fresh) == 2
+    assert fresh.stream_timestamps == {(0, 255, 190): 900, (3, 254, 1): 7}
+    assert load_streams(str(tmp_path / "none"), SigningState()) == 0
+    for text in ("{", '{"streams": [[0, 1, 2]]}', '{"streams": [[0, 1, 2, -5]]}', '{"streams": [[0, 1, 2, 1.5]]}', "[]"):
+        (tmp_path / "bad").write_text(text)
+        with pytest.raises(ValueError, match="signing streams"):
+            load_streams(str(tmp_path / "bad"), SigningState())
 
 
 @pytest.mark.fast
@@ -243,6 +263,59 @@ def test_a_replayed_signed_datagram_is_refused_and_counted(tmp_path):
         assert _stat(owner, "STAT_SIGN_RPL") == 3 and _stat(owner, "STAT_SIGN_BAD") == 3
         relay.close()
         attacker.close()
+
+
+@pytest.mark.parametrize("how", ["sigterm", "sigkill"])
+def test_a_frame_captured_before_a_restart_is_refused_after_it(tmp_path, how):
+    """The spec lets a stream not seen before start a minute behind: an agent that forgot its streams
+    would take a capture from just before its restart once more. It keeps them (beside --params), so
+    the capture is a replay, and the genuine stream goes on."""
+    key_file = tmp_path / "swarm.key"
+    key_file.write_bytes(KEY)
+    base = free_port_block(1)
+    args = agent_cmd("agent", "--sysid", "1", "--base-port", str(base), "--speedup", "20", "--out", "none",
+                     "--zenoh-connect", "none", "--params", str(tmp_path / "agent1.parm"),
+                     "--signing-key", str(key_file))
+    arm = mavlink.MAVLink_command_long_message(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    proc = subprocess.Popen(args, cwd=REPO, stdin=subprocess.DEVNULL)
+    owner = None
+    try:
+        owner = Gcs(base, signing_key=KEY, source_system=254, heartbeat_hz=2)
+        owner.wait_heartbeat()
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        agent = ("127.0.0.1", base)
+        now = clock_timestamp()
+        sock.sendto(_frame(KEY, now, src=(253, 190)), agent)          # the stream starts, accepted
+        captured = _frame(KEY, now + 1000, src=(253, 190), msg=arm)   # 10 ms later: sent once, captured
+        sock.sendto(captured, agent)
+        owner.wait_until(lambda g: g.armed(), 15, "armed by the stream's ARM")
+        assert owner.disarm(force=True).result == M.MAV_RESULT_ACCEPTED
+        owner.wait_until(lambda g: not g.armed(), 15, "disarmed")
+        streams = tmp_path / "agent1.streams"
+        deadline = time.monotonic() + 10
+        while b"253" not in (streams.read_bytes() if streams.exists() else b""):
+            assert time.monotonic() < deadline, "the agent never kept its streams"
+            time.sleep(0.05)
+        assert os.stat(streams).st_mode & 0o777 == 0o600
+        if how == "sigkill":
+            proc.kill()
+            proc.wait(10)
+        stop_process(proc)
+        proc = subprocess.Popen(args, cwd=REPO, stdin=subprocess.DEVNULL)
+        # the old process is gone, so an answer is the new one's (a heartbeat may still be queued from the old)
+        until(lambda: owner.param_get("STAT_SIGN_RPL", timeout=1.0) is not None, 30, "the restarted agent answers")
+        sock.sendto(captured, agent)                                  # the capture, after the restart
+        owner.wait_sim(2.0)
+        assert not owner.armed()
+        assert _stat(owner, "STAT_SIGN_RPL") == 1
+        # the sender itself goes on, its timestamps rising: accepted
+        sock.sendto(_frame(KEY, clock_timestamp(), src=(253, 190), msg=arm), agent)
+        owner.wait_until(lambda g: g.armed(), 15, "armed by the same stream after the restart")
+        sock.close()
+    finally:
+        if owner is not None:
+            owner.close()
+        stop_process(proc)
 
 
 def test_setup_signing_over_an_unsigned_link_turns_signing_on_and_survives_a_restart(tmp_path):
