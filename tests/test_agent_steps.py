@@ -11,6 +11,7 @@ import math
 import pytest
 
 from quadswarm.dialect import mavlink as M
+from quadswarm.gcs.path import SCurve
 from quadswarm.sitl.autopilot.modes import guided
 from tests.agentproc import InProcessAgent, start_agents
 from tests.step_response import MavVehicle, fly_step_in_process
@@ -87,8 +88,37 @@ def test_setpoint_acceleration_is_flown_as_feed_forward():
     path between setpoints, so the vehicle stays on the plan; ignoring them it trails each change of speed."""
     with_acc = _fly_planned_path(POS_VEL_ACC)
     without = _fly_planned_path(POS_VEL)
-    assert with_acc < 0.04, with_acc                 # measured 2.7 cm (5.4 cm without)
+    assert with_acc < 0.04, with_acc                 # measured 1.7 cm (6.3 cm without)
     assert with_acc < 0.6 * without, (with_acc, without)
+
+
+def _glide_overshoot(jerk: float, length: float = 0.74) -> float:
+    """A ground station streams a rest-to-rest S-curve glide (1 m/s, 2 m/s^2, `jerk` m/s^3; the service's
+    approach onto a slot) at 20 Hz as position, velocity and acceleration; how far past its end (m) the
+    vehicle flies."""
+    a = _flying()
+    p0 = a.ap.vehicle.pos_ned
+    prof = SCurve(length, 1.0, 2.0, jerk)
+    t0, worst, next_sp = a.agent.vehicle.t, 0.0, 0.0
+    while a.agent.vehicle.t - t0 < 6.0:
+        t = a.agent.vehicle.t - t0
+        if t >= next_sp - 1e-9:
+            next_sp += 0.05
+            s, v, ac = prof(t) if t < prof.duration else (length, 0.0, 0.0)
+            _setpoint(a, POS_VEL_ACC, (p0[0] + s, p0[1], p0[2]), (v, 0.0, 0.0), (ac, 0.0, 0.0))
+        a.wake()
+        worst = max(worst, a.ap.vehicle.pos_ned[0] - p0[0] - length)
+    return worst
+
+
+@pytest.mark.fast
+def test_a_streamed_glide_beyond_the_jerk_limit_does_not_fly_past_its_end():
+    """Each point's new acceleration is passed on to the reference (control.PositionControl.carry), not
+    left as a kick for the pursuit to brake: a 0.74 m glide at PSC_JERK_XY (5 m/s^3) overshot 0.64 m, at
+    twice it 1.5 m, and in a formation's assembly that flew followers through the leader's place."""
+    assert _glide_overshoot(5.0) < 0.03                 # measured 2.1 cm (72 cm before)
+    assert _glide_overshoot(10.0) < 0.06                # measured 4.1 cm (1.50 m before)
+    assert _glide_overshoot(3.0) < 0.01                 # within the limit: on its end (measured 7 mm; 11 mm before)
 
 
 @pytest.mark.fast

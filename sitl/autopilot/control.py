@@ -14,6 +14,9 @@ Horizontally the reference closes the distance along the line to the target (`je
 in the target's frame) and damps any velocity across that line (`jerk_to_velocity`); the vertical
 axis is its own (climb and descent speeds differ). A velocity-only target (GUIDED velocity
 control) is flown by `jerk_to_velocity` alone: the reference's velocity S-curves to the command.
+A stream of trajectory points (GUIDED position + velocity + acceleration) changes the target's
+acceleration point by point; each change is passed on to the reference as extra jerk (`carry`), so a
+stream is flown as sent instead of being chased in the target's frame.
 
 On-board neighbour avoidance lives here, so it acts on whatever target any mode flies: with
 `neighbours` set (the Zenoh neighbour table, `set_avoidance`) and AVD_ENABLE on, each step the
@@ -42,6 +45,10 @@ POS_LIMIT_M = 100_000.0       # a target farther than this from the origin is re
 SNAP = (1e-5, 1e-4, 1e-3)
 ARRIVED_M = 0.01              # the reference counts as arrived (reached()) this close to the target
 ALT_LIMIT_M = 10_000.0
+# A trajectory point's change of acceleration is passed on to the reference at up to this multiple of the
+# jerk limits (PositionControl.carry): a glide streamed at twice PSC_JERK_XY then ends 4 cm past its end
+# (at 1x: 27 cm), one at PSC_JERK_XY 2 cm (3 cm)
+CARRY_K = 2.0
 MAX_SPEED_H = 20.0            # m/s: the most a speed change (DO_CHANGE_SPEED) may ask for
 
 
@@ -101,6 +108,7 @@ class PositionControl:
         self.sysid = 0
         self.avoiding = False               # the last step was changed by a neighbour
         self._linear = [False, False]       # horizontal, vertical: on the linear law (close to the target)
+        self._carry = [0.0, 0.0, 0.0]       # the target's acceleration change not yet passed on (see carry)
 
     def set_avoidance(self, sysid: int, neighbours: list) -> None:
         """The neighbours to keep clear of, as `NeighbourTable.near` lists them."""
@@ -121,8 +129,25 @@ class PositionControl:
         tgt.acc_ned = [0.0, 0.0, 0.0]
         tgt.vel_only = False
         tgt.yaw_rate = 0.0
+        self._carry = [0.0, 0.0, 0.0]
         if yaw is not None:
             tgt.yaw = yaw
+
+    def carry(self, acc_ned) -> None:
+        """A new trajectory point's acceleration (m/s^2, NED) replaces the target's: the change is passed
+        on to the reference too, as extra jerk of up to CARRY_K times the jerk limits (never a step).
+
+        The reference pursues the target in the target's frame, extrapolating it at constant acceleration
+        between points. A point stream's acceleration changes point by point (the sender's jerk), and each
+        change is a kick in that frame which the pursuit, within its own jerk limit, can not take out
+        before it has turned into speed: streamed at 20 Hz, a 0.74 m glide at 5 m/s^3 overshot its end by
+        0.72 m, at 10 m/s^3 by 1.5 m (tests/test_agent_steps.py). Carried, the kick is the reference's own motion, not an error:
+        ArduCopter too feeds a command's acceleration forward past its shaping."""
+        ta, c = self.target.acc_ned, self._carry
+        lim = self.limits()
+        cx, cy = _clamp2(c[0] + acc_ned[0] - ta[0], c[1] + acc_ned[1] - ta[1], 2.0 * lim.accel_h)
+        cz = max(-2.0 * lim.accel_z, min(2.0 * lim.accel_z, c[2] + acc_ned[2] - ta[2]))
+        self._carry = [cx, cy, cz]
 
     def reset(self, pos_ned, vel_ned, acc_ned=(0.0, 0.0, 0.0)) -> None:
         """Put the reference where the vehicle is and moves, so a brake starts from the real motion."""
@@ -176,6 +201,10 @@ class PositionControl:
             tgt.pos_ned = list(self.ref_pos_ned)
         lim = self.limits(speed_h)
         jerk = self._shape(dt, lim, flying, landing)
+        if self.avoiding or tgt.vel_only:
+            self._carry = [0.0, 0.0, 0.0]
+        elif self._carry != [0.0, 0.0, 0.0]:
+            jerk = self._carried(jerk, dt, lim)
         self.ref_jerk_ned = list(jerk)
         ff = self.p["PSC_VEL_FF"]
         rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
@@ -198,6 +227,14 @@ class PositionControl:
         dyaw = wrap_pi(tgt.yaw - self.ref_yaw)
         self.ref_yaw = wrap_pi(self.ref_yaw + max(-slew, min(slew, dyaw)))
         return reference
+
+    def _carried(self, jerk, dt: float, lim: Limits):
+        """The law's jerk plus what passes the carried acceleration on over dt (at most CARRY_K x the jerk limits)."""
+        c = self._carry
+        jx, jy = _clamp2(c[0] / dt, c[1] / dt, CARRY_K * lim.jerk_h)
+        jz = max(-CARRY_K * lim.jerk_z, min(CARRY_K * lim.jerk_z, c[2] / dt))
+        self._carry = [c[0] - jx * dt, c[1] - jy * dt, c[2] - jz * dt]
+        return jerk[0] + jx, jerk[1] + jy, jerk[2] + jz
 
     def _snap(self, dt: float, lim: Limits) -> None:
         """The end of the approach: within SNAP of the target's motion, the reference takes it exactly."""
@@ -307,7 +344,8 @@ class PositionControl:
         rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
         ex, ey = tp[0] - rp[0], tp[1] - rp[1]
         ux, uy = rv[0] - tv[0], rv[1] - tv[1]          # velocity and acceleration relative to the target
-        bx, by = ra[0] - ta[0], ra[1] - ta[1]
+        c = self._carry                                 # (less what is still being carried: not an error)
+        bx, by = ra[0] - ta[0] + c[0], ra[1] - ta[1] + c[1]
         if ex == 0.0 and ey == 0.0 and ux == 0.0 and uy == 0.0 and bx == 0.0 and by == 0.0:
             return 0.0, 0.0
         d = math.hypot(ex, ey)
@@ -335,7 +373,7 @@ class PositionControl:
         tgt = self.target
         ez = tgt.pos_ned[2] - self.ref_pos_ned[2]
         uz = self.ref_vel_ned[2] - tgt.vel_ned[2]
-        bz = self.ref_acc_ned[2] - tgt.acc_ned[2]
+        bz = self.ref_acc_ned[2] - tgt.acc_ned[2] + self._carry[2]
         if ez == 0.0 and uz == 0.0 and bz == 0.0:
             return 0.0
         lz = linear_to_point(ez, uz, bz)

@@ -105,7 +105,10 @@ class Guided(Mode):
             tgt.vel_ned = list(tgt.vel_ned if tgt.vel_only else ap.core.ref_vel_ned)
         else:
             tgt.vel_ned = [0.0, 0.0, 0.0]
-        tgt.acc_ned = list(acc) if acc is not None else [0.0, 0.0, 0.0]
+        new_acc = list(acc) if acc is not None else [0.0, 0.0, 0.0]
+        if pos is not None and not tgt.vel_only:
+            ap.core.carry(new_acc)
+        tgt.acc_ned = new_acc
         tgt.vel_only = pos is None and (vel is not None or acc is not None)
         self.setpoint_t = ap.t
         if yaw is not None:
