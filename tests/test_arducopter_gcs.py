@@ -156,11 +156,12 @@ def test_an_arducopter_leads_quadswarm_agents():
         assert eR < 0.010 and ed < 0.002, (k, res.rows[k]["R"], res.rows[k]["d"])
     R, _ = _leg_R(res, 0)
     assert len(R) > 40 and np.all(np.abs(R - 1.5) < 0.15), (R.min(), R.max())
-    started = [k for k in res.record.ticks if k.t > 5.0]
-    assert min(k.sep for k in started) > 1.0
-    # from the start the followers close on the ArduCopter leader: all three head for it for ~2 s and pass
-    # within 0.23-0.25 m of it before they glide out to their slots (measured every run; not with four
-    # ArduCopters, nor on agents alone). A finding, not fixed: separation is checked from 5 s on (above).
+    # from the start: the agents' glides onto their slots (inward, toward the leader) once overshot by up to
+    # 1.3 m and passed 0.23-0.25 m from the ArduCopter, until GUIDED carried each point's acceleration
+    # change into its reference (sitl.autopilot.control.carry)
+    closest = min(k.sep for k in res.record.ticks)
+    assert closest > 1.0, closest
+    print(f"mixed swarm: closest approach {closest:.2f} m")
     # where they are by their own lat/lon (a map's view): the same circle around the ArduCopter
     g = {k: svc.links[k].global_pos for k in (1, 2, 3, 4)}
     lead = ARDUPILOT.to_ned(g[1], SITE)
