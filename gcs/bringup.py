@@ -7,6 +7,14 @@
     wait-pos, already flying (armed, above its ground): GUIDED and ready, no takeoff (a vehicle
            in BRAKE or LOITER after its GCS failsafe, under a restarted service, is switched back)
 
+A vehicle takes off only with its column clear: while a READY vehicle flies within
+--takeoff-clearance m of it horizontally, it waits on the ground, not yet armed (ArduCopter disarms
+a vehicle left armed on the ground), and says so once. A vehicle climbing
+under one that flies across its column meets it from below, where neither the service's repulsion
+(it pushes the one above upward) nor a spring sideways (it gives way where the slot lies beyond the
+column) keeps them apart: a late joiner climbing under a follower sweeping over it came within
+0.32-0.46 m in two runs of five.
+
 A vehicle is READY once it hovers at its --takeoff-alt (within 5 cm, below 10 cm/s). The
 swarm frame is fixed here too, before anyone flies: the leader's LOCAL_NED origin unless
 --swarm-origin or --shared-frame says otherwise. Retries and timeouts run on WALL time:
@@ -34,6 +42,28 @@ FLYING_ABOVE_GROUND_M = 0.3
 LEADER_SETTLE_S = 3.0
 # vehicles that report a healthy local position this long (wall s) and no origin at all share one frame
 NO_ORIGIN_S = 5.0
+# sim s a take-off takes to reach the formation's height (2 m at ArduCopter's 2.5 m/s climb, with its
+# acceleration, and margin): a vehicle heading for the column within it holds the take-off too
+CLIMB_S = 3.0
+
+
+def over_column(fleet, flying, ground_ned, clearance: float):
+    """The sysid of a vehicle of `flying` (sysids) that is within `clearance` m (horizontally) of the column
+    standing at ground_ned (swarm NED, m), or heading there within CLIMB_S at its velocity; None if
+    there is none. `fleet`: a gcs.fleet.FleetSnapshot."""
+    c = np.asarray(ground_ned[:2], float)
+    for s in flying:
+        if s not in fleet:
+            continue
+        i = fleet.row(s)
+        if not (fleet.alive[i] and fleet.has_pos[i]):
+            continue
+        p, v = fleet.pos_ned[i][:2], fleet.vel_ned[i][:2]
+        vv = float(v @ v)
+        k = 0.0 if vv == 0.0 else min(CLIMB_S, max(0.0, float((c - p) @ v) / vv))
+        if np.linalg.norm(p + k * v - c) < clearance:
+            return s
+    return None
 
 
 @dataclass(frozen=True)
@@ -42,7 +72,8 @@ class BringupConfig:
     leader : sysid of the leader (None: the lowest);  expect : vehicles to wait for (0: all addressed)
     start_timeout : wall s to wait for them before starting with those ready
     swarm_origin : the swarm frame's origin (None: the leader's);  shared_frame : every LOCAL_NED is it
-    link_timeout : sim s of silence after which a vehicle is lost (gcs.fleet)"""
+    link_timeout : sim s of silence after which a vehicle is lost (gcs.fleet)
+    takeoff_clearance : m, horizontal; a vehicle takes off only with no READY vehicle flying that near (0: off)"""
 
     takeoff_alt: object = 2.0
     leader: int | None = None
@@ -51,6 +82,7 @@ class BringupConfig:
     swarm_origin: Geodetic | None = None
     shared_frame: bool = False
     link_timeout: float = DEFAULT_LINK_TIMEOUT_S
+    takeoff_clearance: float = 1.0
 
     def __post_init__(self):
         alts = self.takeoff_alt.values() if isinstance(self.takeoff_alt, dict) else [self.takeoff_alt]
@@ -60,6 +92,8 @@ class BringupConfig:
             raise ValueError("--expect and --start-timeout must be >= 0")
         if not (math.isfinite(self.link_timeout) and 0.1 <= self.link_timeout <= 60):
             raise ValueError(f"--link-timeout must be 0.1..60 s, got {self.link_timeout:g}")
+        if not (math.isfinite(self.takeoff_clearance) and 0 <= self.takeoff_clearance <= 100):
+            raise ValueError(f"--takeoff-clearance must be 0..100 m, got {self.takeoff_clearance:g}")
 
     def takeoff_alt_of(self, sysid: int) -> float:
         ta = self.takeoff_alt
@@ -78,6 +112,7 @@ class _Vehicle:
         self.takeoff_d = None       # swarm NED z it takes off to, m
         self.ground_d = None        # swarm NED z it stood on, m
         self.t_back = -1.0          # wall time it was last heard again after a loss (positions before are stale)
+        self.held_by = None         # sysid of the vehicle over its column while its take-off waits (said once)
 
 
 class Bringup:
@@ -168,6 +203,19 @@ class Bringup:
             hub.set_swarm_origin(None, shared=True)
             self.log("swarm frame: no vehicle reports an origin; assuming one shared LOCAL_NED")
 
+    def _held(self, b: _Vehicle, fleet, pos) -> bool:
+        """Must this vehicle (on the ground at pos, swarm NED m) wait (over_column, of the READY ones)? Says
+        so once per blocking vehicle, and when it is clear."""
+        clear = self.cfg.takeoff_clearance
+        ready = [s for s, o in self.vehicles.items() if o is not b and o.phase == READY]
+        near = over_column(fleet, ready, pos, clear) if clear > 0 else None
+        if near is not None and near != b.held_by:
+            self.log(f"vehicle {b.link.sysid}: take-off held: vehicle {near} flies within {clear:g} m of its column")
+        elif near is None and b.held_by is not None:
+            self.log(f"vehicle {b.link.sysid}: column clear, taking off")
+        b.held_by = near
+        return near is not None
+
     def _advance(self, b: _Vehicle, fleet, wall: float, alive: bool):
         v = b.link
         if b.phase == LOST:
@@ -198,6 +246,8 @@ class Bringup:
                     b.t_phase = wall
                 return
             b.ground_d = float(pos[2]) if not armed else b.ground_d
+            if self._held(b, fleet, pos):
+                return
             v.set_mode(GUIDED_MODE)
             b.phase, b.t_phase = GUIDED, wall
         elif b.phase == GUIDED:

@@ -66,6 +66,9 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     g.add_argument("--swarm-origin", default=None, help="LAT,LON,ALT of the swarm frame (unset: the leader's origin)")
     g.add_argument("--shared-frame", action="store_true", help="treat every vehicle's LOCAL_NED as the swarm frame")
     g.add_argument("--takeoff-alt", default="2", help="m above ground; one value or SYSID:ALT,... (SYSID 0: the rest)")
+    g.add_argument("--takeoff-clearance", type=float, default=1.0,
+                   help="m: a vehicle takes off only while no flying vehicle of the swarm is this near its column "
+                        "horizontally (0: off)")
     g.add_argument("--speedup-hint", type=float, default=1.0, help="expected sim speedup until it is measured")
     g.add_argument("--signing-key", metavar="FILE", help="MAVLink 2 signing key, 32 raw bytes: sign everything "
                    "sent, refuse unsigned telemetry (the agents' key)")
@@ -199,7 +202,7 @@ def config_from_args(a) -> Config:
                          key_from_flags(a.signing_key, a.signing_passphrase)),
         bringup=BringupConfig(_takeoff_alt(a.takeoff_alt), a.leader, a.expect, a.start_timeout,
                               Geodetic.parse(a.swarm_origin) if a.swarm_origin else None, a.shared_frame,
-                              a.link_timeout),
+                              a.link_timeout, a.takeoff_clearance),
         membership=MembershipConfig(a.leader_timeout, a.on_leader_loss),
         shape=ShapeConfig(a.shape, a.size, a.offsets, math.radians(a.roll), math.radians(a.pitch),
                           math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle),

@@ -79,7 +79,9 @@ def test_different_origins_and_a_late_joiner():
     swarm = Geodetic(47.397742, 8.545594, 488.0)
     origins = [swarm] + [ARDUPILOT.to_geodetic(p, swarm) for p in ([250.0, -120.0, 1.5], [-180.0, 300.0, -2.0],
                                                                    [90.0, 60.0, 0.5])]
-    want = [(0, 0, 0), (-1.5, 1.5, 0), (-1.5, -1.5, 0), (3.0, 0.0, 0)]
+    # the late joiner stands off the formation's path: one standing under it waits for its column to clear
+    # (gcs.bringup), here for good (a follower's slot ends 0.5 m from (3, 0), where it stood before)
+    want = [(0, 0, 0), (-1.5, 1.5, 0), (-1.5, -1.5, 0), (3.0, 2.5, 0)]
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     base = free_port_block(4)
     per = _per_agent(starts, origins)

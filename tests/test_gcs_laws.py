@@ -10,6 +10,7 @@ import pytest
 
 from quadswarm import formation as fm
 from quadswarm.dialect import mavlink
+from quadswarm.gcs.bringup import BringupConfig, over_column
 from quadswarm.gcs.fleet import FleetSnapshot, FleetView
 from quadswarm.gcs.hub import Hub
 from quadswarm.gcs.law import LawInput, Targets, run_chain
@@ -333,3 +334,20 @@ def test_the_chains_of_both_methods():
     assert names(laws.LawConfig("potential", potential=PotentialConfig(feedback="measured")))[0] == "PotentialMeasuredLaw"
     with pytest.raises(ValueError, match="--method"):
         laws.LawConfig("sideways")
+
+
+def test_a_take_off_waits_for_a_column_clear_of_flying_vehicles():
+    """gcs.bringup.over_column: a vehicle on the ground at (0, 0) takes off only while no flying vehicle is
+    within the clearance of its column horizontally, at any height, nor heading there within CLIMB_S."""
+    ground = (0.0, 0.0, 0.0)
+    fleet = snapshot([[5.0, 0.0, -2.0], [0.6, 0.3, -2.0], [3.0, 0.0, -2.0], [0.0, 4.0, -9.0]],
+                     vel=[[0, 0, 0], [0, 0, 0], [-0.5, 0, 0], [0, 0, 0]])
+    assert over_column(fleet, [2], ground, 1.0) == 2                    # hovering 0.67 m off the column
+    assert over_column(fleet, [2], ground, 0.5) is None
+    assert over_column(fleet, [3], ground, 1.0) is None                 # 3 m away at 0.5 m/s: 6 s out
+    moving = snapshot([[1.2, 0.5, -2.0]], vel=[[-1.0, 0.0, 0.0]])
+    assert over_column(moving, [1], ground, 1.0) == 1                   # passes 0.5 m from it in 1.2 s
+    assert over_column(moving, [1], ground, 0.4) is None
+    assert over_column(fleet, [1, 4], ground, 1.0) is None and over_column(fleet, [], ground, 1.0) is None
+    with pytest.raises(ValueError, match="--takeoff-clearance"):
+        BringupConfig(takeoff_clearance=-1.0)
