@@ -24,7 +24,6 @@ import pytest
 
 from tests import netns
 from tests.agentproc import REPO, Gcs
-from tests.separation import MIN_SEPARATION_M
 from tests.zobserver import StateObserver, client_config
 
 # 5x, not 10x: inside the whole suite the closest pair (leader and a follower during assembly) once came to
@@ -131,15 +130,14 @@ def test_six_agents_on_two_hosts_see_each_other_keep_apart_and_fly_in_formation(
     errs = {k: float(last[f"v{k}_err"]) for k in (2, 3, 4, 5, 6)}
     assert all(e <= 0.05 for e in errs.values()), errs
     assert float(last["v1_n"]) == pytest.approx(3.0, abs=0.05)           # the leader at the path's end
-    # the record's own closest follower pair, and the observer's closest pair of any two (leader included),
-    # against the suite's collision bound (tests/separation.py: 0.5 m between centres of 0.36 m airframes).
-    # Not AVD_DIST - 10 %: that holds where on-board avoidance alone acts (the service dead, test_faults); in
-    # this assembly the service steers a follower past the hovering leader and the observer, comparing samples
-    # at their own sim time, measured 0.77-1.27 m over ten runs (AVD_DIST 1.0): a finding of issue 9
+    # the record's own closest follower pair, and the observer's closest pair of any two (leader included,
+    # samples compared at their own sim time), against AVD_DIST - 10 % (AVD_DIST 1.0 m). Measured 1.44-1.47 m
+    # over four runs; 0.77-1.27 m before GUIDED carried each setpoint's acceleration change into its
+    # reference (the followers' glides past the hovering leader overshot)
     d_min = min(float(r["d_min"]) for r in rows if r["d_min"])
     print(f"closest follower pair {d_min:.3f} m; closest of any two {closest:.3f} m {pair}")
-    assert d_min >= MIN_SEPARATION_M
-    assert math.isfinite(closest) and closest >= MIN_SEPARATION_M, (closest, pair)
+    assert d_min >= 0.9 * AVD_DIST
+    assert math.isfinite(closest) and closest >= 0.9 * AVD_DIST, (closest, pair)
 
 
 def test_two_agents_on_different_hosts_told_to_swap_places_keep_apart(hosts):
