@@ -8,7 +8,14 @@ from ._arrays import points
 
 
 def assign_slots(pos_ned, slots_ned):
-    """Slot index per follower minimising the total Euclidean distance travelled.
+    """Slot index per follower minimising the sum of the squared distances to travel.
+
+    Squared, not plain distances: with that assignment, followers that fly straight to their slots,
+    all on one time profile (gcs.law_approach), keep apart along the way when starts and slots do
+    (Turpin, Michael, Kumar, "CAPT", 2014: no closer than 1/sqrt(2) of the smallest start or slot
+    spacing), where the sum of distances lets glides cross (measured: 20 followers gliding from a
+    2.5 m grid onto 2 m slots came within 0.46 m, squared 0.67 m, squared and on one profile 0.69 m,
+    the closest pair then a follower and the leader).
 
     Parameters
     ----------
@@ -30,7 +37,7 @@ def assign_slots(pos_ned, slots_ned):
     out = np.full(pos.shape[0], -1, dtype=np.intp)
     if pos.shape[0] == 0 or slots.shape[0] == 0:
         return out
-    rows, cols = linear_sum_assignment(cdist(pos, slots))
+    rows, cols = linear_sum_assignment(cdist(pos, slots, "sqeuclidean"))
     out[rows] = cols
     return out
 

@@ -4,6 +4,12 @@ At the start, on a reassignment and for a late joiner, the target of each follow
 where the follower was at the assignment and closes the gap to its moving slot along a
 jerk-limited profile (gcs.path.SCurve); after that it is the slot exactly. Autopilots ring
 less after a smooth command than after a step; --approach step is the thesis's literal eq 6.2.
+
+All the glides of one assignment share one profile, the longest glide's: each follower has the
+same share of its way left at every instant, so all arrive together, each on the straight line
+from where it was to its slot (in the formation's frame). With the squared-distance assignment
+(formation.assign_slots) such glides keep apart where the starts and the slots do (CAPT); glides
+at each one's own pace (the short ones done first) crossed the others' paths.
 """
 from __future__ import annotations
 
@@ -50,18 +56,23 @@ class ApproachLaw:
     def __init__(self, cfg: ApproachConfig):
         self.cfg = cfg
         self._formation = None
-        self._glides: dict = {}      # sysid -> (initial offset from the slot (3,) m, its length m, profile)
+        self._glides: dict = {}      # sysid -> (initial offset from the slot (3,) m, the profile's length m, profile)
 
     def _start(self, formation):
         c = self.cfg
         jerk = c.jerk if self._formation is None else c.reassign_jerk
         self._formation = formation
         self._glides = {}
-        for s, p, slot in zip(formation.followers, formation.pos_assigned, formation.slots_assigned):
-            e0 = p - slot
-            length = float(np.linalg.norm(e0))
+        e0 = formation.pos_assigned - formation.slots_assigned
+        lengths = np.linalg.norm(e0, axis=1)
+        if not len(lengths) or lengths.max() <= ON_SLOT_M:
+            return
+        # one profile for all, the longest glide's, each follower's offset scaled by it (see the docstring)
+        longest = float(lengths.max())
+        prof = SCurve(longest, c.speed, c.accel, jerk)
+        for s, off, length in zip(formation.followers, e0, lengths):
             if length > ON_SLOT_M:
-                self._glides[s] = (e0, length, SCurve(length, c.speed, c.accel, jerk))
+                self._glides[s] = (off, longest, prof)
 
     def __call__(self, inp: LawInput, targets: Targets) -> Targets:
         if inp.formation is not self._formation:

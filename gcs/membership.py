@@ -4,7 +4,7 @@ Once per pass after the start (gcs.service), on the frozen fleet snapshot:
 
 - Followers are the READY vehicles (gcs.bringup) other than the leader. When that set changes
   (a vehicle lost: silent for --link-timeout s of sim time, gcs.fleet; one back and brought up
-  again after a restart; a late joiner) the slots are assigned again, by minimum total distance
+  again after a restart; a late joiner) the slots are assigned again, by minimum sum of squared distances
   (gcs.slots, Hungarian), and the approach law glides each follower onto its new slot. A flat
   ring (circle or polygon, no --roll/--pitch) is first turned in its plane by the angle that
   moves the followers least: the n-1 ring's slots do not sit where the n ring's did, and without

@@ -1,6 +1,6 @@
 """Membership: which followers fly, the shape they form, and which slot each one holds.
 
-Slots are assigned by minimum total distance (formation.assign_slots) at the start and
+Slots are assigned by minimum sum of squared distances (formation.assign_slots) at the start and
 whenever the follower set changes (a late joiner, a vehicle lost or back); each assignment
 is a new, frozen `Formation`, so a law can tell a fresh assignment by its identity.
 `--slots SYSID:SLOT,...` pins followers to slots (numbered as the shape lists them, from 0)
@@ -122,7 +122,7 @@ class Formation:
 
     @classmethod
     def assign(cls, cfg: ShapeConfig, followers, t: float, fleet, plan) -> "Formation":
-        """Slots for `followers` around plan.anchor_ned by minimum total distance from where they are."""
+        """Slots for `followers` around plan.anchor_ned by minimum sum of squared distances from where they are."""
         followers = tuple(sorted(followers))
         if not followers:
             return cls((), None, {}, cfg.ring, t, np.zeros((0, 3)), np.zeros((0, 3)))

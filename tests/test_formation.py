@@ -142,7 +142,7 @@ def test_offsets_from_file(tmp_path):
 
 def _brute_force_cost(pos, slots):
     n, m = len(pos), len(slots)
-    dist = np.linalg.norm(pos[:, None] - slots[None], axis=2)
+    dist = np.sum((pos[:, None] - slots[None]) ** 2, axis=2)
     k = min(n, m)
     best = np.inf
     for rows in itertools.combinations(range(n), k):
@@ -162,7 +162,7 @@ def test_assignment_optimal_vs_brute_force(n, m):
         used = a[a >= 0]
         assert len(set(used)) == len(used) == min(n, m)
         assert np.sum(a == -1) == max(0, n - m)
-        cost = np.linalg.norm(pos[a >= 0] - slots[used], axis=1).sum()
+        cost = np.sum((pos[a >= 0] - slots[used]) ** 2)
         assert cost == pytest.approx(_brute_force_cost(pos, slots), rel=1e-12)
         np.testing.assert_array_equal(a, F.assign_slots(pos, slots))
 

@@ -289,11 +289,10 @@ def test_a_large_swarm_reports_a_summary():
         assert nums[:3] == pytest.approx([e.max(), np.median(e), e.min()], abs=1e-4), line
         assert nums[3:] == pytest.approx([max(row["err"]), np.median(row["err"]), min(row["err"])], abs=1e-4)
         assert e.max() < 0.01
-    if dmin < MIN_SEPARATION_M:
-        # a finding (issue 9), not fixed: twenty glides from the 2.5 m start grid onto 2 m slots cross one
-        # another, and the repulsion lets two of these point masses within 0.32-0.47 m (k_avoid 2 or 3:
-        # 0.47-0.58 m; gliding at 0.5 m/s with k_avoid 2: 0.67-0.70 m, but a follower then stalls)
-        pytest.xfail(f"closest approach {dmin:.3f} m < {MIN_SEPARATION_M} m (vehicles {pair})")
+    # twenty glides from the 2.5 m start grid onto 2 m slots: assigned by the sum of distances and each at its
+    # own pace they crossed, and the repulsion let two within 0.32-0.47 m; by squared distances, all on one
+    # profile (CAPT), 0.69-0.70 m, the closest pair a follower and the leader
+    assert dmin >= MIN_SEPARATION_M, (dmin, pair)
 
 
 @pytest.mark.fast
