@@ -67,7 +67,7 @@ class ApproachLaw:
         lengths = np.linalg.norm(e0, axis=1)
         if not len(lengths) or lengths.max() <= ON_SLOT_M:
             return
-        # one profile for all, the longest glide's, each follower's offset scaled by it (see the docstring)
+        # one profile for all, the longest glide's: every follower has the same share of its offset left
         longest = float(lengths.max())
         prof = SCurve(longest, c.speed, c.accel, jerk)
         for s, off, length in zip(formation.followers, e0, lengths):

@@ -141,8 +141,10 @@ class PositionControl:
         between points. A point stream's acceleration changes point by point (the sender's jerk), and each
         change is a kick in that frame which the pursuit, within its own jerk limit, can not take out
         before it has turned into speed: streamed at 20 Hz, a 0.74 m glide at 5 m/s^3 overshot its end by
-        0.72 m, at 10 m/s^3 by 1.5 m (tests/test_agent_steps.py). Carried, the kick is the reference's own motion, not an error:
-        ArduCopter too feeds a command's acceleration forward past its shaping."""
+        0.72 m, at 10 m/s^3 by 1.5 m (tests/test_agent_steps.py). Carried, the kick is the reference's own
+        motion, not an error: ArduCopter too feeds a command's acceleration forward past its shaping.
+        What is still to be carried is bounded (twice the acceleration limits), so a stream of absurd
+        accelerations queues no more than one reversal."""
         ta, c = self.target.acc_ned, self._carry
         lim = self.limits()
         cx, cy = _clamp2(c[0] + acc_ned[0] - ta[0], c[1] + acc_ned[1] - ta[1], 2.0 * lim.accel_h)
