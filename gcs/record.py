@@ -57,10 +57,15 @@ class Tick:
     err: np.ndarray
     shape_err: np.ndarray
     R: np.ndarray
-    d: np.ndarray
     R_err: np.ndarray | None = None
     sep: float = math.nan
     sep_pair: tuple = ()
+
+    @property
+    def d(self) -> np.ndarray:
+        """(n, n) m between followers, from `pos` when asked: kept per tick, n x n floats made a 50-vehicle
+        record 25 kB a tick (1.8 GB per sim hour at 20 Hz); without them 5.7 kB."""
+        return fm.pair_distances(self.pos[1:])
 
 
 @dataclass
@@ -191,7 +196,7 @@ class Recorder(Observer):
             shape_err = _shape_error(slots, anchor, R, d)
             err = np.linalg.norm(fp - slots, axis=1) if self.slot_errors else shape_err
         sep, pair = self._closest(t, fleet, sysids, pos, d)
-        self.record.add(Tick(t - svc.t0, plan.waypoint, plan.leg, lead, sysids, pos, sp, fol, err, shape_err, R, d,
+        self.record.add(Tick(t - svc.t0, plan.waypoint, plan.leg, lead, sysids, pos, sp, fol, err, shape_err, R,
                              R_err, sep, pair))
 
     @staticmethod
