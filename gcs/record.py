@@ -141,10 +141,11 @@ class Record:
                 fidx = {s: i for i, s in enumerate(k.followers)}
                 row += [f(k.err[fidx[s]]) if s in fidx else "" for s in fol]
                 row += [f(k.R[fidx[s]]) if s in fidx else "" for s in fol]
+                d = k.d                      # computed from the positions: once per tick
                 for a, b in pairs:
-                    row.append(f(k.d[fidx[a], fidx[b]]) if a in fidx and b in fidx else "")
+                    row.append(f(d[fidx[a], fidx[b]]) if a in fidx and b in fidx else "")
                 nf = len(k.followers)
-                dmin = np.min(k.d[np.triu_indices(nf, 1)]) if nf > 1 else float("nan")
+                dmin = np.min(d[np.triu_indices(nf, 1)]) if nf > 1 else float("nan")
                 row += [f(float(dmin)), f(k.sep)]
                 w.writerow(row)
 

@@ -203,10 +203,11 @@ class PositionControl:
             tgt.pos_ned = list(self.ref_pos_ned)
         lim = self.limits(speed_h)
         jerk = self._shape(dt, lim, flying, landing)
-        if self.avoiding or tgt.vel_only:
-            self._carry = [0.0, 0.0, 0.0]
-        elif self._carry != [0.0, 0.0, 0.0]:
-            jerk = self._carried(jerk, dt, lim)
+        if any(self._carry):
+            if self.avoiding or tgt.vel_only:
+                self._carry = [0.0, 0.0, 0.0]
+            else:
+                jerk = self._carried(jerk, dt, lim)
         self.ref_jerk_ned = list(jerk)
         ff = self.p["PSC_VEL_FF"]
         rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
