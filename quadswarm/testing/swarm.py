@@ -37,6 +37,7 @@ import numpy as np    # the board (sitl.board) needs it anyway
 
 from quadswarm.cli import parse_speedup
 from quadswarm.ports import free_port_block
+from quadswarm.signing import write_key_file
 from quadswarm.sitl.board import Board
 from quadswarm.sitl.neighbours import state_key
 from quadswarm.sitl.swarm_clock import SwarmEpoch
@@ -222,9 +223,7 @@ class Swarm:
             return None
         if self.signing_key_file is None:
             self.signing_key_file = self.path("signing.key")
-            fd = os.open(self.signing_key_file, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
-            with os.fdopen(fd, "wb") as f:
-                f.write(self.signing_key)
+            write_key_file(self.signing_key_file, self.signing_key)
         return self.signing_key_file
 
     def _wait_up(self, vehicles: list[Vehicle], heartbeats_before: dict[int, int], timeout: float) -> None:
