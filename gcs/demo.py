@@ -153,8 +153,9 @@ def start_swarm(positions_alt, base_port: int, speedup: float, layout_dir: str, 
     with open(layout, "w", encoding="utf-8") as f:
         f.writelines(f"{x},{y},0\n" for x, y, _alt in positions_alt)
     router = f"tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"
+    pace = f"{speedup:g}" if math.isfinite(speedup) else "max"
     cmd = [sys.executable, "-m", "quadswarm", "spawn", "--count", str(len(positions_alt)), "--layout", layout,
-           "--base-port", str(base_port), "--speedup", f"{speedup:g}" if math.isfinite(speedup) else "max", "--out", gcs_out, "--router", router,
+           "--base-port", str(base_port), "--speedup", pace, "--out", gcs_out, "--router", router,
            "--swarm", f"demo{os.getpid()}", "--quiet", *extra]
     return subprocess.Popen(cmd, stdin=subprocess.DEVNULL)
 

@@ -35,6 +35,11 @@ START_GRACE_S = 10.0     # wall s an expected agent may take to write its slot t
 SERVICE_GRACE_S = 60.0   # wall s an expected service may take (started by hand, after the swarm)
 
 
+def _mark_expected(slot) -> None:
+    """Running at sim 0 from now, by no process yet (pid 0): waited for through its grace period."""
+    slot["t"], slot["wall"], slot["state"], slot["pid"] = 0.0, time.monotonic(), RUNNING, 0
+
+
 class Board:
     """Slots for sysids 1..count (`slots`), and the service's (`service`, a one-slot array). `Board(count)`
     maps anonymous memory (create it before forking); `Board(count, path)` creates the file;
@@ -76,14 +81,12 @@ class Board:
     def expect(self, sysid: int) -> None:
         """Mark a slot as running from now (spawn, before forking its agent), so a barrier waits for it
         from the start instead of running ahead until it first writes."""
-        s = self.slots[sysid - 1]
-        s["t"], s["wall"], s["state"], s["pid"] = 0.0, time.monotonic(), RUNNING, 0
+        _mark_expected(self.slots[sysid - 1])
 
     def expect_service(self) -> None:
         """The agents wait at sim 0 for a formation service to join (spawn --lockstep-gcs), for up to
         SERVICE_GRACE_S wall s, so a lockstep run starts the same way every time."""
-        s = self.service
-        s["t"], s["wall"], s["state"], s["pid"] = 0.0, time.monotonic(), RUNNING, 0
+        _mark_expected(self.service)
 
     def service_release(self, stall_s: float, now: float | None = None) -> float:
         """Sim s up to which the service lets the agents run; inf when no live service takes part."""
