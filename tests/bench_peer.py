@@ -9,6 +9,7 @@ Both vehicles are flown and measured the same way, over MAVLink with pymavlink (
 2. CPU per vehicle at real time (--speedup 1), idle on the ground (ready to arm) and hovering at 3 m:
    the process's CPU seconds over a wall window, each with one ground station connected (heartbeats,
    its default telemetry plus ATTITUDE and LOCAL_POSITION_NED at 25 Hz for the steps);
+   and, over the hover window, how still it holds one position (the rms of its 1 s mean positions);
 3. memory of that one process while hovering: RSS and USS (psutil);
 4. flat out, one vehicle idle on the ground: sim seconds per wall second from time_boot_ms
    (quadswarm --speedup max; ArduCopter --speedup 1000, as fast as it can).
@@ -27,6 +28,7 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import psutil
 
 from quadswarm.ports import free_port_block
@@ -47,6 +49,18 @@ def cpu_percent(proc: psutil.Process, vehicle: MavVehicle, window: float) -> flo
     return 100.0 * ((t1.user + t1.system) - (t0.user + t0.system)) / (time.monotonic() - w0)
 
 
+def hover_wander_mm(track) -> float:
+    """Horizontal wander of a vehicle holding one position, mm: the rms, about their mean, of the 1 s means of
+    its reported position (what a dwell table averages), north and east combined. It bounds how still any
+    ground station can hold a formation of such vehicles at rest."""
+    a = np.array(track)
+    if len(a) < 2:
+        return math.nan
+    sec = np.floor(a[:, 0] - a[0, 0]).astype(int)
+    means = np.array([a[sec == k, 1:].mean(axis=0) for k in np.unique(sec)])
+    return 1e3 * float(np.sqrt(((means - means.mean(axis=0)) ** 2).sum(axis=1).mean()))
+
+
 def memory_mb(proc: psutil.Process) -> tuple[float, float]:
     full = proc.memory_full_info()
     return full.rss / 1e6, full.uss / 1e6
@@ -60,7 +74,12 @@ def fly(vehicle: MavVehicle, proc: psutil.Process, window: float, repeat: int) -
     vehicle.wait(lambda s: s.armable(), 180, "pre-arm checks")
     out["cpu_idle"] = cpu_percent(proc, vehicle, window)
     vehicle.hover_at()
+    track = []
+    vehicle.on_message = lambda m: (track.append((m.time_boot_ms / 1e3, m.x, m.y))
+                                    if m.get_type() == "LOCAL_POSITION_NED" else None)
     out["cpu_hover"] = cpu_percent(proc, vehicle, window)
+    vehicle.on_message = None
+    out["wander"] = hover_wander_mm(track)
     out["rss"], out["uss"] = memory_mb(proc)
     runs = []
     for k in range(repeat):
@@ -177,6 +196,7 @@ def main(argv=None) -> int:
     step_rows("GUIDED (1, 2) m/s step", q["velocity"], None if ac is None else ac["velocity"])
     for name, key, fmt in (("CPU per idle vehicle, real time", "cpu_idle", "{:.2f} % core"),
                            ("CPU per hovering vehicle, real time", "cpu_hover", "{:.2f} % core"),
+                           ("hover wander, 1 s means, rms (horizontal)", "wander", "{:.2f} mm"),
                            ("memory RSS (one process, hovering)", "rss", "{:.1f} MB"),
                            ("memory USS (one process, hovering)", "uss", "{:.1f} MB"),
                            ("flat out, one vehicle (sim s / wall s)", "flat", "{:.0f}x")):

@@ -1,17 +1,25 @@
 """Soak: a swarm in formation for a long sim time, with shape changes, followers killed and restarted,
 and the formation service killed and started again. `make bench` runs a short version; the issue's run:
 
-    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 3
+    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 0.5
+
+(0.5x on a 2-core machine: at 1x, 50 agents with the Zenoh plane need more than both cores, agents and
+the service run late, and the swarm flies worse than its software does: closest 0.56 m in 10 sim min at 1x,
+0.76 m in 5 sim min at 0.5x, measured at stop 17.)
 
 What it does, on one sim clock (the spawn's board, `spawn --board FILE`): `spawn --restart` flies the
 agents; a `quadswarm gcs` holds them in a shape; every --phase-minutes the service is stopped and a new
-one started with the next shape (it takes the flying swarm over, no new take-off), once by SIGKILL;
+one started with the next shape (it takes the flying swarm over, no new take-off), once by SIGKILL; every
+shape has its neighbours SPACING_M apart;
 every --kill-minutes a follower is SIGKILLed (spawn restarts it on the ground, the service gives it a
 slot again). It reports: crashes (agent deaths it did not cause, service deaths it did not cause),
 resident memory of the agents (mean, from /proc) and of the service at the start and at the end, the
-minimum separation over the run (ground truth from the board, between airborne vehicles) and the longest
+minimum separation over the run (ground truth from the board, between airborne vehicles; with the pair and
+the event it followed) and the longest
 re-form time: sim seconds from each event until the swarm, having moved, has every airborne vehicle slower
-than 5 cm/s for 1 s (an event after which nothing moves within 30 s counts as 30 s).
+than 5 cm/s for 1 s (an event after which nothing moves within 30 s counts as 30 s). A re-form covers
+the whole cycle: after a kill, the n - 1 shape, spawn's restart, the take-off and the rejoin. Events are at
+least EVENT_GAP_S apart; one that has not settled when the next comes is named, with the fastest vehicle.
 """
 from __future__ import annotations
 
@@ -32,6 +40,17 @@ from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
 
 SHAPES = ("circle", "grid", "v", "polygon", "line", "wedge")
 STILL_MPS, STILL_S, AIRBORNE_M = 0.05, 1.0, 0.5
+# sim s at least between two events, so each re-form is seen to its end (a kill due with a shape change waits)
+EVENT_GAP_S = 45.0
+SPACING_M = 1.5     # neighbour spacing of every shape: AVD_DIST (1 m) + room, and CAPT's 2 sqrt(2) x 0.5 m
+
+
+def shape_size(shape: str, followers: int) -> float:
+    """--size that puts neighbouring slots SPACING_M apart: a radius for the circle, a spacing for the rest
+    (make_shape's meaning of size). One size for all shapes would make a 49-follower line 9.5 m apart."""
+    if shape == "circle":
+        return max(2.0, SPACING_M * followers / (2 * np.pi))
+    return SPACING_M
 
 
 def rss_mb(pid: int) -> float:
@@ -41,9 +60,9 @@ def rss_mb(pid: int) -> float:
         return float("nan")
 
 
-def service(count, base, shape, size, speedup):
+def service(count, base, shape, speedup):
     return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
-                                      f"--size={size}", "--duration=0", "--on-exit=hold", "--quiet",
+                                      f"--size={shape_size(shape, count - 1):g}", "--duration=0", "--on-exit=hold", "--quiet",
                                       f"--speedup-hint={speedup}"),
                             cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
@@ -55,8 +74,11 @@ class Watch:
     def __init__(self, board: Board):
         self.board = board
         self.min_sep = np.inf
+        self.closest = ""           # the pair that came within min_sep
+        self.closest_t = 0.0
         self.still_since = None
         self.moved = False          # something moved since the last event (a re-form has begun)
+        self.fastest = ""           # the fastest airborne vehicle at the last sample
 
     def sample(self) -> float:
         s = self.board.slots
@@ -68,8 +90,14 @@ class Watch:
             p = pos[up]
             d = np.linalg.norm(p[:, None] - p[None], axis=2)
             d[np.diag_indices_from(d)] = np.inf
-            self.min_sep = min(self.min_sep, float(d.min()))
-        moving = np.linalg.norm(vel[up], axis=1).max() if up.any() else 0.0
+            if d.min() < self.min_sep:
+                i, j = np.unravel_index(np.argmin(d), d.shape)
+                ids = np.flatnonzero(live)[up] + 1
+                self.min_sep = float(d[i, j])
+                self.closest, self.closest_t = f"sysids {ids[i]} and {ids[j]}", t
+        speed = np.linalg.norm(vel[up], axis=1) if up.any() else np.zeros(1)
+        moving = speed.max()
+        self.fastest = f"sysid {np.flatnonzero(live)[up][speed.argmax()] + 1} at {moving:.2f} m/s" if up.any() else ""
         if moving >= STILL_MPS:
             self.still_since, self.moved = None, True
         elif self.still_since is None:
@@ -95,7 +123,6 @@ def main(argv=None) -> None:
     ap.add_argument("--speedup", type=float, default=3.0)
     a = ap.parse_args(argv)
     n = a.agents
-    size = max(2.0, 0.6 * n / np.pi)          # circle radius that spaces n followers ~1.2 m apart
     base = free_port_block(n)
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "soak.board")
@@ -112,35 +139,39 @@ def main(argv=None) -> None:
             time.sleep(1.0)
             board = Board.open(path)
             watch = Watch(board)
-            svc = service(n, base, SHAPES[0], size, a.speedup)
+            svc = service(n, base, SHAPES[0], a.speedup)
             rss0, svc_rss0 = None, None
             phase, kills, events = 0, 0, []
             t_end = a.sim_minutes * 60.0
             t = watch.sample()
             t_start = t
             next_phase, next_kill = t + a.phase_minutes * 60, t + a.kill_minutes * 60
-            reform, pending = [], None
+            reform, pending, timeline, unsettled = [], None, [(t, "take-off")], []
             while t - t_start < t_end:
                 time.sleep(0.05)
                 t = watch.sample()
                 if svc.poll() is not None:
                     events.append(f"service died unasked at sim {t:.0f} s: {svc.stderr.read()[-300:]}")
-                    svc = service(n, base, SHAPES[phase % len(SHAPES)], size, a.speedup)
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup)
                 if rss0 is None and t - t_start > 60:
                     rss0 = np.nanmean([rss_mb(int(p)) for p in board.slots["pid"] if p])
                     svc_rss0 = rss_mb(svc.pid)
                 if pending is not None and watch.settled(t, pending[1]):
                     reform.append((pending[0], t - pending[1] - STILL_S))
                     pending = None
+                if pending is not None and (t >= next_phase or t >= next_kill):
+                    unsettled.append(f"{pending[0]} ({watch.fastest})")
                 if t >= next_phase:
                     phase += 1
                     sig = signal.SIGKILL if phase == 2 else signal.SIGTERM
                     stop_process(svc, sig)
-                    svc = service(n, base, SHAPES[phase % len(SHAPES)], size, a.speedup)
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup)
                     pending, next_phase = (f"shape {SHAPES[phase % len(SHAPES)]}"
                                            + (" after a SIGKILLed service" if sig == signal.SIGKILL else ""), t), \
                         t + a.phase_minutes * 60
                     watch.event()
+                    timeline.append((t, pending[0]))
+                    next_kill = max(next_kill, t + EVENT_GAP_S)
                 elif t >= next_kill:
                     k = 2 + kills % (n - 1)
                     pid = int(board.slots["pid"][k - 1])
@@ -148,6 +179,8 @@ def main(argv=None) -> None:
                     kills += 1
                     pending, next_kill = (f"follower {k} killed", t), t + a.kill_minutes * 60
                     watch.event()
+                    timeline.append((t, pending[0]))
+                    next_phase = max(next_phase, t + EVENT_GAP_S)
             rss1 = np.nanmean([rss_mb(int(p)) for p in board.slots["pid"] if p])
             svc_rss1 = rss_mb(svc.pid)
         finally:
@@ -163,11 +196,13 @@ def main(argv=None) -> None:
     print(f"  crashes: {len(unasked)} agent deaths not caused by the soak, {sum('unasked' in e for e in events)} "
           "service deaths" + ("".join("\n    " + x for x in unasked + events)))
     print(f"  memory: agents {rss0:.1f} -> {rss1:.1f} MB RSS each (mean); service {svc_rss0:.1f} -> {svc_rss1:.1f} MB")
+    before = max((e for e in timeline if e[0] <= watch.closest_t), default=timeline[0])
     print(f"  minimum separation between airborne vehicles: {watch.min_sep:.2f} m (floor 0.5 m: ratio "
-          f"{watch.min_sep / 0.5:.2f})")
+          f"{watch.min_sep / 0.5:.2f}), {watch.closest}, {watch.closest_t - before[0]:.1f} s sim after {before[1]}")
     worst = max(reform, key=lambda r: r[1]) if reform else ("none settled", float("nan"))
     print(f"  re-form (still within {STILL_MPS * 100:.0f} cm/s): {len(reform)} of {phase + kills} events settled; "
-          f"longest {worst[1]:.1f} s sim ({worst[0]})")
+          f"longest {worst[1]:.1f} s sim ({worst[0]})"
+          + (f"; not settled before the next event: {', '.join(unsettled)}" if unsettled else ""))
     sys.stdout.flush()
 
 
