@@ -62,8 +62,8 @@ def rss_mb(pid: int) -> float:
 
 def service(count, base, shape, speedup):
     return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
-                                      f"--size={shape_size(shape, count - 1):g}", "--duration=0", "--on-exit=hold", "--quiet",
-                                      f"--speedup-hint={speedup}"),
+                                      f"--size={shape_size(shape, count - 1):g}", "--duration=0", "--on-exit=hold",
+                                      "--quiet", f"--speedup-hint={speedup}"),
                             cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
 
