@@ -135,6 +135,9 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     r = p.add_argument_group("run and report")
     r.add_argument("--duration", type=float, default=None, help="sim s after the start (unset: the path; 0: forever)")
     r.add_argument("--record", default=None, help="CSV of the run")
+    r.add_argument("--record-keep", type=float, default=600.0,
+                   help="with --duration 0 (no end): sim s of the record held in memory for the report and the live "
+                        "view; older ticks go to a temporary file for --record, else are dropped; 0: hold all")
     r.add_argument("--tlog", default=None,
                    help="MAVLink telemetry log of every packet seen and sent (MAVProxy/QGroundControl .tlog)")
     r.add_argument("--settle-band", type=float, default=0.05, help="settle band around the slot, m")
@@ -208,7 +211,8 @@ def config_from_args(a) -> Config:
                           math.radians(a.yaw), a.heading_locked, math.radians(a.wedge_angle),
                           ShapeConfig.parse_slots(a.slots)),
         law=law, plan=_plan(a), output=OutputConfig(a.rate),
-        report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit, tlog=a.tlog),
+        report=ReportConfig(a.record, a.settle_band, a.converge_band, on_exit=a.on_exit, tlog=a.tlog,
+                            record_keep=a.record_keep),
         run=RunConfig(a.duration, a.max_wall, quiet=a.quiet, view=parse_address(a.view) if a.view else None,
                       lockstep=a.lockstep))
 

@@ -21,7 +21,9 @@ from __future__ import annotations
 
 import csv
 import math
-from dataclasses import dataclass, field
+import pickle
+import tempfile
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,6 +36,8 @@ MAX_PAIR_FOLLOWERS = 12
 MAX_EXTRAPOLATION_S = 0.2
 # a record that fell this many periods behind (a pause) restarts at the present instead of replaying
 MAX_BEHIND_PERIODS = 5
+# a bounded record (Record.keep_s) drops its oldest ticks once they are this share over the bound
+DROP_BATCH = 0.1
 
 
 @dataclass
@@ -68,27 +72,60 @@ class Tick:
         return fm.pair_distances(self.pos[1:])
 
 
-@dataclass
 class Record:
-    ticks: list = field(default_factory=list)
+    """The run's ticks, oldest first. `keep_s` (sim s, None: all) bounds what is held in memory, for a run
+    with no end (--duration 0, --record-keep): older ticks are dropped, or with `spill` kept in a temporary
+    file for write_csv, so a service that runs for hours does not grow (at 50 vehicles a tick is 5.7 kB,
+    0.42 GB per sim hour at 20 Hz). `ticks` and the series are the ticks held; the vehicles seen, the
+    closest pair and write_csv cover the whole run."""
+
+    def __init__(self, ticks=(), keep_s: float | None = None, spill: bool = False):
+        self.ticks: list = []
+        self.keep_s, self.spill = keep_s, spill
+        self.dropped = 0                    # ticks no longer held in memory
+        self._sysids, self._followers = set(), set()
+        self._closest = (math.nan, (), math.nan)
+        self._file = None                   # the spilled ticks, pickled in order
+        for k in ticks:
+            self.add(k)
 
     def add(self, tick: Tick):
         self.ticks.append(tick)
+        self._sysids.update(tick.sysids)
+        self._followers.update(tick.followers)
+        if tick.sep_pair and not (tick.sep >= self._closest[0]):
+            self._closest = (tick.sep, tick.sep_pair, tick.t)
+        # dropped in batches, so the list (indexed by the tables) is trimmed rarely
+        if self.keep_s is not None and tick.t - self.ticks[0].t > self.keep_s * (1 + DROP_BATCH):
+            n = next(i for i, k in enumerate(self.ticks) if tick.t - k.t <= self.keep_s)
+            if self.spill:
+                if self._file is None:
+                    self._file = tempfile.TemporaryFile(prefix="quadswarm-record-")
+                for k in self.ticks[:n]:
+                    pickle.dump(k, self._file, protocol=pickle.HIGHEST_PROTOCOL)
+            del self.ticks[:n]
+            self.dropped += n
+
+    def all_ticks(self):
+        """Every tick of the run, oldest first: the spilled ones read back, then those held."""
+        if self._file is not None:
+            self._file.seek(0)
+            while True:
+                try:
+                    yield pickle.load(self._file)
+                except EOFError:
+                    break
+            self._file.seek(0, 2)
+        yield from self.ticks
 
     def times(self) -> np.ndarray:
         return np.array([k.t for k in self.ticks])
 
     def all_sysids(self) -> list:
-        s = set()
-        for k in self.ticks:
-            s.update(k.sysids)
-        return sorted(s)
+        return sorted(self._sysids)
 
     def all_followers(self) -> list:
-        s = set()
-        for k in self.ticks:
-            s.update(k.followers)
-        return sorted(s)
+        return sorted(self._followers)
 
     def series(self, what: str, sysid: int) -> np.ndarray:
         """err / shape_err / R time series of one follower (nan where absent)."""
@@ -100,11 +137,7 @@ class Record:
 
     def closest_pair(self) -> tuple:
         """(distance m, (sysid, sysid), t s) of the closest two vehicles over the run; (nan, (), nan) if none."""
-        best = (math.nan, (), math.nan)
-        for k in self.ticks:
-            if k.sep_pair and not (k.sep >= best[0]):
-                best = (k.sep, k.sep_pair, k.t)
-        return best
+        return self._closest
 
     def pair_series(self, a: int, b: int) -> np.ndarray:
         out = np.full(len(self.ticks), np.nan)
@@ -129,7 +162,7 @@ class Record:
         with open(path, "w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
             w.writerow(head)
-            for k in self.ticks:
+            for k in self.all_ticks():
                 row = [f"{k.t:.4f}", k.wp, k.leg, k.leader]
                 idx = {s: i for i, s in enumerate(k.sysids)}
                 for s in sysids:
@@ -153,10 +186,10 @@ class Record:
 class Recorder(Observer):
     """Observer of every pass: a Tick at each record period (1 / rate s of sim time) from the start."""
 
-    def __init__(self, period: float, slot_errors: bool):
+    def __init__(self, period: float, slot_errors: bool, keep_s: float | None = None, spill: bool = False):
         self.period = period
         self.slot_errors = slot_errors      # err = distance to the slot (geometric) or the shape error
-        self.record = Record()
+        self.record = Record(keep_s=keep_s, spill=spill)
         self._next = None
 
     @property
@@ -168,11 +201,13 @@ class Recorder(Observer):
         self._next = svc.t0
 
     def tick(self, t: float, fleet, svc):
+        # ticks stay on the period's grid, in order, once each: a late pass records the grid times it passed
+        # (positions brought to each), and a pass after a pause skips to the last grid time before t
+        if t - self._next > MAX_BEHIND_PERIODS * self.period:
+            self._next += math.floor((t - self._next) / self.period) * self.period
         while t >= self._next:
-            self._add(self._next if t - self._next < self.period else t, fleet, svc)
+            self._add(self._next, fleet, svc)
             self._next += self.period
-            if t - self._next > MAX_BEHIND_PERIODS * self.period:
-                self._next = t
 
     def _add(self, t: float, fleet, svc):
         lead = fleet.leader

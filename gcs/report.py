@@ -32,7 +32,8 @@ ACK_WAIT_S = 2.0       # wall
 @dataclass(frozen=True)
 class ReportConfig:
     """record : CSV path or None;  settle_band, converge_band : m;  table_window : s;
-    on_exit : one of ON_EXIT_MODES;  tlog : telemetry log path (gcs.tlog) or None."""
+    on_exit : one of ON_EXIT_MODES;  tlog : telemetry log path (gcs.tlog) or None;
+    record_keep : sim s of the record held in memory in a run with no end (gcs.record.Record.keep_s), 0: all."""
 
     record: str | None = None
     settle_band: float = 0.05
@@ -40,6 +41,7 @@ class ReportConfig:
     table_window: float = 1.0
     on_exit: str = "hold"
     tlog: str | None = None
+    record_keep: float = 600.0
 
     def __post_init__(self):
         for flag, path in (("--record", self.record), ("--tlog", self.tlog)):
@@ -49,6 +51,8 @@ class ReportConfig:
                         ("table window", self.table_window)):
             if not (math.isfinite(v) and v > 0):
                 raise ValueError(f"{name} must be > 0, got {v:g}")
+        if not (math.isfinite(self.record_keep) and self.record_keep >= 0):
+            raise ValueError(f"--record-keep must be >= 0 s (0: hold all), got {self.record_keep:g}")
         if self.on_exit not in ON_EXIT_MODES:
             raise ValueError(f"--on-exit must be one of {', '.join(ON_EXIT_MODES)}, got {self.on_exit!r}")
 
@@ -68,7 +72,9 @@ def _check_writable(flag: str, path: str):
 class Summary:
     """rows : tables.waypoint_rows;  settle, settle_shape : {sysid: s};  convergence : s (nan: never);
     leg_settle : per later waypoint {sysid: s after the planned arrival};
-    closest : (m, (sysid, sysid), s after the start) of the closest two vehicles over the run."""
+    closest : (m, (sysid, sysid), s after the start) of the closest two vehicles over the run;
+    held_from : s after the start of the first tick held when a bounded record (--record-keep) dropped the
+    start, else nan: then only the dwells held are tabled, and no settle time is computed."""
 
     rows: list = field(default_factory=list)
     settle: dict = field(default_factory=dict)
@@ -76,6 +82,7 @@ class Summary:
     convergence: float = math.nan
     leg_settle: list = field(default_factory=list)
     closest: tuple = (math.nan, (), math.nan)
+    held_from: float = math.nan
 
 
 def summarize(cfg: ReportConfig, record, plan) -> Summary:
@@ -86,6 +93,8 @@ def summarize(cfg: ReportConfig, record, plan) -> Summary:
     rows = tables.waypoint_rows(record, wps.points, wps.depart, cfg.table_window, wp_ids=wps.wp_ids)
     for r in rows:
         r["wp"] = wps.labels[r["wp"]]
+    if record.dropped:          # the start is gone: settle times from it would be wrong, not merely short
+        return Summary(rows, closest=record.closest_pair(), held_from=record.ticks[0].t)
     t_to = plan.first_dwell_end(record)
     settle = tables.settle_times(record, 0.0, t_to, cfg.settle_band, "err")
     settle_shape = tables.settle_times(record, 0.0, t_to, cfg.converge_band, "shape_err")
@@ -98,14 +107,18 @@ def summarize(cfg: ReportConfig, record, plan) -> Summary:
 def format_summary(cfg: ReportConfig, s: Summary, method: str, slot_errors: bool) -> str:
     """The report's text: tables 6.1/6.2 and every follower's settle time, or for more than
     LARGE_SWARM followers the summary (worst / median / best, closest pair, slowest settle)."""
-    large = len(s.settle) > LARGE_SWARM
+    large = max([len(s.settle)] + [len(r["followers"]) for r in s.rows]) > LARGE_SWARM
     settle_label = "settle time to the slot" if slot_errors else "settle time to the shape"
     fmt_settle = tables.format_slowest if large else tables.format_settle
     out = [tables.format_error_summary(s.rows, f" ({method})", slot_errors) if large
-           else tables.format_tables(s.rows, f" ({method})"),
-           fmt_settle(s.settle, cfg.settle_band, settle_label),
-           f"convergence (every R_i and nearest d_ij within {cfg.converge_band * 100:g} cm of the shape): "
-           + ("never" if not math.isfinite(s.convergence) else f"{s.convergence:.2f} s")]
+           else tables.format_tables(s.rows, f" ({method})")]
+    if math.isfinite(s.held_from):
+        out.append(f"(the record holds the run from {s.held_from:.1f} s, --record-keep: no settle times)")
+        out.append(tables.format_closest(s.closest))
+        return "\n".join(out)
+    out += [fmt_settle(s.settle, cfg.settle_band, settle_label),
+            f"convergence (every R_i and nearest d_ij within {cfg.converge_band * 100:g} cm of the shape): "
+            + ("never" if not math.isfinite(s.convergence) else f"{s.convergence:.2f} s")]
     for k, st in enumerate(s.leg_settle, 1):
         out.append(f"  after leg {k}: " + fmt_settle(st, cfg.converge_band, "shape back"))
     out.append(tables.format_closest(s.closest))

@@ -144,7 +144,10 @@ class FormationService:
         self.laws = build_chain(cfg.law, 1.0 / cfg.output.rate)
         self.trim = build_trim(cfg.law)
         self.setpoints = SetpointOutput(cfg.output, self.hub)
-        self.recorder = Recorder(1.0 / cfg.output.rate, slot_errors=cfg.law.method == "geometric")
+        endless = cfg.run.duration == 0 and cfg.report.record_keep > 0
+        self.recorder = Recorder(1.0 / cfg.output.rate, slot_errors=cfg.law.method == "geometric",
+                                 keep_s=cfg.report.record_keep if endless else None,
+                                 spill=cfg.report.record is not None)
         self.observers = [self.recorder, *observers]
         self.fleet = None
         self.plan = None
@@ -341,7 +344,7 @@ class FormationService:
                 print(format_summary(c.report, summary, c.law.method, c.law.method == "geometric"), file=self.out)
             if c.report.record:
                 record.write_csv(c.report.record)
-                self.log(f"recorded {len(record.ticks)} ticks to {c.report.record}")
+                self.log(f"recorded {len(record.ticks) + record.dropped} ticks to {c.report.record}")
         if self.setpoints.ages and not c.run.quiet:
             print(format_ages(self.setpoints.ages), file=self.out)
         on_exit(c.report, self.hub, self.bringup.ready(), self.log)

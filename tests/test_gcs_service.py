@@ -4,6 +4,7 @@ The stand-in fleet (gcs.fakefleet) speaks MAVLink over real UDP sockets, so the 
 the same code path as with real agents, only against point-mass vehicles (fast, cheap).
 Waits are on the service's sim clock, with a wall deadline.
 """
+import io
 import math
 import os
 import re
@@ -70,6 +71,7 @@ def wait_sim(svc, seconds, deadline):
     (["--count", "4", "--tlog", "/tmp"], "--tlog"),
     (["--count", "4", "--hold-damping", "-1"], "--hold-damping"),
     (["--count", "4", "--anchor-lag", "-1"], "--anchor-lag"),
+    (["--count", "4", "--record-keep", "-1"], "--record-keep"),
 ])
 @pytest.mark.fast
 def test_bad_flags_one_line_exit_2(argv, needle, capsys):
@@ -146,6 +148,26 @@ def _run_fake(cfg, fleet_kw, out=None):
         for s in fleet.socks:
             s.close()
     return svc, res, fleet
+
+
+def test_a_service_with_no_end_holds_a_bounded_record_and_writes_all_of_it(tmp_path):
+    """--duration 0 with --record-keep: memory holds the last keep s; the CSV still has the whole run."""
+    base = _free_base(4)
+    rec = tmp_path / "run.csv"
+    out = io.StringIO()
+    cfg = Config(links=LinkConfig(count=4, base_port=base, speedup_hint=10), shape=ShapeConfig("circle", 1.5),
+                 plan=PlanConfig(waypoints=np.array([[0, 0, -3], [2, 0, -3]], float), dwell=[3.0]),
+                 report=ReportConfig(record=str(rec), record_keep=5.0), run=RunConfig(duration=0, max_wall=6.0))
+    svc, res, _ = _run_fake(cfg, dict(count=4, base_port=base, speedup=10), out=out)
+    r = res.record
+    assert r.dropped > 0, "the run was shorter than the bound"
+    assert r.ticks[-1].t - r.ticks[0].t <= 5.0 * 1.1 + 1e-9
+    cols = read_csv(str(rec))
+    t = cols["t"]          # the whole run: from before what memory holds to its end, in order
+    assert len(t) == len(r.ticks) + r.dropped and np.all(np.diff(t) >= 0)
+    assert t[0] < r.ticks[0].t - 5.0 and t[-1] == pytest.approx(r.ticks[-1].t, abs=1e-4)
+    assert f"holds the run from {r.ticks[0].t:.1f} s" in out.getvalue()
+    assert res.settle == {}
 
 
 def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
