@@ -76,18 +76,16 @@ class Record:
     """The run's ticks, oldest first. `keep_s` (sim s, None: all) bounds what is held in memory, for a run
     with no end (--duration 0, --record-keep): older ticks are dropped, or with `spill` kept in a temporary
     file for write_csv, so a service that runs for hours does not grow (at 50 vehicles a tick is 5.7 kB,
-    0.42 GB per sim hour at 20 Hz). `ticks` and the series are the ticks held; the vehicles seen, the
+    0.39 GB per sim hour at 20 Hz by tracemalloc). `ticks` and the series are the ticks held; the vehicles seen, the
     closest pair and write_csv cover the whole run."""
 
-    def __init__(self, ticks=(), keep_s: float | None = None, spill: bool = False):
+    def __init__(self, keep_s: float | None = None, spill: bool = False):
         self.ticks: list = []
         self.keep_s, self.spill = keep_s, spill
         self.dropped = 0                    # ticks no longer held in memory
         self._sysids, self._followers = set(), set()
         self._closest = (math.nan, (), math.nan)
         self._file = None                   # the spilled ticks, pickled in order
-        for k in ticks:
-            self.add(k)
 
     def add(self, tick: Tick):
         self.ticks.append(tick)
