@@ -75,9 +75,9 @@ class Tick:
 class Record:
     """The run's ticks, oldest first. `keep_s` (sim s, None: all) bounds what is held in memory, for a run
     with no end (--duration 0, --record-keep): older ticks are dropped, or with `spill` kept in a temporary
-    file for write_csv, so a service that runs for hours does not grow (at 50 vehicles a tick is 5.7 kB,
-    0.39 GB per sim hour at 20 Hz by tracemalloc). `ticks` and the series are the ticks held; the vehicles seen, the
-    closest pair and write_csv cover the whole run."""
+    file for write_csv, so a service that runs for hours does not grow (at 50 vehicles and 20 Hz a record
+    grows 0.39 GB per sim hour, by tracemalloc). `ticks` and the series are the ticks held; the vehicles
+    seen, the closest pair and write_csv cover the whole run."""
 
     def __init__(self, keep_s: float | None = None, spill: bool = False):
         self.ticks: list = []
