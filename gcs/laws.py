@@ -9,7 +9,7 @@ gcs/law_template.py, and one line in METHODS.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from .law_approach import ApproachConfig, ApproachLaw
 from .law_avoid import AvoidConfig, AvoidLaw
@@ -19,7 +19,9 @@ from .law_trim import HoldTrim, TrimConfig
 
 
 def _geometric(cfg, dt):
-    return [GeometricLaw()] + ([ApproachLaw(cfg.approach)] if cfg.approach.kind == "smooth" else [])
+    # the glides keep the avoidance's distance from the leader too (lifted over it: gcs.law_approach)
+    glide = ApproachLaw(replace(cfg.approach, clearance=cfg.avoid.d_safe))
+    return [GeometricLaw()] + ([glide] if cfg.approach.kind == "smooth" else [])
 
 
 def _potential(cfg, dt):

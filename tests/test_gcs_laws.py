@@ -148,6 +148,36 @@ def test_approach_glides_from_the_assignment_onto_the_slot():
     assert np.allclose(law(inp, geo(inp, None)).pos_ned, fleet.pos_ned[1:])
 
 
+def test_a_glide_through_the_leader_is_lifted_over_it_and_one_that_misses_is_not():
+    # follower 2 pinned to the rear-right slot, starting on the far side of the leader: its straight line
+    # runs through the leader (CAPT covers the followers, not the leader's fixed place)
+    shape = ShapeConfig(fixed_slots=((2, 0),))
+    slot0 = shape.spec(3).targets(LEADER, 0.0)
+    start = LEADER - 4.0 * (slot0[0] - LEADER)
+    fleet = snapshot(np.vstack([LEADER, start, slot0[1], slot0[2] + [3.0, 0, 0]]), t=10.0)
+    sample = plan()
+    formation = Formation.assign(shape, (2, 3, 4), 10.0, fleet, sample)
+    assert formation.slot_of[2] == 0
+    cfg = ApproachConfig()
+    law, geo = ApproachLaw(cfg), GeometricLaw()
+    ts = np.arange(10.0, 20.0, 0.01)
+    out = []
+    for t in ts:
+        inp = LawInput.build(t, snapshot(fleet.pos_ned, t=t), sample, formation)
+        out.append(law(inp, geo(inp, None)))
+    pos, vel, acc = (np.array([getattr(o, k) for o in out]) for k in ("pos_ned", "vel_ned", "acc_ned"))
+    to_leader = np.linalg.norm(pos[:, 0] - LEADER, axis=1)
+    straight = np.linalg.norm((pos[:, 0] - LEADER)[:, :2], axis=1)
+    assert straight.min() < 0.05                                   # horizontally, right through it
+    assert to_leader.min() >= 0.99 * cfg.clearance                 # lifted: never within the clearance
+    assert pos[0, 0, 2] == start[2] and pos[-1, 0, 2] == pytest.approx(slot0[0][2])     # at its own height
+    assert np.all(pos[:, 0, 2] <= start[2] + 1e-12)                # only ever up
+    assert np.allclose(np.gradient(pos[:, 0, 2], ts)[2:-2], vel[2:-2, 0, 2], atol=0.02)  # fed forward
+    assert np.allclose(np.gradient(vel[:, 0, 2], ts)[2:-2], acc[2:-2, 0, 2], atol=0.1)
+    # follower 4 glides 3 m onto its slot ahead, away from the leader: flat
+    assert np.all(pos[:, 2, 2] == LEADER[2])
+
+
 def test_avoidance_pushes_close_pairs_apart_and_leaves_the_rest():
     fleet = snapshot([LEADER, [0, 0, -2], [0, 0.6, -2], [-5, 0, -2]])
     inp = law_input(fleet, plan())
