@@ -77,7 +77,9 @@ def lift_over(e0, lead, clearance):
         return None
     half_in = math.sqrt(clearance ** 2 - miss ** 2)      # m of the line on each side inside the clearance
     w = LIFT_WIDTH * half_in / math.sqrt(L2)
-    rise, fall = min(w, s_star), min(w, 1.0 - s_star)
+    if s_star < w:
+        return None     # it starts by the leader, passing it at once: a lift from there would be a jump up
+    rise, fall = w, min(w, 1.0 - s_star)
     # a ramp cut short by the glide's end (a slot just past the leader) is steeper: a higher peak clears
     peak = max([LIFT_PEAK] + [_peak_for(ramp * math.sqrt(L2) / half_in) for ramp in (rise, fall)])
     return peak * need, s_star, rise, fall
