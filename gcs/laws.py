@@ -19,9 +19,10 @@ from .law_trim import HoldTrim, TrimConfig
 
 
 def _geometric(cfg, dt):
+    if cfg.approach.kind != "smooth":
+        return [GeometricLaw()]
     # the glides keep the avoidance's distance from the leader too (lifted over it: gcs.law_approach)
-    glide = ApproachLaw(replace(cfg.approach, clearance=cfg.avoid.d_safe))
-    return [GeometricLaw()] + ([glide] if cfg.approach.kind == "smooth" else [])
+    return [GeometricLaw(), ApproachLaw(replace(cfg.approach, clearance=cfg.avoid.d_safe))]
 
 
 def _potential(cfg, dt):
