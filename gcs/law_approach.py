@@ -71,11 +71,13 @@ def lift_over(e0, lead, clearance):
     if not 0.0 < s_star < 1.0:
         return None                             # nearest at an end: moving away, or a slot by the leader
     miss = float(np.linalg.norm(a * (1 - s_star) - b))
-    above = lead[2] - e0[2] * (1 - s_star)       # m the follower is already above the leader there
-    need = math.sqrt(max(clearance ** 2 - miss ** 2, 0.0)) - max(above, 0.0)
-    if miss >= clearance or need <= 0.0:
+    if miss >= clearance:
         return None
     half_in = math.sqrt(clearance ** 2 - miss ** 2)      # m of the line on each side inside the clearance
+    above = lead[2] - e0[2] * (1 - s_star)       # m the follower is already above the leader there
+    need = half_in - max(above, 0.0)
+    if need <= 0.0:
+        return None
     w = LIFT_WIDTH * half_in / math.sqrt(L2)
     if s_star < w:
         return None     # it starts by the leader, passing it at once: a lift from there would be a jump up

@@ -78,7 +78,7 @@ class Watch:
         self.closest_t = 0.0
         self.still_since = None
         self.moved = False          # something moved since the last event (a re-form has begun)
-        self.fastest = ""           # the fastest airborne vehicle at the last sample
+        self.fastest = None         # (sysid, m/s) of the fastest airborne vehicle at the last sample
 
     def sample(self) -> float:
         s = self.board.slots
@@ -86,18 +86,18 @@ class Watch:
         t = float(s["t"][live].max()) if live.any() else 0.0
         pos, vel = s["pos_ned"][live], s["vel_ned"][live]
         up = -pos[:, 2] > AIRBORNE_M
+        ids = np.flatnonzero(live)[up] + 1
         if up.sum() >= 2:
             p = pos[up]
             d = np.linalg.norm(p[:, None] - p[None], axis=2)
             d[np.diag_indices_from(d)] = np.inf
             if d.min() < self.min_sep:
                 i, j = np.unravel_index(np.argmin(d), d.shape)
-                ids = np.flatnonzero(live)[up] + 1
                 self.min_sep = float(d[i, j])
                 self.closest, self.closest_t = f"sysids {ids[i]} and {ids[j]}", t
-        speed = np.linalg.norm(vel[up], axis=1) if up.any() else np.zeros(1)
-        moving = speed.max()
-        self.fastest = f"sysid {np.flatnonzero(live)[up][speed.argmax()] + 1} at {moving:.2f} m/s" if up.any() else ""
+        speed = np.linalg.norm(vel[up], axis=1)
+        moving = speed.max() if up.any() else 0.0
+        self.fastest = (int(ids[speed.argmax()]), float(moving)) if up.any() else None
         if moving >= STILL_MPS:
             self.still_since, self.moved = None, True
         elif self.still_since is None:
@@ -160,7 +160,8 @@ def main(argv=None) -> None:
                     reform.append((pending[0], t - pending[1] - STILL_S))
                     pending = None
                 if pending is not None and (t >= next_phase or t >= next_kill):
-                    unsettled.append(f"{pending[0]} ({watch.fastest})")
+                    fast = watch.fastest
+                    unsettled.append(pending[0] + (f" (sysid {fast[0]} at {fast[1]:.2f} m/s)" if fast else ""))
                 if t >= next_phase:
                     phase += 1
                     sig = signal.SIGKILL if phase == 2 else signal.SIGTERM
