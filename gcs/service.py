@@ -21,6 +21,7 @@ command retries, the loop's pacing) run on the wall clock.
 from __future__ import annotations
 
 import math
+import signal
 import sys
 import threading
 import time
@@ -365,6 +366,8 @@ def main(argv=None) -> int:
     except ValueError as exc:              # --lockstep: no such board
         print(f"quadswarm gcs: error: {exc}", file=sys.stderr)
         return 2
+    # SIGTERM (a supervisor, `kill`) ends the run as Ctrl-C does: the report, --record and --on-exit still happen
+    signal.signal(signal.SIGTERM, lambda *_: svc.stop())
     try:
         res = svc.run()
     except (RuntimeError, OSError) as exc:   # the vehicles refused (a mission upload), a log that cannot be written

@@ -60,10 +60,11 @@ def rss_mb(pid: int) -> float:
         return float("nan")
 
 
-def service(count, base, shape, speedup):
+def service(count, base, shape, speedup, record=None):
+    rec = [f"--record={record}"] if record else []
     return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
                                       f"--size={shape_size(shape, count - 1):g}", "--duration=0", "--on-exit=hold",
-                                      "--quiet", f"--speedup-hint={speedup}"),
+                                      "--quiet", f"--speedup-hint={speedup}", *rec),
                             cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
 
@@ -71,7 +72,7 @@ def service(count, base, shape, speedup):
 class Watch:
     """Ground truth from the board: minimum separation between airborne vehicles, and stillness."""
 
-    def __init__(self, board: Board):
+    def __init__(self, board: Board, trace: bool = False):
         self.board = board
         self.min_sep = np.inf
         self.closest = ""           # the pair that came within min_sep
@@ -79,12 +80,15 @@ class Watch:
         self.still_since = None
         self.moved = False          # something moved since the last event (a re-form has begun)
         self.fastest = None         # (sysid, m/s) of the fastest airborne vehicle at the last sample
+        self.trace = [] if trace else None     # (t, pos_ned (count, 3) m, live (count,)) per sample
 
     def sample(self) -> float:
         s = self.board.slots
         live = self.board.live(2.0)
         t = float(s["t"][live].max()) if live.any() else 0.0
         pos, vel = s["pos_ned"][live], s["vel_ned"][live]
+        if self.trace is not None:
+            self.trace.append((t, s["pos_ned"].copy(), live))
         up = -pos[:, 2] > AIRBORNE_M
         ids = np.flatnonzero(live)[up] + 1
         if up.sum() >= 2:
@@ -121,7 +125,14 @@ def main(argv=None) -> None:
     ap.add_argument("--phase-minutes", type=float, default=2.0)
     ap.add_argument("--kill-minutes", type=float, default=1.5)
     ap.add_argument("--speedup", type=float, default=3.0)
+    ap.add_argument("--trace", help="npz of the board at every sample (t, pos_ned, live) and the events, to replay "
+                                    "a close pair")
+    ap.add_argument("--record-dir", help="each service's --record CSV there, phase<k>.csv (not the SIGKILLed one's)")
     a = ap.parse_args(argv)
+
+    def record(k):
+        return os.path.join(a.record_dir, f"phase{k}.csv") if a.record_dir else None
+
     n = a.agents
     base = free_port_block(n)
     with tempfile.TemporaryDirectory() as d:
@@ -138,8 +149,8 @@ def main(argv=None) -> None:
                 time.sleep(0.1)
             time.sleep(1.0)
             board = Board.open(path)
-            watch = Watch(board)
-            svc = service(n, base, SHAPES[0], a.speedup)
+            watch = Watch(board, trace=bool(a.trace))
+            svc = service(n, base, SHAPES[0], a.speedup, record(0))
             rss0, svc_rss0 = None, None
             phase, kills, events = 0, 0, []
             t_end = a.sim_minutes * 60.0
@@ -152,7 +163,7 @@ def main(argv=None) -> None:
                 t = watch.sample()
                 if svc.poll() is not None:
                     events.append(f"service died unasked at sim {t:.0f} s: {svc.stderr.read()[-300:]}")
-                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup)
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, record(f"{phase}b"))
                 if rss0 is None and t - t_start > 60:
                     rss0 = np.nanmean([rss_mb(int(p)) for p in board.slots["pid"] if p])
                     svc_rss0 = rss_mb(svc.pid)
@@ -166,7 +177,7 @@ def main(argv=None) -> None:
                     phase += 1
                     sig = signal.SIGKILL if phase == 2 else signal.SIGTERM
                     stop_process(svc, sig)
-                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup)
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, record(phase))
                     pending, next_phase = (f"shape {SHAPES[phase % len(SHAPES)]}"
                                            + (" after a SIGKILLed service" if sig == signal.SIGKILL else ""), t), \
                         t + a.phase_minutes * 60
@@ -192,6 +203,10 @@ def main(argv=None) -> None:
         deaths = [line for line in log.splitlines() if " died" in line]
         restarts = sum("restarted:" in line for line in log.splitlines())
         unasked = [line for line in deaths if "SIGKILL" not in line]
+    if a.trace:
+        ts, pos, live = zip(*watch.trace)
+        np.savez_compressed(a.trace, t=np.array(ts), pos_ned=np.array(pos), live=np.array(live),
+                            event_t=np.array([e[0] for e in timeline]), event=np.array([e[1] for e in timeline]))
     print(f"soak: {n} agents, {a.sim_minutes:g} sim min at {a.speedup:g}x, {phase} service restarts (one SIGKILL), "
           f"{kills} followers killed and {restarts} restarted by spawn")
     print(f"  crashes: {len(unasked)} agent deaths not caused by the soak, {sum('unasked' in e for e in events)} "
