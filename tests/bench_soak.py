@@ -42,6 +42,8 @@ SHAPES = ("circle", "grid", "v", "polygon", "line", "wedge")
 STILL_MPS, STILL_S, AIRBORNE_M = 0.05, 1.0, 0.5
 # sim s at least between two events, so each re-form is seen to its end (a kill due with a shape change waits)
 EVENT_GAP_S = 45.0
+# wall s a SIGTERMed service has to finish (its report and CSV: a 50-vehicle one on a loaded machine takes >10 s)
+SERVICE_STOP_S = 120.0
 SPACING_M = 1.5     # neighbour spacing of every shape: AVD_DIST (1 m) + room, and CAPT's 2 sqrt(2) x 0.5 m
 
 
@@ -61,12 +63,17 @@ def rss_mb(pid: int) -> float:
 
 
 def service(count, base, shape, speedup, record=None):
-    rec = [f"--record={record}"] if record else []
-    return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
-                                      f"--size={shape_size(shape, count - 1):g}", "--duration=0", "--on-exit=hold",
-                                      "--quiet", f"--speedup-hint={speedup}", *rec),
-                            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            text=True)
+    """A `quadswarm gcs` holding `shape`; with `record` (a CSV path) it writes the CSV and its log beside it."""
+    rec = [f"--record={record}"] if record else ["--quiet"]
+    log = open(record[:-4] + ".log", "w") if record else subprocess.DEVNULL
+    try:
+        return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
+                                          f"--size={shape_size(shape, count - 1):g}", "--duration=0",
+                                          "--on-exit=hold", f"--speedup-hint={speedup}", *rec),
+                                cwd=REPO, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.PIPE, text=True)
+    finally:
+        if record:
+            log.close()
 
 
 class Watch:
@@ -176,7 +183,7 @@ def main(argv=None) -> None:
                 if t >= next_phase:
                     phase += 1
                     sig = signal.SIGKILL if phase == 2 else signal.SIGTERM
-                    stop_process(svc, sig)
+                    stop_process(svc, sig, SERVICE_STOP_S)
                     svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, record(phase))
                     pending, next_phase = (f"shape {SHAPES[phase % len(SHAPES)]}"
                                            + (" after a SIGKILLed service" if sig == signal.SIGKILL else ""), t), \
@@ -197,7 +204,7 @@ def main(argv=None) -> None:
             svc_rss1 = rss_mb(svc.pid)
         finally:
             if svc is not None:
-                stop_process(svc)
+                stop_process(svc, timeout=SERVICE_STOP_S)
             stop_process(swarm)
         log = swarm.stderr.read()
         deaths = [line for line in log.splitlines() if " died" in line]

@@ -8,6 +8,7 @@ import io
 import math
 import os
 import re
+import signal
 import subprocess
 import sys
 import threading
@@ -168,6 +169,41 @@ def test_a_service_with_no_end_holds_a_bounded_record_and_writes_all_of_it(tmp_p
     assert t[0] < r.ticks[0].t - 5.0 and t[-1] == pytest.approx(r.ticks[-1].t, abs=1e-4)
     assert f"holds the run from {r.ticks[0].t:.1f} s" in out.getvalue()
     assert res.settle == {}
+
+
+def test_sigterm_ends_a_run_like_ctrl_c_report_record_and_on_exit(tmp_path):
+    """A supervisor's SIGTERM to `quadswarm gcs`: exit 0, the CSV written, the fleet told --on-exit."""
+    base = _free_base(3)
+    rec = tmp_path / "run.csv"
+    fleet = FakeFleet(count=3, base_port=base, speedup=10, starts=[(3.0 * k, 0.0, 0.0) for k in range(3)])
+    th = threading.Thread(target=fleet.run, kwargs={"duration": 120}, daemon=True)
+    th.start()
+    proc = subprocess.Popen([sys.executable, "-m", "quadswarm", "gcs", "--count=3", f"--base-port={base}",
+                             "--speedup-hint=10", "--duration=0", "--on-exit=land", f"--record={rec}"],
+                            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True)
+    try:
+        try:
+            wait_until(lambda: fleet.flying.all(), time.monotonic() + 30, "every vehicle flying")
+        except BaseException:
+            proc.kill()
+            print(proc.communicate()[0])
+            raise
+        t0 = fleet.t_sim
+        wait_until(lambda: fleet.t_sim > t0 + 5.0, time.monotonic() + 30, "5 s of sim time in flight")
+        proc.send_signal(signal.SIGTERM)
+        out = proc.communicate(timeout=20)[0]
+        assert proc.returncode == 0, out
+        assert f"ticks to {rec}" in out and len(read_csv(str(rec))["t"]) > 10
+        wait_until(lambda: list(fleet.mode) == [9] * 3, time.monotonic() + 10, "every vehicle in LAND")
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+        proc.wait()
+        fleet.stop = True
+        th.join(5)
+        for s in fleet.socks:
+            s.close()
 
 
 def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
