@@ -132,6 +132,9 @@ def main(argv=None) -> None:
     ap.add_argument("--phase-minutes", type=float, default=2.0)
     ap.add_argument("--kill-minutes", type=float, default=1.5)
     ap.add_argument("--speedup", type=float, default=3.0)
+    ap.add_argument("--lockstep", action="store_true",
+                    help="spawn --lockstep: no agent runs past the slowest (a machine too small for the swarm slows it "
+                         "down instead of starving some agents into silence)")
     ap.add_argument("--trace", help="npz of the board at every sample (t, pos_ned, live) and the events, to replay "
                                     "a close pair")
     ap.add_argument("--record-dir", help="each service's --record CSV there, phase<k>.csv (not the SIGKILLed one's)")
@@ -146,6 +149,7 @@ def main(argv=None) -> None:
         path = os.path.join(d, "soak.board")
         swarm = subprocess.Popen(agent_cmd("spawn", f"--count={n}", f"--base-port={base}", f"--speedup={a.speedup:g}",
                                            "--layout=grid", "--spacing=3", "--restart", "--max-restarts=100",
+                                           *(["--lockstep"] if a.lockstep else []),
                                            "--quiet", f"--board={path}", "--out=none",
                                            f"--router=tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"),
                                  cwd=REPO, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
