@@ -81,3 +81,38 @@ def test_two_vehicles_sent_to_one_point_hold_apart_without_circling():
     closest, miss = fly([(0.0, 0.0), (4.0, 0.0)], [(2.0, 0.0), (2.0, 0.0)])
     assert closest >= 0.9, closest
     assert miss < 0.75, miss                  # each stops about d / 2 short of the shared point
+
+
+def press_from_above(alt_goal, gap=0.6, seconds=15.0, **params):
+    """One vehicle hovering at 2 m, then sent to alt_goal m, with a neighbour that stays `gap` m straight above
+    it (one that does not give way, pressing down); the vehicle's lowest altitude (m above its ground)."""
+    p = Params()
+    for name, v in params.items():
+        assert p.set(name, v).ok
+    ap = Autopilot(Vehicle(pos_ned=(0.0, 0.0, 0.0)), p)
+    assert ap.arm().ok and ap.takeoff(2.0).ok
+    t, lowest, pressing = 0.0, math.inf, False
+    while t < seconds + 20.0:
+        pos = ap.vehicle.pos_ned
+        if not pressing and ap.landed_state == LandedState.IN_AIR and -pos[2] > 1.95:
+            assert ap.set_guided_target(pos_ned=(0.0, 0.0, -alt_goal)).ok
+            pressing, t_end = True, t + seconds
+        if pressing:
+            above = NeighbourState(2, t, (pos[0], pos[1], pos[2] - gap), ap.vehicle.vel_ned, 0.0, True)
+            ap.set_neighbours(1, [(2, above.pos_ned, above.vel_ned, gap)])
+            lowest = min(lowest, -pos[2])
+            if t >= t_end:
+                break
+        ap.update(DT)
+        ap.vehicle.advance(DT)
+        ap.post()
+        t += DT
+    return lowest
+
+
+def test_a_neighbour_pressing_from_above_does_not_push_a_vehicle_below_avd_alt_min():
+    """The repulsion of a neighbour above points down; below AVD_ALT_MIN the avoidance adds no descent."""
+    assert press_from_above(2.0) >= 0.95            # AVD_ALT_MIN 1 m, less 5 cm of the reference's lag
+    assert press_from_above(2.0, AVD_ALT_MIN=1.5) >= 1.45
+    # its own target below the floor is still flown to, pressed or not
+    assert press_from_above(0.5) == pytest.approx(0.5, abs=0.05)

@@ -202,7 +202,7 @@ class PositionControl:
             # the lag its own acceleration builds is not chased back at a higher speed
             tgt.pos_ned = list(self.ref_pos_ned)
         lim = self.limits(speed_h)
-        jerk = self._shape(dt, lim, flying, landing)
+        jerk = self._shape(dt, lim, flying, landing, ground_z)
         if any(self._carry):
             if self.avoiding or tgt.vel_only:
                 self._carry = [0.0, 0.0, 0.0]
@@ -274,8 +274,9 @@ class PositionControl:
             return None
         return avoidance.AvoidSettings(p["AVD_DIST"], p["AVD_K_REP"], p["AVD_BRAKE_ACC"] / 100.0, p["AVD_SIDESTEP"])
 
-    def _shape(self, dt: float, lim: Limits, flying: bool, landing: bool):
-        """The jerk (NED, m/s^3) for the next dt: S-curves to the target, or to the avoiding velocity."""
+    def _shape(self, dt: float, lim: Limits, flying: bool, landing: bool, ground_z: float):
+        """The jerk (NED, m/s^3) for the next dt: S-curves to the target, or to the avoiding velocity;
+        ground_z: the ground's z (NED, m), which the avoidance keeps AVD_ALT_MIN above."""
         tgt = self.target
         tp, tv, ta = tgt.pos_ned, tgt.vel_ned, tgt.acc_ned
         rp, rv, ra = self.ref_pos_ned, self.ref_vel_ned, self.ref_acc_ned
@@ -334,10 +335,18 @@ class PositionControl:
         ra[0], ra[1] = bx, by
         jz_out = jz
         if not landing:
-            wz = max(-lim.speed_up, min(dn, wz_avd))
+            wz = max(-lim.speed_up, min(dn, wz_avd, self._floor_speed(rp[2], want[2], ground_z, avd)))
             ra[2] = max(-lim.accel_z, min(lim.accel_z, (wz - rv[2]) / dt))
             jz_out = 0.0
         return 0.0, 0.0, jz_out
+
+    def _floor_speed(self, z: float, want_z: float, ground_z: float, avd) -> float:
+        """The fastest descent (m/s, down +) the avoidance may add at height z (NED, m): one that still stops
+        at AVD_ALT_MIN above the ground at the braking deceleration, or the vehicle's own wanted descent
+        want_z if faster (a target below the floor is still flown to). Neighbours above push down, and a
+        formation at 2 m has little room: a 50-vehicle swarm pushed vehicles into the ground unchecked."""
+        room = ground_z - self.p["AVD_ALT_MIN"] - z
+        return max(want_z, math.sqrt(2.0 * avd.brake_accel * room) if room > 0.0 else 0.0)
 
     def _to_point_h(self, dt: float, lim: Limits):
         """Horizontal jerk toward the (moving) target: along the line to it, the S-curve to the point;

@@ -80,6 +80,8 @@ PARAM_DEFS: tuple[ParamDef, ...] = (
              "WPNAV_ACCEL: the vehicle trails its reference)"),
     ParamDef("AVD_SIDESTEP", 1.0, 0, 3, "f", "share of the approach speed withheld by braking that is flown to the "
              "right instead (two vehicles head-on both step right and pass; 0: none)"),
+    ParamDef("AVD_ALT_MIN", 1.0, 0, 100, "f", "m above the ground below which the avoidance never pushes a vehicle "
+             "(its own target may still lie lower)"),
     ParamDef("ZN_RATE", 20, 1, 100, "f", "Zenoh state publish rate, Hz of sim time"),
     ParamDef("ZN_RANGE", 15, 1, 200, "f", "sensing range D, m: neighbours within it are kept; a closing speed v is "
              "braked in time if ZN_RANGE >= AVD_DIST + v^2 / (2 AVD_BRAKE_ACC)"),
