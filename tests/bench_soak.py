@@ -1,11 +1,13 @@
 """Soak: a swarm in formation for a long sim time, with shape changes, followers killed and restarted,
 and the formation service killed and started again. `make bench` runs a short version; the issue's run:
 
-    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 0.5
+    python -m tests.bench_soak --agents 50 --sim-minutes 30 --lockstep
 
-(0.5x on a 2-core machine: at 1x, 50 agents with the Zenoh plane need more than both cores, agents and
-the service run late, and the swarm flies worse than its software does: closest 0.56 m in 10 sim min at 1x,
-0.76 m in 5 sim min at 0.5x, measured at stop 17.)
+(--lockstep on a 2-core machine: paced, 50 agents with the Zenoh plane need more than both cores (each hears
+its 49 neighbours at 20 Hz; load average 50-110 even at 0.5x), and starved agents fall silent: at 0.5x the
+first service saw 664 link losses, each one re-assigning the swarm, the leader lost and a follower promoted,
+and vehicles came within 0.13-0.28 m. In lockstep no agent runs past the slowest and the swarm's neighbours
+come from the board, so the machine slows the swarm instead (load average ~2 at 0.5x), measured at stop 18.)
 
 What it does, on one sim clock (the spawn's board, `spawn --board FILE`): `spawn --restart` flies the
 agents; a `quadswarm gcs` holds them in a shape; every --phase-minutes the service is stopped and a new
