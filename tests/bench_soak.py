@@ -1,7 +1,7 @@
 """Soak: a swarm in formation for a long sim time, with shape changes, followers killed and restarted,
 and the formation service killed and started again. `make bench` runs a short version; the issue's run:
 
-    python -m tests.bench_soak --agents 50 --sim-minutes 30 --lockstep
+    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 0.5 --lockstep
 
 (--lockstep on a 2-core machine: paced, 50 agents with the Zenoh plane need more than both cores (each hears
 its 49 neighbours at 20 Hz; load average 50-110 even at 0.5x), and starved agents fall silent: at 0.5x the
@@ -46,6 +46,7 @@ STILL_MPS, STILL_S, AIRBORNE_M = 0.05, 1.0, 0.5
 EVENT_GAP_S = 45.0
 # wall s a SIGTERMed service has to finish (its report and CSV: a 50-vehicle one on a loaded machine takes >10 s)
 SERVICE_STOP_S = 120.0
+NICE_AGENTS = 10
 SPACING_M = 1.5     # neighbour spacing of every shape: AVD_DIST (1 m) + room, and CAPT's 2 sqrt(2) x 0.5 m
 
 
@@ -149,11 +150,14 @@ def main(argv=None) -> None:
     base = free_port_block(n)
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "soak.board")
-        swarm = subprocess.Popen(agent_cmd("spawn", f"--count={n}", f"--base-port={base}", f"--speedup={a.speedup:g}",
-                                           "--layout=grid", "--spacing=3", "--restart", "--max-restarts=100",
-                                           *(["--lockstep"] if a.lockstep else []),
-                                           "--quiet", f"--board={path}", "--out=none",
-                                           f"--router=tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}"),
+        # on a real fleet the ground station has a computer of its own; here it shares the cores with every
+        # agent, and at the same priority a 50-agent swarm starved it (hundreds of links timed out, each loss
+        # re-assigning the swarm): the agents run at nice NICE_AGENTS
+        cmd = agent_cmd("spawn", f"--count={n}", f"--base-port={base}", f"--speedup={a.speedup:g}", "--layout=grid",
+                        "--spacing=3", "--restart", "--max-restarts=100", *(["--lockstep"] if a.lockstep else []),
+                        "--quiet", f"--board={path}", "--out=none",
+                        f"--router=tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}")
+        swarm = subprocess.Popen(["nice", "-n", str(NICE_AGENTS), *cmd],
                                  cwd=REPO, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         svc = None
         try:
