@@ -111,6 +111,9 @@ class Hub:
         self._last_hb = 0.0
         self._last_hb_t = -math.inf
         self.msgs_in = 0
+        # wall s since which every poll has ended on its budget with datagrams still queued (None: drained):
+        # telemetry arrives faster than this process reads it, and what it reads is late
+        self.backlog_since: float | None = None
         self.tlog: TelemetryLog | None = None   # --tlog: every packet seen and sent
 
     @classmethod
@@ -243,13 +246,21 @@ class Hub:
         # a budget, not "until empty": on a loaded machine the vehicles send as fast as the service drains,
         # and an unbounded drain held the loop for up to 6 s without a pass (what is left waits for the next)
         until = time.monotonic() + budget
+        drained = True
         for s in ready:
-            while time.monotonic() < until:
+            while True:
+                if time.monotonic() >= until:
+                    drained = False
+                    break
                 try:
                     data, addr = s.recvfrom(65536)
                 except OSError:          # includes BlockingIOError: drained
                     break
                 n += self._datagram(s, data, addr)
+        if drained:
+            self.backlog_since = None
+        elif self.backlog_since is None:
+            self.backlog_since = wall
         if n:
             wall = time.monotonic()
             for v in self.vehicles.values():

@@ -45,6 +45,8 @@ from .slots import Formation, ShapeConfig
 from .view.observer import LiveView
 
 NO_VEHICLE_S = 10.0       # wall s after --start-timeout with nobody heard: give up
+# wall s of unbroken telemetry backlog (every poll ends on its drain budget) before the service warns
+BACKLOG_WARN_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -157,6 +159,7 @@ class FormationService:
         self._plan_over = False
         self._last_pass = 0.0
         self._gap = cfg.run.pass_gap
+        self._backlog_warned = False
 
     # ---- public ------------------------------------------------------------------
     @property
@@ -252,7 +255,25 @@ class FormationService:
         if self.plan is not None:
             timeout = min(timeout, max(0.0, self.clock.wall_at(self.recorder.next_tick, wall) - wall))
         self.hub.poll(timeout)
-        return time.monotonic()
+        wall = time.monotonic()
+        self._watch_backlog(wall)
+        return wall
+
+    def _watch_backlog(self, wall):
+        """Say once per episode when telemetry has queued up for BACKLOG_WARN_S of wall time: what the
+        service reads is late, and a vehicle whose datagrams the full socket drops is soon taken for lost."""
+        since = self.hub.backlog_since
+        if since is None:
+            if self._backlog_warned:
+                self._backlog_warned = False
+                self.log(f"telemetry caught up at sim {self.now():.2f} s")
+            return
+        if not self._backlog_warned and wall - since >= BACKLOG_WARN_S:
+            self._backlog_warned = True
+            text = (f"telemetry queued faster than it is read for {wall - since:.1f} s (sim {self.now():.2f} s): "
+                    "this machine is too busy for the service; positions are late and links may time out")
+            self.log(text)
+            print(f"quadswarm gcs: warning: {text}", file=sys.stderr, flush=True)
 
     def _barrier_pass(self, wall_start, wall):
         """One wake-up of the swarm in lockstep (gcs.lockstep): release it, wait for it, read everything."""

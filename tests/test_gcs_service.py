@@ -9,6 +9,7 @@ import math
 import os
 import re
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -169,6 +170,28 @@ def test_a_service_with_no_end_holds_a_bounded_record_and_writes_all_of_it(tmp_p
     assert t[0] < r.ticks[0].t - 5.0 and t[-1] == pytest.approx(r.ticks[-1].t, abs=1e-4)
     assert f"holds the run from {r.ticks[0].t:.1f} s" in out.getvalue()
     assert res.settle == {}
+
+
+@pytest.mark.fast
+def test_the_hub_knows_when_telemetry_queues_faster_than_it_reads():
+    """A poll that ends on its drain budget with datagrams left marks a backlog; one that drains clears it."""
+    from quadswarm.dialect import mavlink
+    from quadswarm.gcs.hub import Hub
+    hub = Hub(speedup_hint=1.0)
+    sock = hub.add_ports("127.0.0.1", [_free_base(1)])
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        mav = mavlink.MAVLink(None, srcSystem=7, srcComponent=1)
+        hb = mav.heartbeat_encode(mavlink.MAV_TYPE_QUADROTOR, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 0).pack(mav)
+        for _ in range(3000):
+            tx.sendto(hb, sock.getsockname())
+        hub.poll(0.5, budget=1e-4)
+        assert hub.backlog_since is not None
+        hub.poll(0.0, budget=math.inf)
+        assert hub.backlog_since is None and 7 in hub.vehicles
+    finally:
+        tx.close()
+        hub.close()
 
 
 def test_sigterm_ends_a_run_like_ctrl_c_report_record_and_on_exit(tmp_path):
