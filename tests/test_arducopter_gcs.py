@@ -109,8 +109,8 @@ def test_four_arducopters_with_different_homes_hold_the_circle():
         assert all(np.linalg.norm(o) < 0.008 for o in offs), (s, offs, trims[s])
     # the target is 1 mm; measured 3-7.6 mm: the EKF's hover wander, 1.5-1.9 mm rms per axis in 1 s means
     # (bench_peer), is not averaged out by the tables' 1 s mean. R_i and d_ij each take two vehicles' wander,
-    # about 2.7 mm rms, and the test reads the largest of 6 of each: 12 mm is 4.4 sigma (8 mm, 3 sigma, failed
-    # one run in six). The miss is in the README
+    # about 2.7 mm rms, and the test reads the largest of 6 of each: 12 mm is 4.4 sigma (8 mm was 3 sigma: one run
+    # came to 7.64 mm). The miss is in the README
     for k, (eR, ed) in enumerate(_dwell_errors(res)):
         assert eR < 0.012 and ed < 0.012, (k, res.rows[k]["R"], res.rows[k]["d"])
     # the 1 m/s leg: acceleration fed forward; the target is 0.1 m, measured 0.07-0.12 m (0.12 on a
