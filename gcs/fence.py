@@ -21,6 +21,8 @@ import numpy as np
 
 NAMES = ("FENCE_ENABLE", "FENCE_RADIUS", "FENCE_ALT_MAX")
 SAMPLE_S = 0.1          # plan seconds between checked samples (at 0.5 m/s, 5 cm of path)
+# m under FENCE_ALT_MAX that a transient target (a lift) stays: a breach lands or returns the vehicle
+CEILING_MARGIN_M = 0.5
 
 
 @dataclass(frozen=True)
@@ -43,25 +45,44 @@ class Fences:
     def __init__(self, log=print):
         self.log = log
         self.links: dict[int, object] = {}
+        self._ceilings: dict[int, float | None] = {}      # sysid -> ceilings()'s z, once its fence is known
 
     def request(self, link) -> None:
         """The hub's new-vehicle hook: ask for the fence parameters (answered into link.params)."""
         self.links[link.sysid] = link
+        self._ceilings.pop(link.sysid, None)              # a restarted vehicle asks again
         link.request_params(NAMES)
 
     def of(self, sysid: int) -> VehicleFence | None:
         """The vehicle's fence if it has one enabled and its home is known; None if it has none."""
+        known, fence = self._fence(sysid)
+        if not known:
+            self.log(f"vehicle {sysid}: fence not known (no FENCE_* parameters or home yet), not checked")
+        return fence
+
+    def ceilings(self) -> dict:
+        """{sysid: z}: the highest point a target of the vehicle may take (swarm NED z, m), CEILING_MARGIN_M
+        under its FENCE_ALT_MAX, for every vehicle with its fence on and known (the lift over the leader,
+        gcs.law_approach, stays under it)."""
+        for s in self.links:
+            if s not in self._ceilings:
+                known, f = self._fence(s)
+                if known:
+                    self._ceilings[s] = None if f is None else f.home_ned[2] - (f.alt_max - CEILING_MARGIN_M)
+        return {s: z for s, z in self._ceilings.items() if z is not None}
+
+    def _fence(self, sysid: int) -> tuple[bool, VehicleFence | None]:
+        """(whether its fence is known, the fence if it is on)."""
         link = self.links.get(sysid)
         if link is None:
-            return None
+            return True, None
         p = link.params
         if not all(n in p for n in NAMES) or link.home_local is None or link.frame is None:
-            self.log(f"vehicle {sysid}: fence not known (no FENCE_* parameters or home yet), not checked")
-            return None
+            return False, None
         if p["FENCE_ENABLE"] < 1:
-            return None
-        return VehicleFence(sysid, tuple(link.frame.to_swarm(link.home_local)), p["FENCE_RADIUS"],
-                            p["FENCE_ALT_MAX"])
+            return True, None
+        return True, VehicleFence(sysid, tuple(link.frame.to_swarm(link.home_local)), p["FENCE_RADIUS"],
+                                  p["FENCE_ALT_MAX"])
 
     def refuse(self, plan, formation, leader: int) -> str:
         """"" if every vehicle's target stays inside its fence along the plan, else why not."""

@@ -16,7 +16,7 @@ gcs/law_template.py is the template.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -31,6 +31,8 @@ class LawInput:
     pos_ned, vel_ned : (n, 3) their measured positions (m) and velocities (m/s), swarm NED
     slots_ned : (n, 3) each one's slot around plan.anchor_ned, m (eq 6.2)
     leader_pos_ned : (3,) the leader's measured position, m, or None
+    ceilings_ned : {sysid: z} the highest point (swarm NED z, m) a follower's target may take (its fence's
+        ceiling, gcs.fence.Fences.ceilings); a follower not in it has none
     """
 
     t: float
@@ -42,14 +44,15 @@ class LawInput:
     vel_ned: np.ndarray
     slots_ned: np.ndarray
     leader_pos_ned: np.ndarray | None
+    ceilings_ned: dict = field(default_factory=dict)
 
     @classmethod
-    def build(cls, t, fleet, plan, formation) -> "LawInput":
+    def build(cls, t, fleet, plan, formation, ceilings_ned=None) -> "LawInput":
         fol = fleet.with_pos(formation.followers)
         rows = fleet.rows(fol)
         slots = formation.slots_ned(fol, plan) if fol else np.zeros((0, 3))
         return cls(t, fleet, plan, formation, fol, fleet.pos_ned[rows], fleet.vel_ned[rows], slots,
-                   fleet.leader_pos_ned)
+                   fleet.leader_pos_ned, ceilings_ned or {})
 
 
 @dataclass(frozen=True, eq=False)

@@ -87,6 +87,16 @@ def lift_over(e0, lead, clearance):
     return peak * need, s_star, rise, fall
 
 
+def _under_ceiling(lift, z_line, z_ceiling):
+    """The lift (lift_over's tuple) cut to peak no higher than z_ceiling (NED z, m) from a glide line at z_line
+    there; None if the line is at the ceiling already. Cut short it clears the leader by less: the
+    repulsion (gcs.law_avoid) keeps the rest, and a target beyond the fence would be refused."""
+    room = z_line - z_ceiling
+    if room <= 0.0:
+        return None
+    return (min(lift[0], room),) + tuple(lift[1:])
+
+
 def _smootherstep(x):
     return x ** 3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
@@ -138,6 +148,8 @@ class ApproachLaw:
             if length > ON_SLOT_M:
                 self._glides[s] = (off, longest, prof)
                 lift = None if lead is None or c.clearance <= 0 else lift_over(off, lead - slot, c.clearance)
+                if lift is not None and s in inp.ceilings_ned:
+                    lift = _under_ceiling(lift, slot[2] + off[2] * (1.0 - lift[1]), inp.ceilings_ned[s])
                 if lift is not None:
                     self._lifts[s] = lift
 

@@ -336,7 +336,7 @@ class FormationService:
         self.fences.request(link)
 
     def _fly(self, t, fleet, plan, force=False):
-        targets = run_chain(self.laws, LawInput.build(t, fleet, plan, self.formation))
+        targets = run_chain(self.laws, LawInput.build(t, fleet, plan, self.formation, self.fences.ceilings()))
         lead_sp = plan.pos_ned
         if self.trim is not None:
             targets, lead_sp = self.trim(t, fleet, plan, targets)

@@ -231,7 +231,10 @@ def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_
             assert g.param_set("FENCE_RADIUS", 30).param_value == 30
         finally:
             g.close()
-        res = FormationService(service_config(fleet.base_port, path, speed)).run()
+        svc = FormationService(service_config(fleet.base_port, path, speed))
+        res = svc.run()
         assert not [e for e in res.events if e.startswith("path refused")], res.events
+        # every ceiling known, in the swarm frame, CEILING_MARGIN_M under FENCE_ALT_MAX 10 m (the lift's limit)
+        assert svc.fences.ceilings() == {k: pytest.approx(-9.5, abs=0.05) for k in starts}
         assert res.record.ticks
         assert fleet.alive()

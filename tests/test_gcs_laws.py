@@ -178,6 +178,23 @@ def test_a_glide_through_the_leader_is_lifted_over_it_and_one_that_misses_is_not
     assert np.all(pos[:, 2, 2] == LEADER[2])
 
 
+def test_a_lift_stays_under_the_fence_ceiling():
+    """The same glide through the leader under a FENCE_ALT_MAX 0.4 m above the glide: lifted to it, not beyond."""
+    shape = ShapeConfig(fixed_slots=((2, 0),))
+    slot0 = shape.spec(3).targets(LEADER, 0.0)
+    start = LEADER - 4.0 * (slot0[0] - LEADER)
+    fleet = snapshot(np.vstack([LEADER, start, slot0[1], slot0[2] + [3.0, 0, 0]]), t=10.0)
+    sample = plan()
+    formation = Formation.assign(shape, (2, 3, 4), 10.0, fleet, sample)
+    law, geo = ApproachLaw(ApproachConfig()), GeometricLaw()
+    ceiling = LEADER[2] - 0.4
+    z = []
+    for t in np.arange(10.0, 20.0, 0.01):
+        inp = LawInput.build(t, snapshot(fleet.pos_ned, t=t), sample, formation, {2: ceiling})
+        z.append(law(inp, geo(inp, None)).pos_ned[0, 2])
+    assert min(z) == pytest.approx(ceiling, abs=1e-6)         # lifted as far as the ceiling lets it
+
+
 def test_avoidance_pushes_close_pairs_apart_and_leaves_the_rest():
     fleet = snapshot([LEADER, [0, 0, -2], [0, 0.6, -2], [-5, 0, -2]])
     inp = law_input(fleet, plan())
