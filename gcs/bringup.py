@@ -6,6 +6,9 @@
            heard since it came back awaited (the last one before the loss is stale)
     wait-pos, already flying (armed, above its ground): GUIDED and ready, no takeoff (a vehicle
            in BRAKE or LOITER after its GCS failsafe, under a restarted service, is switched back)
+    ready, heard disarmed (restarted faster than --link-timeout, crashed) -> new again, as one back
+           from a loss (not while the swarm lands); one landed in LAND, RTL or AUTO (on purpose) -> landed:
+           out of the formation, left alone until lost and back
 
 A vehicle takes off only with its column clear: while a READY vehicle flies within
 --takeoff-clearance m of it horizontally, it waits on the ground, not yet armed (ArduCopter disarms
@@ -28,14 +31,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadswarm.dialect import COPTER_MODES, mavlink
+from quadswarm.dialect import COPTER_MODE_NAMES, COPTER_MODES, mavlink
 from quadswarm.geodesy import Geodetic
 
 from .fleet import DEFAULT_LINK_TIMEOUT_S
 
 
-NEW, WAIT_POS, GUIDED, ARMING, TAKEOFF, READY, LOST = "new", "wait-pos", "guided", "arming", "takeoff", "ready", "lost"
+NEW, WAIT_POS, GUIDED, ARMING, TAKEOFF, READY, LOST, LANDED = ("new", "wait-pos", "guided", "arming", "takeoff",
+                                                                "ready", "lost", "landed")
 GUIDED_MODE = COPTER_MODES["GUIDED"]
+# a vehicle disarmed in one of these modes was landed on purpose: not brought up again
+ORDERED_LANDING_MODES = frozenset(COPTER_MODES[m] for m in ("LAND", "RTL", "AUTO"))
 # a vehicle this far above the ground it was first seen on is flying already
 FLYING_ABOVE_GROUND_M = 0.3
 # without a named leader, the first heartbeats are waited for this long (wall s) to pick the lowest sysid
@@ -171,9 +177,12 @@ class Bringup:
         return fleet.leader in ready and len(ready) >= 2 and (
             (n and len(ready) >= n) or waited > self.cfg.start_timeout or (not n and waited > LEADER_SETTLE_S))
 
-    def step(self, fleet, wall: float):
-        """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows."""
+    def step(self, fleet, wall: float, rejoin: bool = True):
+        """Advance every vehicle not yet ready (or no longer alive) by what the fleet shows; with `rejoin`
+        (not while the swarm lands), a READY vehicle that reports itself disarmed is brought up again."""
         alive = dict(zip(fleet.sysids, fleet.alive.tolist()))
+        if rejoin:
+            self._disarmed_in_flight(fleet, alive, wall)
         self._fix_swarm_frame(fleet, wall)
         if (fleet.leader is not None and self.hub.clock_sysid != fleet.leader and alive.get(fleet.leader)
                 and self.leader_known(fleet, wall)):
@@ -181,6 +190,31 @@ class Bringup:
         for s, b in list(self.vehicles.items()):
             if b.phase != READY or not alive.get(s, False):
                 self._advance(b, fleet, wall, alive.get(s, False))
+
+    def _disarmed_in_flight(self, fleet, alive, wall):
+        """A READY vehicle heard disarmed has left the air without falling silent: restarted within
+        --link-timeout (a supervisor's restart takes about a second), landed or crashed. It starts its
+        bring-up again, as one back from a loss does (streams asked for again: a restarted vehicle has its
+        defaults), instead of being sent setpoints it ignores on the ground while it holds a slot. One that
+        landed in LAND, RTL or AUTO was landed on purpose (an operator, a mission's end): a follower leaves
+        the formation and stays down (LANDED) until it is lost and back, as a restarted vehicle is; the
+        leader stays as it was (its landing ends the run: a mission's end, --on-leader-loss land)."""
+        for s, b in self.vehicles.items():
+            if b.phase != READY or not alive.get(s):
+                continue
+            i = fleet.row(s)
+            if fleet.armed[i]:
+                continue
+            mode = int(fleet.mode[i])
+            if mode in ORDERED_LANDING_MODES:
+                if s == fleet.leader:            # a mission's end, or the swarm's lead landed: the run's to end
+                    continue
+                self.log(f"vehicle {s}: landed in {COPTER_MODE_NAMES[mode]} (sim {fleet.t:.2f} s): out of the formation")
+                b.phase = LANDED
+                continue
+            self.log(f"vehicle {s}: disarmed in flight (sim {fleet.t:.2f} s: restarted or crashed); brought up again")
+            b.phase, b.t_back = NEW, wall
+            self._request_streams(b.link)
 
     def _fix_swarm_frame(self, fleet, wall):
         hub = self.hub
@@ -227,6 +261,8 @@ class Bringup:
         if b.phase != NEW and not alive:
             self.log(f"vehicle {v.sysid}: lost (sim {fleet.t:.2f} s, silent for over {self.cfg.link_timeout:g} s)")
             b.phase = LOST
+            return
+        if b.phase == LANDED:
             return
         i = fleet.row(v.sysid) if v.sysid in fleet else None
         pos = fleet.pos_ned[i] if i is not None and fleet.has_pos[i] else None

@@ -34,7 +34,7 @@ from .hub import Hub, LinkConfig
 from .law import LawInput, run_chain
 from .lockstep import BoardClock, ServiceBarrier
 from .laws import LawConfig, build_chain, build_trim
-from .membership import FLY, HOLD, Membership, MembershipConfig
+from .membership import FLY, HOLD, LANDING, Membership, MembershipConfig
 from .mission import MissionPlan
 from .path import Path
 from .plan import PathPlan, PlanConfig
@@ -213,7 +213,7 @@ class FormationService:
             if wall is None:
                 break
             self.fleet = fleet = self.view.snapshot(wall)
-            self.bringup.step(fleet, wall)
+            self.bringup.step(fleet, wall, rejoin=self.members.state != LANDING)
             if self.plan is None:
                 if self.bringup.ready_to_start(fleet, wall):
                     self._start(fleet)

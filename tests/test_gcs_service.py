@@ -437,3 +437,53 @@ def test_fake_fleet_lost_follower_reshapes_and_returns():
     ev = out["res"].events
     assert any("left [5]" in e for e in ev) and any("joined [5]" in e for e in ev)
     assert any("vehicle 5: already flying" in e for e in ev), ev
+
+
+def test_fake_fleet_follower_restarted_within_the_link_timeout_is_brought_up_again():
+    """A follower that reboots faster than --link-timeout (heard all along, now disarmed on its ground) leaves its
+    slot, takes off again and rejoins, instead of holding a slot it cannot fly to; one an operator lands (LAND)
+    leaves and stays down."""
+    base = _free_base(5)
+    starts = [(0, 0, 0), (-2, 2, 0), (-2, -2, 0), (2, 2, 0), (2, -2, 0)]
+    fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=starts)
+    th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
+    th.start()
+    cfg = Config(links=LinkConfig(count=5, base_port=base, speedup_hint=10), shape=ShapeConfig(size=2.0),
+                 plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[60.0]), run=RunConfig(quiet=True))
+    svc = FormationService(cfg)
+    out = {}
+    run = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
+    try:
+        run.start()
+        deadline = time.monotonic() + 40
+        wait_until(lambda: svc.started and len(svc.followers) == 4, deadline, "four followers")
+        wait_sim(svc, 5.0, deadline)
+        k = 4                                   # sysid 5 reboots: on its ground, disarmed, in STABILIZE
+        fleet.armed[k], fleet.flying[k], fleet.mode[k] = False, False, 0
+        fleet.pos[k] = fleet.sp_pos[k] = starts[k]
+        fleet.vel[k] = 0.0
+        wait_until(lambda: svc.followers == (2, 3, 4), deadline, "sysid 5 to leave")
+        wait_until(lambda: len(svc.followers) == 4, deadline + 10, "sysid 5 to rejoin")
+        assert fleet.armed[k] and -fleet.pos[k, 2] > 1.5
+        j = 3                                   # sysid 4 landed by an operator (LAND, then disarmed): it stays down
+        fleet.mode[j] = 9
+        fleet.armed[j], fleet.flying[j] = False, False
+        fleet.pos[j] = fleet.sp_pos[j] = starts[j]
+        fleet.vel[j] = 0.0
+        wait_until(lambda: svc.followers == (2, 3, 5), deadline + 20, "sysid 4 to leave")
+        wait_sim(svc, 10.0, deadline + 30)
+        assert svc.followers == (2, 3, 5) and not fleet.armed[j]
+        run.join(30)
+        assert not run.is_alive()
+    finally:
+        svc.stop()
+        fleet.stop = True
+        th.join(5)
+        for s in fleet.socks:
+            s.close()
+    ev = out["res"].events
+    assert any(e.startswith("vehicle 5: disarmed in flight") for e in ev), ev
+    assert any("left [5]" in e for e in ev) and any("joined [5]" in e for e in ev)
+    assert sum(e.startswith("vehicle 5: GUIDED, armed, takeoff") for e in ev) == 2
+    assert not any(e.startswith("vehicle 5: lost") for e in ev)
+    assert any(e.startswith("vehicle 4: landed in LAND") for e in ev), ev
