@@ -148,9 +148,10 @@ def test_approach_glides_from_the_assignment_onto_the_slot():
     assert np.allclose(law(inp, geo(inp, None)).pos_ned, fleet.pos_ned[1:])
 
 
-def test_a_glide_through_the_leader_is_lifted_over_it_and_one_that_misses_is_not():
-    # follower 2 pinned to the rear-right slot, starting on the far side of the leader: its straight line
-    # runs through the leader (CAPT covers the followers, not the leader's fixed place)
+def _through_the_leader():
+    """Follower 2 pinned to the rear-right slot, starting on the far side of the leader: its straight line runs
+    through the leader (CAPT covers the followers, not the leader's fixed place); follower 4 3 m behind its
+    slot ahead. Returns (slot 0, 2's start, the fleet, the plan sample, the formation)."""
     shape = ShapeConfig(fixed_slots=((2, 0),))
     slot0 = shape.spec(3).targets(LEADER, 0.0)
     start = LEADER - 4.0 * (slot0[0] - LEADER)
@@ -158,6 +159,11 @@ def test_a_glide_through_the_leader_is_lifted_over_it_and_one_that_misses_is_not
     sample = plan()
     formation = Formation.assign(shape, (2, 3, 4), 10.0, fleet, sample)
     assert formation.slot_of[2] == 0
+    return slot0, start, fleet, sample, formation
+
+
+def test_a_glide_through_the_leader_is_lifted_over_it_and_one_that_misses_is_not():
+    slot0, start, fleet, sample, formation = _through_the_leader()
     cfg = ApproachConfig()
     law, geo = ApproachLaw(cfg), GeometricLaw()
     ts = np.arange(10.0, 20.0, 0.01)
@@ -180,12 +186,7 @@ def test_a_glide_through_the_leader_is_lifted_over_it_and_one_that_misses_is_not
 
 def test_a_lift_stays_under_the_fence_ceiling():
     """The same glide through the leader under a FENCE_ALT_MAX 0.4 m above the glide: lifted to it, not beyond."""
-    shape = ShapeConfig(fixed_slots=((2, 0),))
-    slot0 = shape.spec(3).targets(LEADER, 0.0)
-    start = LEADER - 4.0 * (slot0[0] - LEADER)
-    fleet = snapshot(np.vstack([LEADER, start, slot0[1], slot0[2] + [3.0, 0, 0]]), t=10.0)
-    sample = plan()
-    formation = Formation.assign(shape, (2, 3, 4), 10.0, fleet, sample)
+    _, _, fleet, sample, formation = _through_the_leader()
     law, geo = ApproachLaw(ApproachConfig()), GeometricLaw()
     ceiling = LEADER[2] - 0.4
     z = []

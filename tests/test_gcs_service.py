@@ -4,6 +4,7 @@ The stand-in fleet (gcs.fakefleet) speaks MAVLink over real UDP sockets, so the 
 the same code path as with real agents, only against point-mass vehicles (fast, cheap).
 Waits are on the service's sim clock, with a wall deadline.
 """
+import contextlib
 import io
 import math
 import os
@@ -400,11 +401,16 @@ def test_tables_text_and_settle():
     assert "1.5005" in cmp and "2.5984" in cmp and "geometric" in cmp
 
 
-def test_fake_fleet_lost_follower_reshapes_and_returns():
-    """A follower whose link goes silent leaves the shape (reassigned), and rejoins when it is back."""
+FIVE_STARTS = [(0, 0, 0), (-2, 2, 0), (-2, -2, 0), (2, 2, 0), (2, -2, 0)]
+
+
+@contextlib.contextmanager
+def _five_in_formation():
+    """The stand-in fleet's five vehicles (FIVE_STARTS) under a service holding a 2 m circle at one waypoint for
+    60 s: yields (fleet, svc, out, deadline) once four follow and 5 s of sim time have passed; `out["res"]` is
+    the run's Result after the run ends (the test waits for it), and everything is stopped on the way out."""
     base = _free_base(5)
-    starts = [(0, 0, 0), (-2, 2, 0), (-2, -2, 0), (2, 2, 0), (2, -2, 0)]
-    fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=starts)
+    fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=FIVE_STARTS)
     th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
     th.start()
     cfg = Config(links=LinkConfig(count=5, base_port=base, speedup_hint=10), shape=ShapeConfig(size=2.0),
@@ -417,6 +423,20 @@ def test_fake_fleet_lost_follower_reshapes_and_returns():
         deadline = time.monotonic() + 40
         wait_until(lambda: svc.started and len(svc.followers) == 4, deadline, "four followers")
         wait_sim(svc, 5.0, deadline)
+        yield fleet, svc, out, deadline
+        run.join(30)
+        assert not run.is_alive()
+    finally:
+        svc.stop()
+        fleet.stop = True
+        th.join(5)
+        for sock in fleet.socks:
+            sock.close()
+
+
+def test_fake_fleet_lost_follower_reshapes_and_returns():
+    """A follower whose link goes silent leaves the shape (reassigned), and rejoins when it is back."""
+    with _five_in_formation() as (fleet, svc, out, deadline):
         fleet.silent.add(4)                      # sysid 5
         wait_until(lambda: len(svc.followers) == 3, deadline, "sysid 5 to leave")
         assert svc.followers == (2, 3, 4)
@@ -426,61 +446,32 @@ def test_fake_fleet_lost_follower_reshapes_and_returns():
         fleet.silent.clear()
         wait_until(lambda: len(svc.followers) == 4, deadline + 10, "sysid 5 to rejoin")
         assert svc.followers == (2, 3, 4, 5)
-        run.join(30)
-        assert not run.is_alive()
-    finally:
-        svc.stop()
-        fleet.stop = True
-        th.join(5)
-        for s in fleet.socks:
-            s.close()
     ev = out["res"].events
     assert any("left [5]" in e for e in ev) and any("joined [5]" in e for e in ev)
     assert any("vehicle 5: already flying" in e for e in ev), ev
+
+
+def _reboot(fleet, k, mode):
+    """Stand-in vehicle k (index) back on its start point, disarmed, in `mode`, heard all along."""
+    fleet.mode[k] = mode
+    fleet.armed[k], fleet.flying[k] = False, False
+    fleet.pos[k] = fleet.sp_pos[k] = FIVE_STARTS[k]
+    fleet.vel[k] = 0.0
 
 
 def test_fake_fleet_follower_restarted_within_the_link_timeout_is_brought_up_again():
     """A follower that reboots faster than --link-timeout (heard all along, now disarmed on its ground) leaves its
     slot, takes off again and rejoins, instead of holding a slot it cannot fly to; one an operator lands (LAND)
     leaves and stays down."""
-    base = _free_base(5)
-    starts = [(0, 0, 0), (-2, 2, 0), (-2, -2, 0), (2, 2, 0), (2, -2, 0)]
-    fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=starts)
-    th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
-    th.start()
-    cfg = Config(links=LinkConfig(count=5, base_port=base, speedup_hint=10), shape=ShapeConfig(size=2.0),
-                 plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[60.0]), run=RunConfig(quiet=True))
-    svc = FormationService(cfg)
-    out = {}
-    run = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
-    try:
-        run.start()
-        deadline = time.monotonic() + 40
-        wait_until(lambda: svc.started and len(svc.followers) == 4, deadline, "four followers")
-        wait_sim(svc, 5.0, deadline)
-        k = 4                                   # sysid 5 reboots: on its ground, disarmed, in STABILIZE
-        fleet.armed[k], fleet.flying[k], fleet.mode[k] = False, False, 0
-        fleet.pos[k] = fleet.sp_pos[k] = starts[k]
-        fleet.vel[k] = 0.0
+    with _five_in_formation() as (fleet, svc, out, deadline):
+        _reboot(fleet, 4, 0)                     # sysid 5 restarts: in STABILIZE
         wait_until(lambda: svc.followers == (2, 3, 4), deadline, "sysid 5 to leave")
         wait_until(lambda: len(svc.followers) == 4, deadline + 10, "sysid 5 to rejoin")
-        assert fleet.armed[k] and -fleet.pos[k, 2] > 1.5
-        j = 3                                   # sysid 4 landed by an operator (LAND, then disarmed): it stays down
-        fleet.mode[j] = 9
-        fleet.armed[j], fleet.flying[j] = False, False
-        fleet.pos[j] = fleet.sp_pos[j] = starts[j]
-        fleet.vel[j] = 0.0
+        assert fleet.armed[4] and -fleet.pos[4, 2] > 1.5
+        _reboot(fleet, 3, 9)                     # sysid 4 landed by an operator (LAND, then disarmed)
         wait_until(lambda: svc.followers == (2, 3, 5), deadline + 20, "sysid 4 to leave")
         wait_sim(svc, 10.0, deadline + 30)
-        assert svc.followers == (2, 3, 5) and not fleet.armed[j]
-        run.join(30)
-        assert not run.is_alive()
-    finally:
-        svc.stop()
-        fleet.stop = True
-        th.join(5)
-        for s in fleet.socks:
-            s.close()
+        assert svc.followers == (2, 3, 5) and not fleet.armed[3]
     ev = out["res"].events
     assert any(e.startswith("vehicle 5: disarmed in flight") for e in ev), ev
     assert any("left [5]" in e for e in ev) and any("joined [5]" in e for e in ev)
