@@ -209,7 +209,8 @@ class Bringup:
             if mode in ORDERED_LANDING_MODES:
                 if s == fleet.leader:            # a mission's end, or the swarm's lead landed: the run's to end
                     continue
-                self.log(f"vehicle {s}: landed in {COPTER_MODE_NAMES[mode]} (sim {fleet.t:.2f} s): out of the formation")
+                self.log(f"vehicle {s}: landed in {COPTER_MODE_NAMES[mode]} (sim {fleet.t:.2f} s): "
+                         "out of the formation")
                 b.phase = LANDED
                 continue
             self.log(f"vehicle {s}: disarmed in flight (sim {fleet.t:.2f} s: restarted or crashed); brought up again")
