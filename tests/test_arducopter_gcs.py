@@ -8,7 +8,8 @@
   50 m away, placed consistently through latitude and longitude; checked also in lat/lon, as a
   map shows them.
 ArduCopter needs 25-40 s of sim time before it can arm: the service waits on its pre-arm state,
-never on a timer, and every assertion is on sim time. Runs at --speedup 10.
+never on a timer, and every assertion is on sim time. Runs at --speedup 5 (at 10x four SITLs did not keep
+pace: 3 of 6 runs failed, the leg's R_i 1.31-1.77 m, first-dwell hold offsets 8.5 mm).
 """
 import math
 import os
@@ -29,7 +30,7 @@ from tests.agentproc import REPO, agent_cmd, stop_process
 from tests.arducopter import arducopter_or_skip, start_arducopters
 from tests.separation import assert_separated
 
-SPEEDUP = 10
+SPEEDUP = 5
 # Two clocks fly the mixed swarm: ArduCopter's own and the agents' pacers, each only roughly at its speedup
 # on a loaded machine; at 10x a leg showed R_i from 1.02 to 1.79 m (the followers' sim time off the
 # leader's). Until a swarm clock spans both, the mixed test flies slower.
@@ -107,18 +108,18 @@ def test_four_arducopters_with_different_homes_hold_the_circle():
     assert max(np.linalg.norm(trims[s][:2]) for s in trims) > 0.008, trims      # there was an offset to remove
     for s, offs in _hold_offsets(res, svc).items():
         assert all(np.linalg.norm(o) < 0.008 for o in offs), (s, offs, trims[s])
-    # the issue's target is 1 mm; measured 3-7.6 mm: the EKF's hover wander, 1.5-1.9 mm rms per axis in 1 s means
+    # the issue's target is 1 mm; measured 1.3-6.3 mm at 5x, 3-7.6 at 10x: the EKF's hover wander, 1.5-1.9 mm rms per axis in 1 s means
     # (bench_peer), is not averaged out by the tables' 1 s mean. R_i and d_ij each take two vehicles' wander,
     # about 2.7 mm rms, and the test reads the largest of 6 of each: 12 mm is 4.4 sigma (8 mm was 3 sigma: one run
     # came to 7.64 mm). The miss is in the README
     for k, (eR, ed) in enumerate(_dwell_errors(res)):
         assert eR < 0.012 and ed < 0.012, (k, res.rows[k]["R"], res.rows[k]["d"])
-    # the 1 m/s leg: acceleration fed forward; the issue's target is 0.1 m, measured 0.07-0.12 m (0.12 on a
-    # loaded machine): bound 0.15
+    # the 1 m/s leg: acceleration fed forward; the issue's target is 0.1 m, measured 0.02-0.05 m at 5x in 9 runs
+    # (0.07-0.12 at 10x, where the SITLs fell behind)
     R, ticks = _leg_R(res, 0)
     speed = max(np.linalg.norm(k.pos[0] - p.pos[0]) / (k.t - p.t) for p, k in zip(ticks, ticks[1:]) if k.t > p.t)
     assert len(R) > 40 and speed > 0.9, (len(R), speed)
-    assert np.all(np.abs(R - 1.5) < 0.15), (R.min(), R.max())
+    assert np.all(np.abs(R - 1.5) < 0.1), (R.min(), R.max())
     assert any("on exit: LAND" in e for e in res.events)
     assert_separated(res)
     print(f"four ArduCopters: {t_wall:.1f} s wall; dwell |R-1.5|, |d-D| mm: "
