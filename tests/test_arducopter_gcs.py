@@ -108,10 +108,10 @@ def test_four_arducopters_with_different_homes_hold_the_circle():
     assert max(np.linalg.norm(trims[s][:2]) for s in trims) > 0.008, trims      # there was an offset to remove
     for s, offs in _hold_offsets(res, svc).items():
         assert all(np.linalg.norm(o) < 0.008 for o in offs), (s, offs, trims[s])
-    # the issue's target is 1 mm; measured 1.3-6.3 mm at 5x, 3-7.6 at 10x: the EKF's hover wander, 1.5-1.9 mm rms per axis in 1 s means
-    # (bench_peer), is not averaged out by the tables' 1 s mean. R_i and d_ij each take two vehicles' wander,
-    # about 2.7 mm rms, and the test reads the largest of 6 of each: 12 mm is 4.4 sigma (8 mm was 3 sigma: one run
-    # came to 7.64 mm). The miss is in the README
+    # the issue's target is 1 mm; measured 1.3-6.3 mm at 5x, 3-7.6 at 10x: the EKF's hover wander, 1.5-1.9 mm
+    # rms per axis in 1 s means (bench_peer), is not averaged out by the tables' 1 s mean. R_i and d_ij each
+    # take two vehicles' wander, about 2.7 mm rms, and the test reads the largest of 6 of each: 12 mm is 4.4
+    # sigma (8 mm was 3 sigma: one run came to 7.64 mm). The miss is in the README
     for k, (eR, ed) in enumerate(_dwell_errors(res)):
         assert eR < 0.012 and ed < 0.012, (k, res.rows[k]["R"], res.rows[k]["d"])
     # the 1 m/s leg: acceleration fed forward; the issue's target is 0.1 m, measured 0.02-0.05 m at 5x in 9 runs

@@ -209,10 +209,9 @@ def test_sigterm_ends_a_run_like_ctrl_c_report_record_and_on_exit(tmp_path):
     try:
         try:
             wait_until(lambda: fleet.flying.all(), time.monotonic() + 30, "every vehicle flying")
-        except BaseException:
+        except pytest.fail.Exception:
             proc.kill()
-            print(proc.communicate()[0])
-            raise
+            pytest.fail(f"no flight; the service said: {proc.communicate()[0][-2000:]}")
         t0 = fleet.t_sim
         wait_until(lambda: fleet.t_sim > t0 + 5.0, time.monotonic() + 30, "5 s of sim time in flight")
         proc.send_signal(signal.SIGTERM)
