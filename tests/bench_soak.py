@@ -7,7 +7,8 @@ and the formation service killed and started again. `make bench` runs a short ve
 its 49 neighbours at 20 Hz; load average 50-110 even at 0.5x), and starved agents fall silent: at 0.5x the
 first service saw 664 link losses, each one re-assigning the swarm, the leader lost and a follower promoted,
 and vehicles came within 0.13-0.28 m. In lockstep no agent runs past the slowest and the swarm's neighbours
-come from the board, so the machine slows the swarm instead (load average ~2 at 0.5x), measured at stop 18.)
+come from the board, so the machine slows the swarm instead (load average 2-40 at 0.5x, no link lost), measured
+at stop 18; the agents also run at nice 10, below.)
 
 What it does, on one sim clock (the spawn's board, `spawn --board FILE`): `spawn --restart` flies the
 agents; a `quadswarm gcs` holds them in a shape; every --phase-minutes the service is stopped and a new
