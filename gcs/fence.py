@@ -45,12 +45,14 @@ class Fences:
     def __init__(self, log=print):
         self.log = log
         self.links: dict[int, object] = {}
-        self._ceilings: dict[int, float | None] = {}      # sysid -> ceilings()'s z, once its fence is known
+        self._known: set = set()                          # sysids whose fence is known (on or off)
+        self._ceilings: dict[int, float] = {}             # ceilings(): sysid -> z, for the known fences that are on
 
     def request(self, link) -> None:
         """The hub's new-vehicle hook: ask for the fence parameters (answered into link.params)."""
         self.links[link.sysid] = link
-        self._ceilings.pop(link.sysid, None)              # a restarted vehicle asks again
+        self._known.discard(link.sysid)                   # a restarted vehicle asks again
+        self._ceilings.pop(link.sysid, None)
         link.request_params(NAMES)
 
     def of(self, sysid: int) -> VehicleFence | None:
@@ -64,12 +66,14 @@ class Fences:
         """{sysid: z}: the highest point a target of the vehicle may take (swarm NED z, m), CEILING_MARGIN_M
         under its FENCE_ALT_MAX, for every vehicle with its fence on and known (the lift over the leader,
         gcs.law_approach, stays under it)."""
-        for s in self.links:
-            if s not in self._ceilings:
+        if len(self._known) < len(self.links):          # called every pass: work only while one is unknown
+            for s in self.links.keys() - self._known:
                 known, f = self._fence(s)
                 if known:
-                    self._ceilings[s] = None if f is None else f.home_ned[2] - (f.alt_max - CEILING_MARGIN_M)
-        return {s: z for s, z in self._ceilings.items() if z is not None}
+                    self._known.add(s)
+                    if f is not None:
+                        self._ceilings[s] = f.home_ned[2] - (f.alt_max - CEILING_MARGIN_M)
+        return self._ceilings
 
     def _fence(self, sysid: int) -> tuple[bool, VehicleFence | None]:
         """(whether its fence is known, the fence if it is on)."""

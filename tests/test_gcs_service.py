@@ -138,18 +138,25 @@ def test_the_demo_scenario_is_a_gcs_config_file(tmp_path, capsys):
     assert err.count("\n") == 1 and f"--config {bad}: unknown setting 'gcs.shape.sise'" in err, err
 
 
-def _run_fake(cfg, fleet_kw, out=None):
+@contextlib.contextmanager
+def _fake_fleet(duration=400, **fleet_kw):
+    """A FakeFleet flying in its own thread for `duration` sim s; stopped and its sockets closed on the way out."""
     fleet = FakeFleet(**fleet_kw)
-    th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
+    th = threading.Thread(target=fleet.run, kwargs={"duration": duration}, daemon=True)
     th.start()
     try:
-        svc = FormationService(cfg, out=out)
-        res = svc.run()
+        yield fleet
     finally:
         fleet.stop = True
         th.join(5)
-        for s in fleet.socks:
-            s.close()
+        for sock in fleet.socks:
+            sock.close()
+
+
+def _run_fake(cfg, fleet_kw, out=None):
+    with _fake_fleet(**fleet_kw) as fleet:
+        svc = FormationService(cfg, out=out)
+        res = svc.run()
     return svc, res, fleet
 
 
@@ -199,34 +206,28 @@ def test_sigterm_ends_a_run_like_ctrl_c_report_record_and_on_exit(tmp_path):
     """A supervisor's SIGTERM to `quadswarm gcs`: exit 0, the CSV written, the fleet told --on-exit."""
     base = _free_base(3)
     rec = tmp_path / "run.csv"
-    fleet = FakeFleet(count=3, base_port=base, speedup=10, starts=[(3.0 * k, 0.0, 0.0) for k in range(3)])
-    th = threading.Thread(target=fleet.run, kwargs={"duration": 120}, daemon=True)
-    th.start()
-    proc = subprocess.Popen([sys.executable, "-m", "quadswarm", "gcs", "--count=3", f"--base-port={base}",
-                             "--speedup-hint=10", "--duration=0", "--on-exit=land", f"--record={rec}"],
-                            cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
-    try:
+    with _fake_fleet(120, count=3, base_port=base, speedup=10, starts=[(3.0 * k, 0.0, 0.0) for k in range(3)]) as fleet:
+        proc = subprocess.Popen([sys.executable, "-m", "quadswarm", "gcs", "--count=3", f"--base-port={base}",
+                                 "--speedup-hint=10", "--duration=0", "--on-exit=land", f"--record={rec}"],
+                                cwd=REPO, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                                text=True)
         try:
-            wait_until(lambda: fleet.flying.all(), time.monotonic() + 30, "every vehicle flying")
-        except pytest.fail.Exception:
-            proc.kill()
-            pytest.fail(f"no flight; the service said: {proc.communicate()[0][-2000:]}")
-        t0 = fleet.t_sim
-        wait_until(lambda: fleet.t_sim > t0 + 5.0, time.monotonic() + 30, "5 s of sim time in flight")
-        proc.send_signal(signal.SIGTERM)
-        out = proc.communicate(timeout=20)[0]
-        assert proc.returncode == 0, out
-        assert f"ticks to {rec}" in out and len(read_csv(str(rec))["t"]) > 10
-        wait_until(lambda: list(fleet.mode) == [9] * 3, time.monotonic() + 10, "every vehicle in LAND")
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-        proc.wait()
-        fleet.stop = True
-        th.join(5)
-        for s in fleet.socks:
-            s.close()
+            try:
+                wait_until(lambda: fleet.flying.all(), time.monotonic() + 30, "every vehicle flying")
+            except pytest.fail.Exception:
+                proc.kill()
+                pytest.fail(f"no flight; the service said: {proc.communicate()[0][-2000:]}")
+            t0 = fleet.t_sim
+            wait_until(lambda: fleet.t_sim > t0 + 5.0, time.monotonic() + 30, "5 s of sim time in flight")
+            proc.send_signal(signal.SIGTERM)
+            out = proc.communicate(timeout=20)[0]
+            assert proc.returncode == 0, out
+            assert f"ticks to {rec}" in out and len(read_csv(str(rec))["t"]) > 10
+            wait_until(lambda: list(fleet.mode) == [9] * 3, time.monotonic() + 10, "every vehicle in LAND")
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
 
 
 def test_fake_fleet_geometric_grid_exact_and_recorded(tmp_path):
@@ -409,28 +410,22 @@ def _five_in_formation():
     60 s: yields (fleet, svc, out, deadline) once four follow and 5 s of sim time have passed; `out["res"]` is
     the run's Result after the run ends (the test waits for it), and everything is stopped on the way out."""
     base = _free_base(5)
-    fleet = FakeFleet(count=5, base_port=base, speedup=10, starts=FIVE_STARTS)
-    th = threading.Thread(target=fleet.run, kwargs={"duration": 400}, daemon=True)
-    th.start()
     cfg = Config(links=LinkConfig(count=5, base_port=base, speedup_hint=10), shape=ShapeConfig(size=2.0),
                  plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[60.0]), run=RunConfig(quiet=True))
-    svc = FormationService(cfg)
-    out = {}
-    run = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
-    try:
-        run.start()
-        deadline = time.monotonic() + 40
-        wait_until(lambda: svc.started and len(svc.followers) == 4, deadline, "four followers")
-        wait_sim(svc, 5.0, deadline)
-        yield fleet, svc, out, deadline
-        run.join(30)
-        assert not run.is_alive()
-    finally:
-        svc.stop()
-        fleet.stop = True
-        th.join(5)
-        for sock in fleet.socks:
-            sock.close()
+    with _fake_fleet(count=5, base_port=base, speedup=10, starts=FIVE_STARTS) as fleet:
+        svc = FormationService(cfg)
+        out = {}
+        run = threading.Thread(target=lambda: out.setdefault("res", svc.run()), daemon=True)
+        try:
+            run.start()
+            deadline = time.monotonic() + 40
+            wait_until(lambda: svc.started and len(svc.followers) == 4, deadline, "four followers")
+            wait_sim(svc, 5.0, deadline)
+            yield fleet, svc, out, deadline
+            run.join(30)
+            assert not run.is_alive()
+        finally:
+            svc.stop()
 
 
 def test_fake_fleet_lost_follower_reshapes_and_returns():
