@@ -1,7 +1,7 @@
 """The formation service on the swarm clock: `quadswarm gcs --lockstep FILE`.
 
 With `spawn --lockstep --lockstep-gcs --board FILE` the agents step in lockstep and wait, at sim 0,
-for a service to join the barrier through the board's service slot (sitl/board.py). Each pass of
+for a service to join the barrier through the board's service slot (quadswarm/board.py). Each pass of
 the service then
 
     1. waits until every live agent has reached the sim time the slot lets them run to, R,
@@ -25,8 +25,7 @@ import time
 
 import numpy as np
 
-from quadswarm.sitl.board import RUNNING, STOPPED, Board, START_GRACE_S
-from quadswarm.sitl.swarm_clock import SPIN_S, STALL_S
+from quadswarm.board import RUNNING, SPIN_S, STALL_S, START_GRACE_S, STOPPED, Board
 
 TOUCH_S = 0.2            # wall s between the keep-alive thread's stamps
 OPEN_S = 30.0            # wall s the service waits for the board file, then for a first agent (spawn starting)
@@ -165,8 +164,8 @@ class ServiceBarrier:
         """Record who left or came back to the barrier since the last pass: a run in which that happened
         is not repeatable (the service went on without someone's telemetry)."""
         if self._live is not None and not np.array_equal(live, self._live):
-            left = (np.flatnonzero(self._live & ~live) + 1).tolist()
-            back = (np.flatnonzero(live & ~self._live) + 1).tolist()
+            left = (np.flatnonzero(self._live & ~live) + self.board.first).tolist()
+            back = (np.flatnonzero(live & ~self._live) + self.board.first).tolist()
             self.changes.append((t, left, back))
         self._live = live.copy()
 

@@ -3,7 +3,7 @@
 The process wires three pieces that meet at the state snapshot (`sitl/state.py`):
 
     vehicle (physics + LQR)  <-  autopilot (sitl/autopilot/: modes, reference, missions)
-                 \\-> VehicleState snapshot ->  MAVLink services (sitl/mavlink/), later a Zenoh link
+                 \\-> VehicleState snapshot ->  MAVLink services (sitl/mavlink/), the neighbour link
     services  -> typed requests ->  autopilot
 
 and runs them in one loop paced on SIM time (`clock.Pacer`): each wake-up integrates ``--wake-ms``
@@ -13,8 +13,10 @@ answering datagrams as they come meanwhile. Every timestamp (time_boot_ms, SYSTE
 flight timeout (GCS failsafe, disarm delay, waypoint hold) is sim time.
 
 `Agent.services` is the per-wake list: each entry's `tick()` runs, in order, after the physics step
-and the snapshot refresh. The MAVLink services with per-wake work are there; a Zenoh neighbour
-link appends itself.
+and the snapshot refresh. The MAVLink services with per-wake work are there, and the neighbour
+link first: under spawn the host's board (`board_link.BoardLink`: the agent writes its slot every
+wake-up and reads its neighbours there; it opens no Zenoh session, the host's session does that
+for all of them), standalone a Zenoh session of its own (`zenoh_plane.NeighbourLink`).
 
 MAVLink 2 signing: the transport's parser checks signatures and its encoder signs
 (quadswarm.signing); `mavlink/signing.py` sets the key at start and on SETUP_SIGNING.
@@ -32,7 +34,9 @@ import time
 from quadswarm.cli import parse_args_with_config, usage_error
 
 from .autopilot import Autopilot, Params, Severity
-from .board import SlotWriter
+from quadswarm.board import SlotWriter
+
+from .board_link import BoardLink
 from .clock import Pacer
 from .config import AgentConfig, build_parser, config_from_args
 from .mavlink import build_services
@@ -43,7 +47,8 @@ from .mavlink.signing import SigningService, startup_key, streams_file
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
-from .swarm_clock import BoardNeighbours, Lockstep
+from .swarm_clock import Lockstep
+from .warmup import warm_up
 from .zenoh_plane import NeighbourLink, PlaneSettings, ZenohPlane
 
 IDLE_WAKE_S = 0.1     # longest wake-up while disarmed on the ground (see Agent.next_dt)
@@ -99,16 +104,18 @@ class Agent:
         self.streams = next(s for s in mavlink_services if isinstance(s, StreamService))
         self.services = [s for s in mavlink_services if overrides(s, "tick")]
         self._settlers = [s for s in mavlink_services if overrides(s, "settle")]
+        # neighbours: on a spawn's board (its host session carries them to other hosts), or, standalone,
+        # from a Zenoh session of the agent's own
+        warn = lambda text: self.host.statustext(Severity.WARNING, text)  # noqa: E731
         self.neighbour_link = None
-        if cfg.zenoh_connect:
-            plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config,
-                                                        observer_only=cfg.lockstep))
-            feed = None if self.lockstep is not None else self.ap.set_neighbours
-            self.neighbour_link = NeighbourLink(plane, self.state, self.params, feed,
-                                                lambda text: self.host.statustext(Severity.WARNING, text))
+        if self.slot is not None:
+            self.neighbour_link = BoardLink(self.slot, self.state, self.params, self.ap.set_neighbours,
+                                            lockstep=cfg.lockstep, say=warn)
+        elif cfg.zenoh_connect:
+            plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config))
+            self.neighbour_link = NeighbourLink(plane, self.state, self.params, self.ap.set_neighbours, warn)
+        if self.neighbour_link is not None:
             self.services.insert(0, self.neighbour_link)
-        if self.lockstep is not None:           # neighbours from the board: exact, and the same every run
-            self.services.insert(0, BoardNeighbours(self.lockstep, self.state, self.params, self.ap.set_neighbours))
         self.running = True
         for prob in self.param_problems:
             self.host.statustext(Severity.WARNING, prob)
@@ -176,7 +183,11 @@ class Agent:
             s.tick()
         self.transport.flush()
         if self.slot is not None:
-            self.slot.write(v.t, self.state.pos_ned, self.state.vel_ned)
+            self._write_slot()
+
+    def _write_slot(self) -> None:
+        st = self.state
+        self.slot.write(st.t, st.pos_ned, st.vel_ned, st.euler[2], st.armed, st.mode)
 
     def serve(self, timeout_s: float) -> None:
         """Wait up to timeout_s for datagrams and answer them."""
@@ -197,7 +208,7 @@ class Agent:
             # the first write, once the agent is built: a barrier waits for an expected slot until then
             # (START_GRACE_S), and would drop one written early whose agent is slow to build (1 s)
             self._refresh_state()
-            self.slot.write(v.t, self.state.pos_ned, self.state.vel_ned)
+            self._write_slot()
         end_t = v.t + self.cfg.duration if self.cfg.duration > 0 else math.inf
         perf = time.perf_counter
         while self.running and v.t < end_t - 1e-9:
@@ -223,7 +234,7 @@ class Agent:
         self._signing_service.save()
         if self.slot is not None:
             self.slot.stop()
-        if self.neighbour_link is not None:
+        if isinstance(self.neighbour_link, NeighbourLink):
             self.neighbour_link.close()
         self.transport.close()
 
@@ -235,7 +246,6 @@ def run_config(cfg: AgentConfig, install_signals: bool = True, board=None) -> in
         if cfg.clock == "zenoh" and cfg.epoch is None:
             from .clock_zenoh import fetch
             cfg.epoch = fetch(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config)
-            from .spawn import warm_up
             warm_up()              # the kernel's first compile would otherwise put it a debt behind the epoch
             if cfg.epoch.speedup != cfg.speedup:
                 raise ValueError(f"the swarm clock runs at speedup {cfg.epoch.speedup:g}, this agent at "

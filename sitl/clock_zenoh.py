@@ -18,8 +18,7 @@ from quadswarm.cli import Parser, parse_args_with_config, parse_speedup, usage_e
 
 from .neighbours import check_swarm_name
 from .swarm_clock import SwarmEpoch
-from .zenoh_plane import session_config
-from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
+from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint, session_config
 
 PROG = "quadswarm clock"
 FETCH_TIMEOUT_S = 10.0

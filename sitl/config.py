@@ -98,7 +98,8 @@ def add_time_flags(g) -> None:
     g.add_argument("--duration", type=float, default=0.0, help="stop after this many sim seconds, 0 runs on")
     g.add_argument("--clock", default="local", choices=("local", "zenoh"),
                    help="local: sim time from this process's start (spawn: one epoch for all its agents); "
-                        "zenoh: join the swarm clock served on quadswarm/SWARM/clock (by quadswarm clock, or a spawn given this)")
+                        "zenoh: join the swarm clock served on quadswarm/SWARM/clock (by quadswarm clock, or a spawn given "
+                        "this, which serves its own if none answers within 3 s)")
 
 
 def add_zenoh_flags(g) -> None:

@@ -16,7 +16,8 @@ clipped at zero, because the cubic fit of eq 3.6 is negative below ~37 rad/s.
 from __future__ import annotations
 
 import math
-import os
+
+from .jit import jit as _jit
 
 # Indices into the flat parameter tuple built by QuadParams.as_tuple().
 (P_M, P_L, P_IX, P_IY, P_IZ, P_KD, P_BA, P_IG, P_RA, P_KT, P_KV, P_G,
@@ -33,16 +34,6 @@ LIFTOFF_MARGIN = 1.02  # total thrust must exceed this many weights to leave the
 INTEG_BAND_M = 0.2
 INTEG_BAND_RAD = 0.1
 INTEG_REST_SPEED = 0.05  # m/s, |vx| + |vy| + |vz| of the reference
-
-
-def _jit(fn):
-    if os.environ.get("QUADSWARM_NO_JIT") == "1":
-        return fn
-    try:
-        import numba
-    except ImportError:  # the pure-Python path is the same code, only slower
-        return fn
-    return numba.njit(cache=True, fastmath=False)(fn)
 
 
 @_jit

@@ -1,36 +1,42 @@
 """Neighbour data on the Zenoh plane: keys, wire formats, spatial cells and the neighbour table.
 
-Pure code (no sessions): `sitl.zenoh_plane` moves the bytes, this module says what they mean.
+Pure code (no sessions): `sitl.host_session` (a spawn's one session for its host) and
+`sitl.zenoh_plane` (a standalone agent's own) move the bytes, this module says what they mean.
 
-Keys, for a swarm named S (design.md, "Zenoh"):
+Keys, for a swarm named S (design.md, "Zenoh and the host"):
 
-    quadswarm/S/agents/<sysid>/state      JSON for observers (the contract), every agent, ZN_RATE Hz
-    quadswarm/S/agents/<sysid>            liveliness token while the agent lives
-    quadswarm/S/cells/<i>/<j>/<sysid>     the same state, packed, in the agent's spatial cell
+    quadswarm/S/agents/<sysid>/state      JSON for observers (the contract), every vehicle, ZN_RATE Hz
+    quadswarm/S/agents/<sysid>            liveliness token while the vehicle lives
+    quadswarm/S/cells/<i>/<j>/<zid>       a batch: every vehicle of one publisher in cell (i, j), packed
 
-Cells: the north-east plane is cut into squares of side C = D / 2 (D: the sensing range,
-ZN_RANGE), cell (i, j) = (floor(n / C), floor(e / C)); altitude is not cut (a formation is
-mostly flat). An agent publishes into its own cell and subscribes to every cell that meets the
-square of half-width D + h around the point where it last subscribed (h = D / 4), and subscribes
-again once it has moved more than h from there. So every vehicle within D is always heard, and
-what is heard beyond D is bounded by that square: an agent's traffic grows with the density of
-vehicles around it, never with the size of the swarm.
+Cells: the north-east plane is cut into squares of side CELL_M (7.5 m, half the default sensing
+range; a swarm-wide constant, since every publisher must cut the plane the same way), cell (i, j) =
+(floor(n / CELL_M), floor(e / CELL_M)); altitude is not cut (a formation is mostly flat). A publisher
+(a host session, or a standalone agent) puts one batch per occupied cell per period, holding every
+vehicle of its own in that cell, on a key ending in its Zenoh id; it subscribes to every cell that
+meets the square of half-width D + h around each of its vehicles (D: that vehicle's ZN_RANGE, h =
+D / 4 of hysteresis). So every vehicle within D is always heard, a host receives one sample per
+remote cell per period rather than one per vehicle, and what is heard beyond D is bounded by that
+square: traffic grows with the density of vehicles around a host's own, never with the swarm's size.
 
-The packed cell format (little-endian, `CELL_FORMAT`, 52 bytes): version u8, flags u8 (bit 0
-armed), sysid u16, t f64 (swarm sim s), pos_ned 3 x f64 (m, swarm frame), vel_ned 3 x f32 (m/s),
-yaw f32 (rad). Anything else on a cell key (wrong size, version, a sysid other than the key's,
-a value not finite or out of range) is refused with a reason, which the plane counts. The JSON
-state is checked the same way where an agent reads one (`unpack_state_json`: 'size', 'json',
+The batch format (little-endian): a header `BATCH_HEADER` (version u8 = 2, flags u8 = 0, count u16),
+then `count` records `RECORD` of 52 bytes: sysid u16, flags u8 (bit 0 armed), a pad byte, t f64 (swarm
+sim s), pos_ned 3 x f64 (m, swarm frame), vel_ned 3 x f32 (m/s), yaw f32 (rad). A batch of the wrong
+size, version or count, or naming one sysid twice, is refused whole; a record whose sysid is out of
+1..250, whose values are not finite or out of range, or that does not lie in the batch's cell, is
+refused alone. Each refusal has a reason (`quadswarm.board.REASONS`), which the session counts. The
+JSON state is checked the same way where a session reads one (`unpack_state_json`: 'size', 'json',
 'type', 'value', 'sysid').
 
 Who owns a sysid: the Zenoh session that publishes it, as the samples' source info says (every
-cell sample carries its publisher's id). A neighbour's entry is bound to the session it was first
-heard from; while that entry is fresh (heard within ZN_STALE), samples for the same sysid from
-another session are refused ('impostor'); once it goes stale or its token goes, the next session
-heard takes the sysid. Samples without source info are refused ('source'). This stops a second
-publisher of a live vehicle's key (a duplicated --sysid, a replayed log) from moving that vehicle
-in its neighbours' tables; it does not stop one that forges the source info too: keeping such
-a client off the router is mutual TLS's job (README, "Mutual TLS").
+batch carries its publisher's id). A neighbour's entry is bound to the session it was first heard
+from; while that entry is fresh (heard within ZN_STALE), records for the same sysid from another
+session are refused ('impostor'), and so is any record naming one of the receiving host's own live
+vehicles; once it goes stale or its token goes, the next session heard takes the sysid. Samples
+without source info are refused ('source'). This stops a second publisher of a live vehicle (a
+duplicated --sysid, a second host given an overlapping --first-sysid, a replayed log) from moving
+that vehicle in its neighbours' tables; it does not stop one that forges the source info too:
+keeping such a client off the router is mutual TLS's job (README, "Mutual TLS").
 """
 from __future__ import annotations
 
@@ -40,9 +46,11 @@ import re
 import struct
 from dataclasses import dataclass
 
-CELL_FORMAT = struct.Struct("<BBHd3d3ff")
-CELL_VERSION = 1
+BATCH_HEADER = struct.Struct("<BBH")
+RECORD = struct.Struct("<HBxd3d3ff")
+BATCH_VERSION = 2
 STATE_VERSION = 1
+CELL_M = 7.5
 POS_LIMIT_M = 100_000.0
 VEL_LIMIT_MS = 200.0
 MAX_SYSID = 250
@@ -75,36 +83,28 @@ def all_tokens(swarm: str) -> str:
     return f"quadswarm/{swarm}/agents/*"
 
 
-def cell_key(swarm: str, cell: tuple[int, int], sysid: int) -> str:
-    return f"quadswarm/{swarm}/cells/{cell[0]}/{cell[1]}/{sysid}"
+def cell_key(swarm: str, cell: tuple[int, int], publisher: str) -> str:
+    """Where `publisher` (its Zenoh id) puts its batch for cell (i, j)."""
+    return f"quadswarm/{swarm}/cells/{cell[0]}/{cell[1]}/{publisher}"
 
 
 def cell_expr(swarm: str, cell: tuple[int, int]) -> str:
+    """Every publisher's batch for cell (i, j)."""
     return f"quadswarm/{swarm}/cells/{cell[0]}/{cell[1]}/*"
 
 
-def own_cells_expr(swarm: str, sysid: int) -> str:
-    """Every cell key naming `sysid`: where only that vehicle may publish."""
-    return f"quadswarm/{swarm}/cells/*/*/{sysid}"
-
-
 def sysid_of(key: str) -> int | None:
-    """The sysid a cell or token key names (its last chunk), None if it names none."""
-    chunk = key.rsplit("/", 1)[-1]
+    """The sysid a token or state key names, None if it names none."""
+    chunk = key.removesuffix("/state").rsplit("/", 1)[-1]
     return int(chunk) if chunk.isdigit() and 1 <= int(chunk) <= MAX_SYSID else None
 
 
 # ---- cells -------------------------------------------------------------------------------
-def cell_size(sensing_range: float) -> float:
-    """C = D / 2 (m)."""
-    return 0.5 * sensing_range
-
-
-def cell_of(pos_ned, size: float) -> tuple[int, int]:
+def cell_of(pos_ned, size: float = CELL_M) -> tuple[int, int]:
     return math.floor(pos_ned[0] / size), math.floor(pos_ned[1] / size)
 
 
-def cells_around(pos_ned, reach: float, size: float) -> set[tuple[int, int]]:
+def cells_around(pos_ned, reach: float, size: float = CELL_M) -> set[tuple[int, int]]:
     """Every cell meeting the square of half-width `reach` (m) around pos_ned."""
     i0, j0 = math.floor((pos_ned[0] - reach) / size), math.floor((pos_ned[1] - reach) / size)
     i1, j1 = math.floor((pos_ned[0] + reach) / size), math.floor((pos_ned[1] + reach) / size)
@@ -128,24 +128,63 @@ class BadMessage(ValueError):
     """A neighbour message that is refused; str() is the reason counted."""
 
 
-def pack_cell(sysid: int, t: float, pos_ned, vel_ned, yaw: float, armed: bool) -> bytes:
-    return CELL_FORMAT.pack(CELL_VERSION, 1 if armed else 0, sysid, t, *pos_ned, *vel_ned, yaw)
+def _finite_in_range(t, pos, vel) -> bool:
+    return (all(math.isfinite(x) for x in (t, *pos, *vel)) and max(map(abs, pos)) <= POS_LIMIT_M
+            and max(map(abs, vel)) <= VEL_LIMIT_MS and t >= 0)
 
 
-def unpack_cell(payload: bytes, key_sysid: int | None) -> NeighbourState:
-    """Decode a cell message; raises BadMessage('size' | 'version' | 'sysid' | 'value')."""
-    if len(payload) != CELL_FORMAT.size:
+def pack_batch(states) -> bytes:
+    """One batch of NeighbourStates (1..250 of them, one cell's)."""
+    out = [BATCH_HEADER.pack(BATCH_VERSION, 0, len(states))]
+    out += [RECORD.pack(s.sysid, 1 if s.armed else 0, s.t, *s.pos_ned, *s.vel_ned, s.yaw) for s in states]
+    return b"".join(out)
+
+
+def unpack_batch(payload: bytes, cell: tuple[int, int], size: float = CELL_M):
+    """Decode a batch published for `cell`: ([NeighbourState], [reason of each record refused]).
+    Raises BadMessage('size' | 'version' | 'count' | 'duplicate') when the batch is refused whole."""
+    if len(payload) < BATCH_HEADER.size:
         raise BadMessage("size")
-    ver, flags, sysid, t, n, e, d, vn, ve, vd, yaw = CELL_FORMAT.unpack(payload)
-    if ver != CELL_VERSION:
+    version, _flags, count = BATCH_HEADER.unpack_from(payload)
+    if version != BATCH_VERSION:
         raise BadMessage("version")
-    if key_sysid is None or sysid != key_sysid:
-        raise BadMessage("sysid")
-    vals = (t, n, e, d, vn, ve, vd, yaw)
-    if not all(math.isfinite(v) for v in vals) or max(abs(n), abs(e), abs(d)) > POS_LIMIT_M \
-            or max(abs(vn), abs(ve), abs(vd)) > VEL_LIMIT_MS or t < 0:
-        raise BadMessage("value")
-    return NeighbourState(sysid, t, (n, e, d), (vn, ve, vd), yaw, bool(flags & 1))
+    if not 1 <= count <= MAX_SYSID:
+        raise BadMessage("count")
+    if len(payload) != BATCH_HEADER.size + count * RECORD.size:
+        raise BadMessage("size")
+    states, refused, seen = [], [], set()
+    for sysid, flags, t, n, e, d, vn, ve, vd, yaw in RECORD.iter_unpack(payload[BATCH_HEADER.size:]):
+        if sysid in seen:
+            raise BadMessage("duplicate")
+        seen.add(sysid)
+        if not 1 <= sysid <= MAX_SYSID:
+            refused.append("sysid")
+        elif not (_finite_in_range(t, (n, e, d), (vn, ve, vd)) and math.isfinite(yaw)):
+            refused.append("value")
+        elif cell_of((n, e), size) != cell:
+            refused.append("cell")
+        else:
+            states.append(NeighbourState(sysid, t, (n, e, d), (vn, ve, vd), yaw, bool(flags & 1)))
+    return states, refused
+
+
+def take_batch(payload: bytes, cell: tuple[int, int], source, t_now: float, table, own) -> tuple[int, list[str]]:
+    """Hand a received batch's records to `table` (a NeighbourTable, or anything with its `heard`):
+    (records taken, [reason of each refusal]). source: the publishing session's id (None: refused);
+    own(sysid): whether the sysid is the receiver's own (a record naming it is an impostor's)."""
+    if source is None:
+        return 0, ["source"]
+    try:
+        states, refused = unpack_batch(payload, cell)
+    except BadMessage as e:
+        return 0, [str(e)]
+    taken = 0
+    for st in states:
+        if own(st.sysid) or not table.heard(st, t_now, source):
+            refused.append("impostor")
+        else:
+            taken += 1
+    return taken, refused
 
 
 def unpack_state_json(payload: bytes, key_sysid: int | None) -> NeighbourState:
@@ -171,8 +210,7 @@ def unpack_state_json(payload: bytes, key_sysid: int | None) -> NeighbourState:
         t, yaw, pos, vel = float(t), float(yaw), tuple(map(float, pos)), tuple(map(float, vel))
     except OverflowError:
         raise BadMessage("value") from None
-    if not all(math.isfinite(x) for x in (t, yaw, *pos, *vel)) or max(map(abs, pos)) > POS_LIMIT_M \
-            or max(map(abs, vel)) > VEL_LIMIT_MS or t < 0:
+    if not (_finite_in_range(t, pos, vel) and math.isfinite(yaw)):
         raise BadMessage("value")
     return NeighbourState(sysid, t, pos, vel, yaw, armed)
 

@@ -14,14 +14,13 @@ gives them: overloaded, they drift apart. In lockstep an agent does not start a 
 live agent of the board has reached its sim time: no agent advances past the slowest, whatever the
 speedup (`max` included, then the swarm runs as fast as its slowest member). It is the barrier of
 ArduPilot's shared-memory lockstep proposal, without a coordinator: each agent reads every slot of
-the shared board (`board.py`). An agent that stops writing (killed, frozen by SIGSTOP, stuck) is
+the shared board (`quadswarm.board`). An agent that stops writing (killed, frozen by SIGSTOP, stuck) is
 out of the barrier after `stall_s` wall seconds, so one agent can never freeze the swarm; one that
 comes back is waited for again. While waiting the agent keeps answering MAVLink.
 
-In lockstep the neighbours an agent keeps clear of (on-board avoidance) come from the board
-(`BoardNeighbours`), not from the Zenoh plane: every agent's state at the previous wake-up, exact,
-and the same in every run, where a Zenoh sample arrives when the scheduler lets it. The plane still
-publishes every state for observers.
+Paced or in lockstep, an agent's neighbours come from the same board (`board_link`); in lockstep
+it reads each other agent's state at the wake-up it just integrated, exact, so a run is the same
+every time (the host's Zenoh session carries the states to other hosts and observers either way).
 
 A formation service can take part (`quadswarm gcs --lockstep FILE`, gcs/lockstep.py): it writes to
 the board's service slot the sim time up to which the agents may run, and moves it on one wake-up
@@ -35,10 +34,7 @@ import os
 import time
 from dataclasses import dataclass
 
-from .board import SlotWriter
-
-STALL_S = 1.0          # wall s without a write after which an agent is out of the barrier
-SPIN_S = 0.005         # wall s the barrier yields the CPU before it sleeps
+from quadswarm.board import SPIN_S, STALL_S, SlotWriter
 
 
 @dataclass(frozen=True)
@@ -83,7 +79,7 @@ class Lockstep:
 
     def __init__(self, writer: SlotWriter, stall_s: float = STALL_S):
         self.board, self.writer, self.stall_s = writer.board, writer, stall_s
-        self.me = writer.sysid - 1
+        self.me = writer.row
         self.waits = 0                  # wake-ups that had to wait for a slower agent
 
     def _others_min(self) -> float:
@@ -124,18 +120,3 @@ class Lockstep:
                 serve(0.001)
             if self.ready(t) or not running():
                 return
-
-
-class BoardNeighbours:
-    """In lockstep, the agent's per-wake neighbour feed: the other agents' states at the wake-up this one
-    began, from the board, brought forward one wake-up along their velocity, within ZN_RANGE (m).
-    set_neighbours(sysid, [(sysid, pos_ned, vel_ned, range m)], nearest first) as the Zenoh feed's."""
-
-    def __init__(self, lockstep: Lockstep, state, params, set_neighbours):
-        self.lockstep, self.state, self.params, self.set_neighbours = lockstep, state, params, set_neighbours
-
-    def tick(self) -> None:
-        st, ls = self.state, self.lockstep
-        k = round(st.t / ls.writer.step) - 1             # the wake-up just integrated began at k * step
-        self.set_neighbours(st.sysid, ls.board.near_at(k, st.sysid, st.pos_ned, self.params["ZN_RANGE"], ls.stall_s,
-                                                       ls.writer.step))

@@ -1,10 +1,17 @@
-"""One agent's Zenoh session: publish its state, hear its neighbours, keep the neighbour table.
+"""A standalone agent's Zenoh session: publish its state, hear its neighbours, keep the neighbour table.
+
+Agents of a `spawn` open no session: they meet at their host's board and the host's one session
+(`sitl.host_session`) carries them. A `quadswarm agent` started on its own has no board, so it keeps
+a client session of its own and is, to everyone else, a host of one vehicle: it publishes the
+observer state and a batch of one in its cell, declares its token, and hears the batches of the
+cells around it, from host sessions and other standalone agents alike. Keys, cells and wire formats
+are in `sitl.neighbours`.
 
 The agent calls `tick(t, ...)` once per wake-up, on its own thread; nothing here runs Python on
 Zenoh's threads (every subscription is a FIFO channel drained by `tick`), so the agent's state
-is never touched concurrently. Keys, cells and wire formats are in `sitl.neighbours`.
+is never touched concurrently.
 
-Session: client mode, explicit endpoints (`--zenoh-connect`, default the spawn's router on
+Session: client mode, explicit endpoints (`--zenoh-connect`, default the loopback router on
 tcp/127.0.0.1:7447), multicast scouting off, a 1 s lease so a vanished agent is noticed within a
 second. A client cannot open without a reachable router, so while none answers the agent flies
 on and `tick` tries again every `RETRY_WALL_S`; once open, Zenoh reconnects by itself when the
@@ -13,22 +20,15 @@ agents start does not matter. `zenoh.open` runs on a helper thread, never on the
 endpoint that accepts TCP but does not finish Zenoh's handshake (an overloaded router, another
 service on the port) holds an open for Zenoh's open timeout (10 s), which would stop the vehicle.
 
-Bad input: every subscription takes remote samples only (`Locality.REMOTE`: an agent never
-hears its own puts), so anything that arrives on this agent's own keys (its state key, a cell key
-naming its sysid) was published by someone else and is dropped and counted; its reason says what
-it was ('size', 'json', 'type', 'value', 'sysid', 'version') or, for a well-formed one, 'impostor';
-the agent says so in a STATUSTEXT at most every IMPOSTOR_NOTE_S sim s ("Zenoh: another publisher
-uses sysid K"). Cell samples carry their publisher's id (source info), by which neighbours' tables
-bind each sysid to one session (`neighbours.NeighbourTable`). Malformed cell samples are dropped by
-reason the same way. Every drop counts in `stats['dropped']` (STAT_ZN_BAD), by reason in
-`dropped_by_reason`.
-
-Costs (see `make bench`): per agent, two puts per publish period and one FIFO receive per
-neighbour message heard (about 1 µs of Python each, the packed cell format decodes without JSON).
+Bad input: every subscription takes remote samples only (`Locality.REMOTE`: an agent never hears
+its own puts), so anything on its own state key was published by someone else, and a batch record
+naming its sysid is someone else's: both are dropped and counted ('impostor', or the reason the
+payload is malformed), and the agent says so in a STATUSTEXT at most every IMPOSTOR_NOTE_S sim s
+("Zenoh: another publisher uses sysid K"). Malformed batches are dropped by reason the same way.
+Every drop counts in `stats['dropped']` (STAT_ZN_BAD), by reason in `dropped_by_reason`.
 """
 from __future__ import annotations
 
-import json
 import math
 import threading
 import time
@@ -39,11 +39,12 @@ import zenoh
 from quadswarm.dialect import COPTER_MODE_NAMES
 
 from . import neighbours as nb
-from .zenoh_session import DEFAULT_ENDPOINT, layered_config
+from .avoidance import Neighbours
+from .board_link import IMPOSTOR_NOTE_S
+from .zenoh_session import DEFAULT_ENDPOINT, session_config
 
 RETRY_WALL_S = 1.0
 FIFO_DEPTH = 4096
-IMPOSTOR_NOTE_S = 10.0
 
 
 @dataclass
@@ -54,24 +55,13 @@ class PlaneSettings:
     connect: tuple = (DEFAULT_ENDPOINT,)
     config_file: str | None = None     # JSON5, any Zenoh setting (TLS, mTLS, ...); our defaults fill the rest
     rate_hz: float = 20.0              # publish rate, sim Hz
-    sensing_range: float = 5.0         # D, m
+    sensing_range: float = 15.0        # D, m
     stale_s: float = 0.5               # sim s after which a silent neighbour is dropped
     lease_ms: int = 1000
-    # lockstep: neighbours come from the swarm's board; publish the observer state only, no cells, never block
-    observer_only: bool = False
-
-
-def session_config(connect, config_file: str | None, lease_ms: int = 1000) -> zenoh.Config:
-    """An agent's settings: the file first, then ours (client mode, the endpoints, multicast scouting
-    off, the lease) wherever the file left Zenoh's default."""
-    ours = {"mode": '"client"', "scouting/multicast/enabled": "false", "transport/link/tx/lease": str(int(lease_ms))}
-    if connect:
-        ours["connect/endpoints"] = json.dumps(list(connect))
-    return layered_config(config_file, ours)
 
 
 class ZenohPlane:
-    """The Zenoh side of one agent. `table` holds the neighbours; `stats` counts what was heard."""
+    """The Zenoh side of one standalone agent. `table` holds the neighbours; `stats` counts what was heard."""
 
     def __init__(self, sysid: int, settings: PlaneSettings):
         self.sysid = sysid
@@ -81,6 +71,7 @@ class ZenohPlane:
         self.dropped_by_reason: dict[str, int] = {}
         self.last_error = ""
         self.session = None
+        self.zid = ""
         self._next_open_wall = 0.0
         self._opening: threading.Thread | None = None    # a zenoh.open in flight
         self._opened = None                               # its outcome: a Session or an error text
@@ -93,9 +84,9 @@ class ZenohPlane:
         self._state_pub = None
         self._token = None
         self._alive = None
-        self._own: list = []                               # subscribers on this agent's own keys
-        self._cell_sn = 0                                  # source-info sequence number of cell puts
-        self.impostors = 0                                 # samples on our own keys from someone else
+        self._own_state = None                             # a subscriber on this agent's own state key
+        self._cell_sn = 0                                  # source-info sequence number of batch puts
+        self.impostors = 0                                 # samples naming our sysid from someone else
 
     # ---- session ---------------------------------------------------------------------
     @property
@@ -129,9 +120,7 @@ class ZenohPlane:
             except Exception as e:   # noqa: BLE001 - the session went while declaring: start over
                 self.last_error = f"{type(e).__name__}: {e}"
                 self.session = outcome
-                self._drop_session()
-                self._own = []
-                self._state_pub = self._token = self._alive = None
+                self._reset()
             return
         if wall < self._next_open_wall:
             return
@@ -143,20 +132,18 @@ class ZenohPlane:
 
     def _declare(self, session) -> None:
         self.session = session
+        self.zid = str(session.zid())
         self.stats["opens"] += 1
         sw = self.s.swarm
         # BLOCK, not Zenoh's default DROP: a loaded router must not thin the 20 Hz an observer is promised;
         # a hung router cannot stall the vehicle, the 1 s lease closes the session long before the
-        # socket buffer fills at this rate. In lockstep, DROP: there 20 Hz of sim time is up to a thousand
-        # puts a wall second, a starved router held them (and the agent) for over a second, and the
-        # agent fell out of the swarm's barrier; its neighbours come from the board, and it neither publishes
-        # nor follows cells (a cell's declaration waits on the router too)
-        cc = zenoh.CongestionControl.DROP if self.s.observer_only else zenoh.CongestionControl.BLOCK
-        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid), congestion_control=cc)
+        # socket buffer fills at this rate
+        self._state_pub = self.session.declare_publisher(nb.state_key(sw, self.sysid),
+                                                         congestion_control=zenoh.CongestionControl.BLOCK)
         self._token = self.session.liveliness().declare_token(nb.token_key(sw, self.sysid))
         self._alive = self.session.liveliness().declare_subscriber(
             nb.all_tokens(sw), handler=zenoh.handlers.FifoChannel(FIFO_DEPTH), history=True)
-        self._own = [self._subscribe(nb.state_key(sw, self.sysid)), self._subscribe(nb.own_cells_expr(sw, self.sysid))]
+        self._own_state = self._subscribe(nb.state_key(sw, self.sysid))
 
     def _subscribe(self, key_expr: str):
         return self.session.declare_subscriber(key_expr, handler=zenoh.handlers.FifoChannel(FIFO_DEPTH),
@@ -175,22 +162,28 @@ class ZenohPlane:
                 pass
             self.session = None
 
+    def _reset(self) -> None:
+        """Start over: a session error must never stop the vehicle."""
+        self._drop_session()
+        self._cells.clear()
+        self._cell_pub = self._state_pub = self._token = self._alive = self._own_state = None
+        self._sub_at = self._my_cell = None
+
     # ---- cells -----------------------------------------------------------------------
     def _follow_cells(self, pos_ned) -> None:
         d = self.s.sensing_range
-        size = nb.cell_size(d)
         sw = self.s.swarm
-        cell = nb.cell_of(pos_ned, size)
+        cell = nb.cell_of(pos_ned)
         if cell != self._my_cell:
             if self._cell_pub is not None:
                 self._cell_pub.undeclare()
-            self._cell_pub = self.session.declare_publisher(nb.cell_key(sw, cell, self.sysid),
+            self._cell_pub = self.session.declare_publisher(nb.cell_key(sw, cell, self.zid),
                                                             congestion_control=zenoh.CongestionControl.BLOCK)
             self._my_cell = cell
         h = 0.25 * d
         if self._sub_at is not None and max(abs(pos_ned[0] - self._sub_at[0]), abs(pos_ned[1] - self._sub_at[1])) <= h:
             return
-        want = nb.cells_around(pos_ned, d + h, size)
+        want = nb.cells_around(pos_ned, d + h)
         for c in set(self._cells) - want:
             self._cells.pop(c).undeclare()
         for c in want - set(self._cells):
@@ -200,40 +193,36 @@ class ZenohPlane:
     def resubscribe(self) -> None:
         """Choose the cells again at the next tick (the sensing range changed)."""
         self._sub_at = None
-        self._my_cell = None
 
     # ---- the per-wake work -----------------------------------------------------------
     def _drop(self, reason: str) -> None:
         self.stats["dropped"] += 1
         self.dropped_by_reason[reason] = self.dropped_by_reason.get(reason, 0) + 1
 
+    def _own(self, sysid: int) -> bool:
+        if sysid == self.sysid:
+            self.impostors += 1
+            return True
+        return False
+
     def _hear(self, t: float) -> None:
-        for sub in self._cells.values():
+        for cell, sub in self._cells.items():
             while (sample := sub.try_recv()) is not None:
-                key_sysid = nb.sysid_of(str(sample.key_expr))
-                if key_sysid == self.sysid:
-                    continue                  # on our own key: the watch on it counts it, once
-                try:
-                    state = nb.unpack_cell(sample.payload.to_bytes(), key_sysid)
-                except nb.BadMessage as e:
-                    self._drop(str(e))
-                    continue
                 source = sample.source_info
-                if source is None:
-                    self._drop("source")
-                elif not self.table.heard(state, t, source.source_id.zid):
-                    self._drop("impostor")
-                else:
-                    self.stats["heard"] += 1
-        for sub, unpack in zip(self._own, (nb.unpack_state_json, nb.unpack_cell)):
-            while (sample := sub.try_recv()) is not None:
-                try:
-                    unpack(sample.payload.to_bytes(), nb.sysid_of(str(sample.key_expr).removesuffix("/state")))
-                    reason = "impostor"
-                except nb.BadMessage as e:
-                    reason = str(e)
-                self._drop(reason)
-                self.impostors += 1
+                taken, refused = nb.take_batch(sample.payload.to_bytes(), cell,
+                                               None if source is None else str(source.source_id.zid), t,
+                                               self.table, self._own)
+                self.stats["heard"] += taken
+                for reason in refused:
+                    self._drop(reason)
+        while (sample := self._own_state.try_recv()) is not None:
+            try:
+                nb.unpack_state_json(sample.payload.to_bytes(), self.sysid)
+                reason = "impostor"
+            except nb.BadMessage as e:
+                reason = str(e)
+            self._drop(reason)
+            self.impostors += 1
         while (sample := self._alive.try_recv()) is not None:
             if sample.kind == zenoh.SampleKind.DELETE:
                 sysid = nb.sysid_of(str(sample.key_expr))
@@ -248,38 +237,32 @@ class ZenohPlane:
             if self.session is None:
                 return
         try:
-            if not self.s.observer_only:
-                self._follow_cells(pos_ned)
+            self._follow_cells(pos_ned)
             self._hear(t)
             if t >= self._next_pub_t:
                 period = 1.0 / self.s.rate_hz
                 self._next_pub_t = max(self._next_pub_t + period, t) if self._next_pub_t >= 0 else t + period
-                if self._cell_pub is not None:
-                    self._cell_sn += 1
-                    self._cell_pub.put(nb.pack_cell(self.sysid, t, pos_ned, vel_ned, yaw, armed),
-                                       source_info=zenoh.SourceInfo(self._cell_pub.id, self._cell_sn))
+                self._cell_sn += 1
+                me = nb.NeighbourState(self.sysid, t, tuple(pos_ned), tuple(vel_ned), yaw, armed)
+                self._cell_pub.put(nb.pack_batch([me]), source_info=zenoh.SourceInfo(self._cell_pub.id, self._cell_sn))
                 self._state_pub.put(nb.state_json(self.sysid, t, pos_ned, vel_ned, yaw, armed, mode))
                 self.stats["published"] += 1
-        except Exception as e:       # a session error must never stop the vehicle: start over
+        except Exception as e:       # noqa: BLE001 - a session error must never stop the vehicle: start over
             self.last_error = f"{type(e).__name__}: {e}"
-            self._drop_session()
-            self._cells.clear()
-            self._own = []
-            self._cell_pub = self._state_pub = self._token = self._alive = None
-            self._sub_at = self._my_cell = None
+            self._reset()
 
 
 class NeighbourLink:
-    """The agent's per-wake service for the plane: it reads the snapshot, hands the autopilot the
+    """A standalone agent's per-wake service for its plane: it reads the snapshot, hands the autopilot the
     neighbours within the sensing range and writes the plane's counters back into the snapshot.
 
     Rate, range and staleness follow the ZN_RATE / ZN_RANGE / ZN_STALE parameters as they change.
-    say(text): how the agent tells its ground station (a STATUSTEXT) that someone publishes on its keys."""
+    say(text): how the agent tells its ground station (a STATUSTEXT) that someone publishes as it."""
 
     def __init__(self, plane: ZenohPlane, state, params, set_neighbours, say=None):
-        """set_neighbours: the autopilot's feed, or None when another source feeds it (lockstep's board)."""
         self.plane, self.state, self.params, self.set_neighbours = plane, state, params, set_neighbours
         self.say = say
+        self.nbrs = Neighbours()
         self._impostors_told = 0
         self._told_t = -math.inf
 
@@ -295,8 +278,8 @@ class NeighbourLink:
         st, plane = self.state, self.plane
         self._follow_params()
         plane.tick(st.t, st.pos_ned, st.vel_ned, st.euler[2], st.armed, COPTER_MODE_NAMES.get(st.mode, str(st.mode)))
-        if self.set_neighbours is not None:
-            self.set_neighbours(st.sysid, plane.table.near(st.pos_ned, plane.s.sensing_range, st.t))
+        self.nbrs.fill(plane.table.near(st.pos_ned, plane.s.sensing_range, st.t))
+        self.set_neighbours(st.sysid, self.nbrs)
         st.zn_connected = plane.connected
         st.zn_neighbours = len(plane.table)
         st.zn_heard = plane.stats["heard"]

@@ -1,5 +1,8 @@
-"""Zenoh settings shared by the agents' sessions and the routers: endpoints and layered configs."""
+"""Zenoh settings shared by the host sessions, standalone agents, the clock and the routers: endpoints
+and layered configs."""
 from __future__ import annotations
+
+import json
 
 import zenoh
 
@@ -23,3 +26,12 @@ def layered_config(config_file: str | None, ours: dict[str, str]) -> zenoh.Confi
         if not config_file or conf.get_json(key) == plain.get_json(key):
             conf.insert_json5(key, value)
     return conf
+
+
+def session_config(connect, config_file: str | None, lease_ms: int = 1000) -> zenoh.Config:
+    """A client's settings: the file first, then ours (client mode, the endpoints, multicast scouting
+    off, the lease) wherever the file left Zenoh's default."""
+    ours = {"mode": '"client"', "scouting/multicast/enabled": "false", "transport/link/tx/lease": str(int(lease_ms))}
+    if connect:
+        ours["connect/endpoints"] = json.dumps(list(connect))
+    return layered_config(config_file, ours)

@@ -38,7 +38,7 @@ import time
 import numpy as np
 import psutil
 
-from quadswarm.sitl.board import Board
+from quadswarm.board import Board
 from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
 
 SHAPES = ("circle", "grid", "v", "polygon", "line", "wedge")

@@ -52,7 +52,7 @@ import psutil
 import zenoh
 
 from quadswarm.sitl import neighbours as nb
-from quadswarm.sitl.spawn import layout_positions
+from quadswarm.sitl.layouts import layout_positions
 from tests.agentproc import REPO, Gcs, agent_cmd, free_port_block
 from tests.bench_agent import Sink, children, stop, wait_heartbeats
 

@@ -6,7 +6,7 @@ import os
 import subprocess
 import time
 
-from quadswarm.sitl.board import Board
+from quadswarm.board import Board
 from tests.agentproc import REPO, agent_cmd, free_port_block, stop_process
 
 

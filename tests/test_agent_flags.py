@@ -18,7 +18,7 @@ pytestmark = pytest.mark.fast
       "--wake-ms", "--duration", "--clock", "--swarm", "--zenoh-connect")),
     (spawn.build_parser, ("swarm:", "network:", "vehicles:", "time:", "neighbour plane (Zenoh):", "supervision:",
                           "output:"),
-     ("--layout", "--spacing", "--base-port", "--bind", "--out", "--origin", "--speedup", "--wake-ms", "--duration",
+     ("--first-sysid", "--layout", "--spacing", "--offset", "--base-port", "--bind", "--out", "--origin", "--speedup", "--wake-ms", "--duration",
       "--clock", "--swarm", "--zenoh-connect", "--router", "--restart-at", "--max-restarts")),
 ])
 def test_help_groups_the_flags_and_shows_each_default_once(build, groups, with_defaults):

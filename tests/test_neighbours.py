@@ -17,9 +17,10 @@ def test_keys_match_the_observer_contract():
     assert nb.state_key("s1", 7) == "quadswarm/s1/agents/7/state"
     assert nb.all_states("s1") == "quadswarm/s1/agents/*/state"
     assert nb.token_key("s1", 7) == "quadswarm/s1/agents/7"
-    assert nb.sysid_of(nb.cell_key("s1", (-2, 3), 42)) == 42
-    assert nb.sysid_of(nb.token_key("s1", 9)) == 9
-    assert nb.sysid_of("quadswarm/s1/cells/1/2/999") is None
+    assert nb.cell_key("s1", (-2, 3), "abc") == "quadswarm/s1/cells/-2/3/abc"
+    assert nb.cell_expr("s1", (-2, 3)) == "quadswarm/s1/cells/-2/3/*"
+    assert nb.sysid_of(nb.token_key("s1", 9)) == 9 and nb.sysid_of(nb.state_key("s1", 9)) == 9
+    assert nb.sysid_of("quadswarm/s1/agents/999") is None and nb.sysid_of("quadswarm/s1/agents/x") is None
     for bad in ("", "a/b", "x*", "$", "a b"):
         with pytest.raises(ValueError):
             nb.check_swarm_name(bad)
@@ -27,39 +28,62 @@ def test_keys_match_the_observer_contract():
 
 def test_cells_cover_everything_within_range_wherever_the_agent_stands():
     rng = random.Random(1)
-    d = 5.0
-    size = nb.cell_size(d)
+    d = 15.0
     for _ in range(300):
         here = (rng.uniform(-50, 50), rng.uniform(-50, 50), -2.0)
         # subscribed at `at`, now anywhere within the hysteresis h = d/4 of it
         at = (here[0] + rng.uniform(-d / 4, d / 4), here[1] + rng.uniform(-d / 4, d / 4), -2.0)
-        cells = nb.cells_around(at, d + d / 4, size)
+        cells = nb.cells_around(at, d + d / 4)
         ang, r = rng.uniform(0, 2 * math.pi), rng.uniform(0, d)
         other = (here[0] + r * math.cos(ang), here[1] + r * math.sin(ang), -2.0)
-        assert nb.cell_of(other, size) in cells
-    # and the region heard is bounded: at most 6 x 6 cells of D/2, whatever the swarm
-    assert max(len(nb.cells_around((x, x, 0), d * 1.25, size)) for x in (0.0, 0.3, 1.7, 2.49)) <= 36
+        assert nb.cell_of(other) in cells
+    # and the region heard is bounded: at most 6 x 6 cells of D/2 at the default range, whatever the swarm
+    assert max(len(nb.cells_around((x, x, 0), d * 1.25)) for x in (0.0, 0.3, 1.7, 7.49)) <= 36
 
 
-def test_cell_message_round_trip_and_refusals():
-    msg = nb.pack_cell(5, 12.5, (1.0, -2.0, -3.0), (0.1, 0.2, -0.3), 0.7, True)
-    s = nb.unpack_cell(msg, 5)
-    assert s.sysid == 5 and s.t == 12.5 and s.pos_ned == (1.0, -2.0, -3.0) and s.armed
+def _state(sysid, n=1.0, e=-2.0, t=12.5, vel=(0.1, 0.2, -0.3)):
+    return nb.NeighbourState(sysid, t, (n, e, -3.0), vel, 0.7, True)
+
+
+def test_a_batch_round_trips_and_its_refusals_have_reasons():
+    cell = nb.cell_of((1.0, -2.0))
+    msg = nb.pack_batch([_state(5), _state(6, n=2.0)])
+    assert len(msg) == nb.BATCH_HEADER.size + 2 * nb.RECORD.size == 108
+    states, refused = nb.unpack_batch(msg, cell)
+    assert refused == [] and [s.sysid for s in states] == [5, 6]
+    s = states[0]
+    assert s.t == 12.5 and s.pos_ned == (1.0, -2.0, -3.0) and s.armed
     assert s.vel_ned == pytest.approx((0.1, 0.2, -0.3), abs=1e-6)
-    bad = {
-        "size": [msg[:-1], msg + b"x", b"", json.dumps({"sysid": 5}).encode()],
-        "sysid": [msg],            # claims 5 on another vehicle's key
-        "version": [bytes([2]) + msg[1:]],
-        "value": [nb.pack_cell(5, 1.0, (math.nan, 0, 0), (0, 0, 0), 0, True),
-                  nb.pack_cell(5, 1.0, (1e9, 0, 0), (0, 0, 0), 0, True),
-                  nb.pack_cell(5, -1.0, (0, 0, 0), (0, 0, 0), 0, True),
-                  nb.pack_cell(5, 1.0, (0, 0, 0), (math.inf, 0, 0), 0, True)],
+    whole = {                                    # refused whole: one reason
+        "size": [msg[:-1], msg + b"x", b"", b"\x02"],
+        "version": [bytes([1]) + msg[1:], json.dumps({"sysid": 5}).encode()],
+        "count": [nb.BATCH_HEADER.pack(2, 0, 0), nb.BATCH_HEADER.pack(2, 0, 251) + bytes(251 * 52)],
+        "duplicate": [nb.pack_batch([_state(5), _state(5, n=3.0)])],
     }
-    for reason, payloads in bad.items():
+    for reason, payloads in whole.items():
         for p in payloads:
             with pytest.raises(nb.BadMessage) as e:
-                nb.unpack_cell(p, 6 if reason == "sysid" else 5)
+                nb.unpack_batch(p, cell)
             assert str(e.value) == reason
+    # refused record by record: the good ones in the same batch are taken
+    bad = [_state(0), _state(251), _state(7, n=math.nan), _state(8, n=1e9), _state(9, t=-1.0),
+           _state(10, vel=(math.inf, 0, 0)), _state(11, n=1.0 + nb.CELL_M)]
+    states, refused = nb.unpack_batch(nb.pack_batch([_state(5), *bad]), cell)
+    assert [s.sysid for s in states] == [5]
+    assert refused == ["sysid", "sysid", "value", "value", "value", "value", "cell"]
+
+
+def test_take_batch_binds_a_sysid_to_its_first_source_and_refuses_the_receivers_own():
+    cell = nb.cell_of((1.0, -2.0))
+    table = nb.NeighbourTable(own_sysid=1, stale_s=0.5)
+    own = lambda sysid: sysid == 1  # noqa: E731
+    batch = nb.pack_batch([_state(2), _state(3, n=2.0)])
+    assert nb.take_batch(batch, cell, "zid-a", 0.0, table, own) == (2, [])
+    assert nb.take_batch(batch, cell, None, 0.1, table, own) == (0, ["source"])
+    assert nb.take_batch(batch, cell, "zid-b", 0.2, table, own) == (0, ["impostor", "impostor"])
+    assert nb.take_batch(nb.pack_batch([_state(1)]), cell, "zid-a", 0.2, table, own) == (0, ["impostor"])
+    assert nb.take_batch(b"junk", cell, "zid-a", 0.2, table, own) == (0, ["version"])
+    assert nb.take_batch(batch, cell, "zid-b", 1.0, table, own) == (2, [])     # zid-a went stale: taken over
 
 
 def test_state_json_has_the_design_fields():

@@ -40,7 +40,7 @@ def test_spawn_eight_fly_and_ctrl_c_leaves_nothing():
     sock, out_port = udp_listener()
     base = free_port_block(8)
     leaked, _ = udp_listener()            # an fd the spawn parent inherits: its children must close it
-    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "8", "--base-port", str(base), "--layout", "circle",
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--zenoh-connect", "none", "--count", "8", "--base-port", str(base), "--layout", "circle",
                                       "--spacing", "3", "--speedup", "20", "--out", f"udp:127.0.0.1:{out_port}"),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             start_new_session=True, pass_fds=[leaked.fileno()])
@@ -108,7 +108,7 @@ def _children(proc, n, timeout=20.0):
 
 
 def _spawn(base, count, *extra):
-    return subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", str(count), "--base-port", str(base),
+    return subprocess.Popen(agent_cmd("spawn", "--router", "none", "--zenoh-connect", "none", "--count", str(count), "--base-port", str(base),
                                       "--out", "none", "--speedup", "5", "--quiet", *extra),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
@@ -207,12 +207,12 @@ def test_spawn_sigterm_and_port_clash():
     blocker = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     blocker.bind(("127.0.0.1", base + 1))                 # sysid 2's port is taken
     try:
-        r = subprocess.run(agent_cmd("spawn", "--router", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
+        r = subprocess.run(agent_cmd("spawn", "--router", "none", "--zenoh-connect", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
                            cwd=REPO, capture_output=True, text=True, timeout=30)
         assert r.returncode == 1 and "sysid 2" in r.stderr and "Traceback" not in r.stderr
     finally:
         blocker.close()
-    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--zenoh-connect", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet"),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     g = Gcs(base, 1)
     try:
@@ -244,7 +244,7 @@ def test_spawn_bad_flags(args, needle):
 
 
 def test_layouts(tmp_path):
-    from quadswarm.sitl.spawn import layout_positions
+    from quadswarm.sitl.layouts import layout_positions
     import math
     c = layout_positions("circle", 6, 2.0)
     d = [math.dist(c[i], c[(i + 1) % 6]) for i in range(6)]
@@ -261,7 +261,7 @@ def test_layouts(tmp_path):
 def test_spawn_params_dir_saves_per_agent(tmp_path):
     base = free_port_block(2)
     (tmp_path / "agent2.parm").write_text("WPNAV_SPEED 420\n")
-    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet",
+    proc = subprocess.Popen(agent_cmd("spawn", "--router", "none", "--zenoh-connect", "none", "--count", "2", "--base-port", str(base), "--out", "none", "--quiet",
                                       "--speedup", "10", "--params-dir", str(tmp_path)),
                             cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     g = Gcs(base + 1, 2)

@@ -141,24 +141,3 @@ def test_epoch_grid_and_json_round_trip():
     assert SwarmEpoch.from_json(e.to_json()) == e
     with pytest.raises(ValueError):
         SwarmEpoch.from_json({"epoch_unix_us": -1, "speedup": 1})
-
-
-def test_board_neighbours_are_one_wake_up_back_whatever_the_others_reached():
-    """In lockstep the on-board avoidance reads its neighbours from the board at the wake-up it began: a
-    neighbour that has stepped on since still shows that wake-up's state, so every run reads the same."""
-    from quadswarm.sitl.board import Board, SlotWriter
-    step = WAKE_S
-    board = Board(4)
-    writers = {k: SlotWriter(board, k, step) for k in (1, 2, 3, 4)}
-    k = 7
-    for sysid, pos in ((1, (0.0, 0.0, -2.0)), (2, (1.0, 0.0, -2.0)), (3, (0.0, 3.0, -2.0)), (4, (40.0, 0.0, -2.0))):
-        writers[sysid].write(k * step, pos, (0.5, 0.0, 0.0))
-    first = board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0, step)
-    # nearest first, itself and the one beyond the range left out, brought forward one wake-up at 0.5 m/s
-    assert [n[0] for n in first] == [2, 3]
-    assert first[0][1] == pytest.approx((1.0 + 0.5 * step, 0.0, -2.0)) and first[0][3] == pytest.approx(1.0 + 0.5 * step)
-    writers[2].write((k + 1) * step, (9.0, 9.0, -9.0), (0.0, 0.0, 0.0))      # vehicle 2 stepped on meanwhile
-    assert board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0, step) == first
-    board.slots["wall"][2] -= 2.0                                            # vehicle 3 stalled: out
-    assert [n[0] for n in board.near_at(k, 1, (0.0, 0.0, -2.0), 5.0, 1.0, step)] == [2]
-    board.close()

@@ -1,12 +1,14 @@
 """Hostile input on the Zenoh plane, against two flying agent processes and a real router.
 
 A plain zenoh client publishes into the agents' swarm: malformed JSON, JSON of the wrong types and
-huge payloads on agent 1's state key; cell messages of the wrong size or version, naming another
-sysid than their key, with NaN values, huge, or with no source info; and well-formed cell messages
-claiming agent 2's key beside agent 1 and agent 1's key beside agent 2 (each would push the other
-away with the repulsion if believed). Every sample that reaches an agent must be dropped and counted
-(STAT_ZN_BAD rises by exactly the number it was sent), the owner of a claimed key says so in a
-STATUSTEXT, and both flights are undisturbed.
+huge payloads on agent 1's state key; batches of the wrong size, version or count, naming a sysid
+twice, with NaN values, huge, outside their key's cell, or with no source info; and well-formed
+batches claiming agent 2 beside agent 1 and agent 1 beside agent 2 (each would push the other away
+with the repulsion if believed). Every refusal must be counted (STAT_ZN_BAD rises by exactly the
+number of refusals sent: a batch refused whole counts once, one refused record by record once per
+record), the owner of a claimed sysid says so in a STATUSTEXT, and both flights are undisturbed.
+The agents here are standalone (`quadswarm agent`, a session each); a spawn's host session applies
+the same rules (tests/test_host_plane.py).
 """
 from __future__ import annotations
 
@@ -45,13 +47,13 @@ def _fly_up(fleet) -> dict:
     return gs
 
 
-def cell(sysid: int, n: float, e: float) -> bytes:
-    """A well-formed cell message: sysid hovering at (n, e) at the agents' altitude."""
-    return nb.pack_cell(sysid, 1.0, (n, e, -ALT), (0.0, 0.0, 0.0), 0.0, True)
+def rec(sysid: int, n: float, e: float, vel=(0.0, 0.0, 0.0)) -> nb.NeighbourState:
+    """sysid hovering at (n, e) at the agents' altitude."""
+    return nb.NeighbourState(sysid, 1.0, (n, e, -ALT), vel, 0.0, True)
 
 
 def hostile(swarm: str):
-    """[(key, payload, with source info, {agent sysid: 1 if it must count it})]."""
+    """[(key, payload, with source info, {agent sysid: refusals it must count})]."""
     good_state = nb.state_json(1, 1.0, (0.3, 0.0, -ALT), (0, 0, 0), 0.0, True, "GUIDED")
     on_state_key = [b"{not json", b"\xff\xfe\x00", b"[1, 2", b"", json.dumps([1, 2, 3]).encode(),
                     json.dumps({"v": 1, "sysid": "1", "t": 1, "pos_ned": [0, 0, 0], "vel_ned": [0, 0, 0],
@@ -60,17 +62,21 @@ def hostile(swarm: str):
                     good_state.replace(b'"armed":true', b'"armed":1'),
                     good_state.replace(b'"t":1.0', b'"t":' + b"9" * 400),
                     os.urandom(5000), b"\x00" * 1_000_000, good_state]
-    bad_cell = bytearray(cell(9, 0.3, 0.0))
-    bad_cell[0] = 7                                            # version
-    on_cell = [os.urandom(51), os.urandom(53), b"", bytes(bad_cell), cell(7, 0.3, 0.0),
-               nb.pack_cell(9, 1.0, (math.nan, 0.0, -ALT), (0, 0, 0), 0.0, True),
-               nb.pack_cell(9, 1.0, (0.3, 0.0, -ALT), (1e9, 0, 0), 0.0, True), b"\x00" * 1_000_000]
-    home = nb.cell_of((0.0, 0.0), nb.cell_size(15.0))
+    bad_version = bytearray(nb.pack_batch([rec(9, 0.3, 0.0)]))
+    bad_version[0] = 7
+    whole = [os.urandom(51), os.urandom(3), b"", bytes(bad_version), nb.BATCH_HEADER.pack(2, 0, 0),
+             nb.pack_batch([rec(9, 0.3, 0.0)])[:-1], nb.pack_batch([rec(9, 0.3, 0.0), rec(9, 0.6, 0.0)]),
+             b"\x00" * 1_000_000]
+    by_record = [(nb.pack_batch([rec(9, math.nan, 0.0)]), 1), (nb.pack_batch([rec(9, 0.3, 0.0, (1e9, 0, 0))]), 1),
+                 (nb.pack_batch([rec(9, 0.3, nb.CELL_M + 0.5), rec(8, 0.3, -1.0, (0, math.inf, 0))]), 2)]
+    home = nb.cell_of((0.0, 0.0))
+    key = nb.cell_key(swarm, home, "fuzz")
     out = [(nb.state_key(swarm, 1), p, False, {1: 1}) for p in on_state_key]
-    out += [(nb.cell_key(swarm, home, 9), p, True, {1: 1, 2: 1}) for p in on_cell]
-    out.append((nb.cell_key(swarm, home, 9), cell(9, 0.3, 0.0), False, {1: 1, 2: 1}))      # no source info
-    out.append((nb.cell_key(swarm, home, 2), cell(2, 0.3, 0.0), True, {1: 1, 2: 1}))       # 2's key beside 1
-    out.append((nb.cell_key(swarm, home, 1), cell(1, 0.3, 4.0), True, {1: 1, 2: 1}))       # 1's key beside 2
+    out += [(key, p, True, {1: 1, 2: 1}) for p in whole]
+    out += [(key, p, True, {1: n, 2: n}) for p, n in by_record]
+    out.append((key, nb.pack_batch([rec(9, 0.3, 0.0)]), False, {1: 1, 2: 1}))          # no source info
+    out.append((key, nb.pack_batch([rec(2, 0.3, 0.0)]), True, {1: 1, 2: 1}))           # 2 beside 1
+    out.append((key, nb.pack_batch([rec(1, 0.3, 4.0)]), True, {1: 1, 2: 1}))           # 1 beside 2
     return out
 
 

@@ -1,15 +1,16 @@
-"""Three hosts as network namespaces: one Zenoh router per host, routers linked, the formation service
-in a third host flying all six agents across them (design.md: "Hosts are tested as Linux network
-namespaces").
+"""Three hosts as network namespaces: one Zenoh router and one spawn per host, routers linked, the
+formation service in a third host flying all six agents across them (design.md: "Hosts are tested
+as Linux network namespaces").
 
     root namespace (host 3): the formation service (quadswarm gcs), a Zenoh observer, pymavlink
-       |  veth 10.77.a.0/24          |  veth 10.77.b.0/24
-    H1: router, spawn (sysids 1-3)   H2: router --connect H1, three `agent` (sysids 4-6)
-       \\________ veth 10.77.c.0/24 (the routers' link) ________/
+       |  veth 10.77.a.0/24                |  veth 10.77.b.0/24
+    H1: router, spawn (sysids 1-3)         H2: router --connect H1, spawn --first-sysid 4 (sysids 4-6)
+       \\___________ veth 10.77.c.0/24 (the routers' link) ___________/
 
-Agents listen for MAVLink on their host's address facing the root namespace and join their own
-host's router; H2's states reach the observer (on H1's router) only through the routers' link.
-Needs root and iproute2 (skipped otherwise; CI runs as root).
+Agents listen for MAVLink on their host's address facing the root namespace; each spawn's host
+session joins its own host's router; H2's states reach the observer (on H1's router), and each
+host's vehicles the other's board, only through the routers' link. Needs root and iproute2 (skipped
+otherwise; CI runs as root).
 """
 from __future__ import annotations
 
@@ -21,6 +22,7 @@ import time
 import uuid
 
 import pytest
+import zenoh
 
 from tests import netns
 from tests.agentproc import REPO, Gcs
@@ -76,20 +78,35 @@ def _read_record(path):
     return rows
 
 
+def _wait_clock(endpoint, swarm, timeout=30.0):
+    """Until the swarm clock H1's spawn serves answers (H2's spawn asks it once, for 3 s)."""
+    session = zenoh.open(client_config(endpoint))
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            if any(r.ok is not None for r in session.get(f"quadswarm/{swarm}/clock", timeout=1.0)):
+                return
+            time.sleep(0.1)
+    finally:
+        session.close()
+    raise AssertionError("H1's swarm clock never answered")
+
+
 def test_six_agents_on_two_hosts_see_each_other_keep_apart_and_fly_in_formation(hosts, tmp_path):
     net = hosts
     swarm = f"t{uuid.uuid4().hex[:8]}"
     (h1, z1), (h2, z2) = _routers(net)
 
-    layout = tmp_path / "h1.layout"
-    layout.write_text("".join(f"{STARTS[k][0]},{STARTS[k][1]}\n" for k in H1_SYSIDS))
-    common = ["--speedup", str(SPEED), "--out", "none", "--swarm", swarm, "--base-port", str(BASE)]
-    net.popen("h1", qs("spawn", "--count", "3", "--layout", str(layout), "--bind", h1, "--zenoh-connect", z1,
-                       "--clock", "zenoh", "--quiet", *common), cwd=REPO)
-    for k in H2_SYSIDS:                # on the spawn's swarm clock, served to them over the routers' link
-        n, e = STARTS[k]
-        net.popen("h2", qs("agent", "--sysid", str(k), f"--start={n},{e},0", "--bind", h2, "--zenoh-connect", z2,
-                           "--clock", "zenoh", *common), cwd=REPO)
+    common = ["--speedup", str(SPEED), "--out", "none", "--swarm", swarm, "--base-port", str(BASE), "--clock", "zenoh",
+              "--quiet"]
+    for host, sysids, bind, zenoh_at in (("h1", H1_SYSIDS, h1, z1), ("h2", H2_SYSIDS, h2, z2)):
+        layout = tmp_path / f"{host}.layout"
+        layout.write_text("".join(f"{STARTS[k][0]},{STARTS[k][1]}\n" for k in sysids))
+        # H2's spawn joins H1's swarm clock over the routers' link (H1's serves it): one epoch for all six
+        net.popen(host, qs("spawn", "--count", "3", "--first-sysid", str(sysids[0]), "--layout", str(layout),
+                           "--bind", bind, "--zenoh-connect", zenoh_at, *common), cwd=REPO)
+        if host == "h1":
+            _wait_clock(z1, swarm)
     where = {k: (h1 if k in H1_SYSIDS else h2) for k in STARTS}
 
     # on H1's router: H2 comes over the link
@@ -142,15 +159,15 @@ def test_six_agents_on_two_hosts_see_each_other_keep_apart_and_fly_in_formation(
 
 def test_two_agents_on_different_hosts_told_to_swap_places_keep_apart(hosts):
     """No formation service: a plain pymavlink script sends each to the other's place, so only the
-    on-board avoidance, fed over the routers' link, keeps them apart."""
+    on-board avoidance, fed over the routers' link from one host's board to the other's, keeps them apart."""
     net = hosts
     swarm = f"t{uuid.uuid4().hex[:8]}"
     (h1, z1), (h2, z2) = _routers(net)
-    common = ["--speedup", str(SPEED), "--out", "none", "--swarm", swarm, "--base-port", str(BASE)]
-    net.popen("h1", qs("agent", "--sysid", "1", "--start=0,0,0", "--bind", h1, "--zenoh-connect", z1, *common),
-              cwd=REPO)
-    net.popen("h2", qs("agent", "--sysid", "4", "--start=8,0,0", "--bind", h2, "--zenoh-connect", z2, *common),
-              cwd=REPO)
+    common = ["--speedup", str(SPEED), "--out", "none", "--swarm", swarm, "--base-port", str(BASE), "--count", "1",
+              "--quiet"]
+    net.popen("h1", qs("spawn", "--bind", h1, "--zenoh-connect", z1, *common), cwd=REPO)
+    net.popen("h2", qs("spawn", "--first-sysid", "4", "--offset", "8,0,0", "--bind", h2, "--zenoh-connect", z2,
+                       *common), cwd=REPO)
     obs = StateObserver(client_config(z2), swarm, SPEED)      # this time on H2's router
     gs = [Gcs(BASE, 1, host=h1), Gcs(BASE + 3, 4, host=h2)]
     try:
@@ -160,6 +177,7 @@ def test_two_agents_on_different_hosts_told_to_swap_places_keep_apart(hosts):
         for g in gs:
             g.wait_until(lambda g: g.position() is not None and abs(g.position()[2] + 3.0) < 0.1, 60, "takeoff")
             g.wait_until(lambda g: g.param_get("STAT_ZN_NBRS").param_value == 1, 30, "the neighbour on the other host")
+        assert gs[1].position()[0] == pytest.approx(8.0, abs=0.05)      # --offset: beside the first host's
         obs.reset_closest()
         gs[0].goto_local(8, 0, -3)
         gs[1].goto_local(0, 0, -3)

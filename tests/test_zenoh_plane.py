@@ -217,14 +217,20 @@ def test_garbage_on_the_plane_is_dropped_counted_and_changes_nothing(plane):
         here = g.position()
         fuzz = client(endpoint)
         try:
-            from quadswarm.sitl.neighbours import pack_cell
-            good = pack_cell(7, 1.0, (0.5, 0.0, -3.0), (0, 0, 0), 0.0, True)
+            from quadswarm.sitl import neighbours as nb
+            pub = fuzz.declare_publisher(f"quadswarm/{swarm}/fuzz")
+
+            def batch(sysid, n, e):
+                return nb.pack_batch([nb.NeighbourState(sysid, 1.0, (n, e, -3.0), (0, 0, 0), 0.0, True)])
             payloads = [b"", b"{not json", json.dumps({"sysid": 7, "pos_ned": "x"}).encode(), os.urandom(51),
-                        os.urandom(5000), b"\x00" * 1_000_000, good]     # the last: sysid 7 on key 9's name
+                        os.urandom(5000), b"\x00" * 1_000_000, batch(7, math.nan, 0.0),
+                        batch(7, 0.5, nb.CELL_M + 1.0),          # well-formed, but outside the key's cell
+                        batch(1, 0.5, 0.0)]                      # the agent's own sysid: an impostor
             def burst(g):                   # until the router has routed the agent's interest to us
                 for p in payloads:
-                    fuzz.put(f"quadswarm/{swarm}/cells/0/0/9", p)
-                    fuzz.put(f"quadswarm/{swarm}/cells/0/0/xyz", p)
+                    for key in (f"quadswarm/{swarm}/cells/0/0/9", f"quadswarm/{swarm}/cells/0/0/xyz"):
+                        fuzz.put(key, p, source_info=zenoh.SourceInfo(pub.id, 1))
+                        fuzz.put(key, p)                         # no source info
                 return param(g, "STAT_ZN_BAD") >= 200
             g.wait_until(burst, 60, "the garbage counted")
         finally:

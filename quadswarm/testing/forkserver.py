@@ -1,8 +1,8 @@
 """The fork server for test swarms: one warmed-up process that forks agents (and routers) on request.
 
 Started as ``python -m quadswarm.testing.forkserver`` by `launcher.Launcher`, it imports and JIT-compiles
-everything an agent touches once (`spawn.warm_up`), then forks each agent or Zenoh router it is
-asked for, so a vehicle costs milliseconds instead of an interpreter start (about 1 s of CPU:
+everything an agent touches once (`sitl.warmup`), then forks each agent or Zenoh router it is
+asked for (and the host session of their board), so a vehicle costs milliseconds instead of an interpreter start (about 1 s of CPU:
 ten agents as separate processes would take seconds on two cores). The forked children are
 plain agents (`sitl.agent.run_config`) and routers (`sitl.router.serve`); the server opens no
 socket and no Zenoh session itself, so they inherit nothing but their log file.
@@ -27,13 +27,12 @@ import signal
 import sys
 import time
 
-STOP_GRACE_S = 3.0          # wall s an agent has to stop on SIGTERM before SIGKILL
+from quadswarm.sitl.forking import STOP_GRACE_S, child_setup, describe
 
 
 def _as_child(log_path: str, parent_pid: int) -> None:
-    """In a freshly forked child: stdio to its log file, die with the server."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    """In a freshly forked child: stdio to its log file, die with the server (SIGKILL: a paused,
+    SIGSTOPped agent dies too)."""
     fd = os.open(log_path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
     null = os.open(os.devnull, os.O_RDONLY)
     os.dup2(null, 0)
@@ -41,10 +40,7 @@ def _as_child(log_path: str, parent_pid: int) -> None:
     os.dup2(fd, 2)
     os.close(fd)
     os.close(null)
-    from quadswarm.sitl.spawn import _set_pdeathsig
-    _set_pdeathsig(signal.SIGKILL)      # SIGKILL: a paused (SIGSTOPped) agent dies too
-    if os.getppid() != parent_pid:               # the server died between fork and prctl
-        os._exit(1)
+    child_setup(parent_pid, signal.SIGKILL)
 
 
 class Server:
@@ -81,7 +77,7 @@ class Server:
         --out targets parsed (a mistake is refused here, before anything starts)."""
         from quadswarm.sitl.autopilot import Params
         from quadswarm.sitl.config import parse_outs
-        from quadswarm.sitl.spawn import layout_positions
+        from quadswarm.sitl.layouts import layout_positions
         try:
             parse_outs(req["outs"] or ["none"], resolve=True)
         except ValueError as e:
@@ -98,12 +94,21 @@ class Server:
         """Fork one agent per {"cfg": AgentConfig fields, "log": path}, all in one request (a round trip
         per agent would cost more than its fork)."""
         from quadswarm.sitl.agent import run_config
-        from quadswarm.sitl.board import Board
+        from quadswarm.board import Board
         from quadswarm.sitl.config import AgentConfig
         from quadswarm.sitl.swarm_clock import SwarmEpoch
         cfgs = [(AgentConfig(**{**a["cfg"], "epoch": SwarmEpoch(**a["cfg"]["epoch"])}), a["log"]) for a in req["agents"]]
         path = req["board"]
         return {"pids": [self.fork(log, lambda cfg=cfg: run_config(cfg, board=Board.open(path))) for cfg, log in cfgs]}
+
+    def op_host(self, req) -> dict:
+        """The host session of a swarm's board (every agent of a test swarm meets there)."""
+        from quadswarm.board import Board
+        from quadswarm.sitl.host_session import HostSettings, serve
+        settings = HostSettings(req["swarm"], tuple(req["connect"]), None, float(req["speedup"]))
+        path = req["board"]
+        return {"pid": self.fork(req["log"], lambda: serve(Board.open(path), settings,
+                                                           lambda text: print(text, flush=True)))}
 
     def op_router(self, req) -> dict:
         from quadswarm.sitl.router import serve
@@ -136,11 +141,10 @@ class Server:
 
     def reap(self, block_for: int | None = None) -> None:
         """Announce each child that ended ("killed by SIGKILL", "exit code 1": as spawn describes them)."""
-        from quadswarm.sitl.spawn import _describe
         if block_for is not None:
             _, status = os.waitpid(block_for, 0)
             self.children.discard(block_for)
-            self.say({"event": "exit", "pid": block_for, "how": _describe(status)})
+            self.say({"event": "exit", "pid": block_for, "how": describe(status)})
         while self.children:
             try:
                 pid, status = os.waitpid(-1, os.WNOHANG)
@@ -150,7 +154,7 @@ class Server:
             if pid == 0:
                 return
             self.children.discard(pid)
-            self.say({"event": "exit", "pid": pid, "how": _describe(status)})
+            self.say({"event": "exit", "pid": pid, "how": describe(status)})
 
     def handle(self, line: str) -> None:
         req = json.loads(line)
@@ -174,7 +178,7 @@ def serve_stdio() -> int:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import gc
 
-    from quadswarm.sitl.spawn import warm_up
+    from quadswarm.sitl.warmup import warm_up
     warm_up()
     gc.collect()
     gc.freeze()                                  # children share the warmed pages copy-on-write

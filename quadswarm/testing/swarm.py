@@ -10,8 +10,9 @@
         swarm.min_separation()          # closest approach of any two vehicles so far (m)
 
 Every vehicle is a real agent process (`quadswarm agent`'s code, forked by `launcher`), on free
-UDP ports (sysid K on base + K - 1), in a Zenoh key space of its own (``--swarm`` unique per
-Swarm) with a router of its own on a free TCP port, so swarms in parallel test workers never meet.
+UDP ports (sysid K on base + K - 1), on a board of its swarm's (as a spawn's agents: they meet
+there), whose host session publishes them in a Zenoh key space of their own (``--swarm`` unique per
+Swarm) through a router of their own on a free TCP port, so swarms in parallel test workers never meet.
 The agents also stream to the swarm's `Monitor` (an extra ``--out``), which is how the swarm
 knows they heartbeat, and a `Truth` observer records their Zenoh states to ``truth.csv``.
 
@@ -33,12 +34,12 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import numpy as np    # the board (sitl.board) needs it anyway
+import numpy as np    # the board (quadswarm.board) needs it anyway
 
 from quadswarm.cli import parse_speedup
 from quadswarm.ports import free_port_block
 from quadswarm.signing import write_key_file
-from quadswarm.sitl.board import Board
+from quadswarm.board import Board
 from quadswarm.sitl.neighbours import state_key
 from quadswarm.sitl.swarm_clock import SwarmEpoch
 
@@ -139,7 +140,7 @@ class Swarm:
         self.monitor: Monitor | None = None
         self.truth: Truth | None = None
         self._launcher: _launcher.Launcher | None = None
-        self._router_pid = 0
+        self._router_pid = self._host_pid = 0
         self._lock = threading.RLock()
         self._stopped = False
 
@@ -182,6 +183,8 @@ class Swarm:
         rate = float(self.params.get("ZN_RATE", ZN_RATE_DEFAULT))
         self.truth = Truth(self.router, self.name, self.speedup, self.path("truth.csv"), 1.0 / rate)
         self.board = Board(self.count, self.path("swarm.board"))
+        self._host_pid = launch.request("host", board=self.board.path, swarm=self.name, connect=[self.router],
+                                        speedup=self.speedup, log=self.path("host.log"))["pid"]
         self._epoch = SwarmEpoch.now(self.speedup)
         for v in self.vehicles:
             self.board.expect(v.sysid)
@@ -252,7 +255,7 @@ class Swarm:
             self._stopped = True
         launch = self._launcher
         if launch is not None and launch.alive():
-            pids = [v.pid for v in self.vehicles if v.pid] + ([self._router_pid] if self._router_pid else [])
+            pids = [v.pid for v in self.vehicles if v.pid] + [p for p in (self._host_pid, self._router_pid) if p]
             if pids:
                 launch.request("stop", pids=pids, timeout=STOP_GRACE_S + 20)
         if self.truth is not None:

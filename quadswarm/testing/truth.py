@@ -21,7 +21,7 @@ import time
 import zenoh
 
 from quadswarm.sitl.neighbours import all_states
-from quadswarm.sitl.zenoh_plane import session_config
+from quadswarm.sitl.zenoh_session import session_config
 
 CSV_HEADER = "wall_s,sysid,t,n,e,d,vn,ve,vd,yaw,armed,mode\n"
 

@@ -19,7 +19,7 @@ acceleration point by point; each change is passed on to the reference as extra 
 stream is flown as sent instead of being chased in the target's frame.
 
 On-board neighbour avoidance lives here, so it acts on whatever target any mode flies: with
-`neighbours` set (the Zenoh neighbour table, `set_avoidance`) and AVD_ENABLE on, each step the
+`neighbours` set (from the host's board or a standalone agent's Zenoh table, `set_avoidance`) and AVD_ENABLE on, each step the
 velocity the reference wants (toward the target: the speed from which it can still stop there)
 gets the repulsion of eqs 6.5-6.8 and is braked and sidestepped (`sitl.avoidance`); when that
 changes it, the reference S-curves to the avoiding velocity instead of the target. The mode's own
@@ -104,16 +104,17 @@ class PositionControl:
         self.ref_jerk_ned = [0.0, 0.0, 0.0]     # over the last step
         self.ref_yaw = yaw
         self.target = Target(list(pos_ned), [0.0, 0.0, 0.0], yaw, 0.0)
-        self.neighbours: list = []          # [(sysid, pos_ned, vel_ned, range)], swarm frame
+        self.neighbours = avoidance.Neighbours(1)   # nearest first, swarm frame
         self.sysid = 0
         self.avoiding = False               # the last step was changed by a neighbour
         self._linear = [False, False]       # horizontal, vertical: on the linear law (close to the target)
         self._carry = [0.0, 0.0, 0.0]       # the target's acceleration change not yet passed on (see carry)
 
-    def set_avoidance(self, sysid: int, neighbours: list) -> None:
-        """The neighbours to keep clear of, as `NeighbourTable.near` lists them."""
+    def set_avoidance(self, sysid: int, neighbours) -> None:
+        """The neighbours to keep clear of: an `avoidance.Neighbours`, or a list of (sysid, pos_ned,
+        vel_ned, range m) as `NeighbourTable.near` gives it."""
         self.sysid = sysid
-        self.neighbours = neighbours
+        self.neighbours = avoidance.Neighbours.of(neighbours)
 
     def limits(self, speed_h: float | None = None) -> Limits:
         p = self.p

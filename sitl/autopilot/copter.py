@@ -255,9 +255,9 @@ class Autopilot:
         self.gcs_failsafe.heartbeat()
 
     # ------------------------------------------------------------ requests: the neighbour plane
-    def set_neighbours(self, sysid: int, neighbours: list) -> None:
-        """The neighbours heard within the sensing range, [(sysid, pos_ned, vel_ned, range m)]:
-        the position-control core keeps clear of them (AVD_* parameters)."""
+    def set_neighbours(self, sysid: int, neighbours) -> None:
+        """The neighbours within the sensing range, nearest first (an `avoidance.Neighbours`, or a list of
+        (sysid, pos_ned, vel_ned, range m)): the position-control core keeps clear of them (AVD_* parameters)."""
         self.core.set_avoidance(sysid, neighbours)
 
     # ------------------------------------------------------------ the per-wake work
