@@ -22,7 +22,9 @@ from __future__ import annotations
 import math
 import time
 
-from quadswarm.board import COLUMN, REMOTE, RUNNING, STALL_S, Board, SlotWriter
+import numpy as np
+
+from quadswarm.board import COLUMN, MAX_SYSID, REMOTE, RUNNING, STALL_S, Board, SlotWriter
 from .avoidance import Neighbours
 from .jit import jit
 
@@ -38,17 +40,21 @@ _STATE, _PID, _HPOS, _HVEL, _HEARD = COLUMN["state"], COLUMN["pid"], COLUMN["pos
 @jit
 def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, now_wall, stall_s, lockstep, k, step,
            out_ids, out_pos, out_vel, out_r):
-    """Fill the out_ arrays with the neighbours within radius, nearest first; returns (how many, slots refused)."""
+    """Fill the out_ arrays with the neighbours within radius, nearest first (ties by sysid); returns (how
+    many, slots refused). Sysids are visited in order, local ones on their rows, the others on their
+    remote rows (the host session never writes a local sysid's remote row), then sorted stably by range."""
     n = 0
     bad = 0
     t_k = k * step
     b = k % 2
     r2max = radius * radius
-    for row in range(words.shape[0]):
-        if row == me or row == n_local:              # itself, the service slot
+    for sysid in range(1, MAX_SYSID + 1):
+        local = first <= sysid < first + n_local
+        row = sysid - first if local else n_local + sysid
+        if row == me:
             continue
         state = ints[row, _STATE]
-        if row < n_local:
+        if local:
             if state != RUNNING or ints[row, _PID] == 0 or now_wall - words[row, _WALL] >= stall_s:
                 continue
             t = words[row, _T]
@@ -58,7 +64,6 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
                 c, cv, dt = _HPOS + 3 * b, _HVEL + 3 * b, step
             else:
                 c, cv, dt = _POS, _VEL, min(max(t_now - t, 0.0), stale)
-            sysid = first + row
         else:
             if state != REMOTE:
                 continue
@@ -66,7 +71,6 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
             if age > stale:
                 continue
             c, cv, dt = _POS, _VEL, max(age, 0.0)
-            sysid = row - n_local
         vx, vy, vz = words[row, cv], words[row, cv + 1], words[row, cv + 2]
         x, y, z = words[row, c] + vx * dt, words[row, c + 1] + vy * dt, words[row, c + 2] + vz * dt
         if not (abs(x) <= POS_LIMIT_M and abs(y) <= POS_LIMIT_M and abs(z) <= POS_LIMIT_M
@@ -77,17 +81,16 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
         d2 = dx * dx + dy * dy + dz * dz
         if d2 > r2max:
             continue
-        r = math.sqrt(d2)
-        i = n                                         # insertion, nearest first (ties by sysid)
-        while i > 0 and (out_r[i - 1] > r or (out_r[i - 1] == r and out_ids[i - 1] > sysid)):
-            out_ids[i], out_r[i] = out_ids[i - 1], out_r[i - 1]
-            for j in range(3):
-                out_pos[i, j], out_vel[i, j] = out_pos[i - 1, j], out_vel[i - 1, j]
-            i -= 1
-        out_ids[i], out_r[i] = sysid, r
-        out_pos[i, 0], out_pos[i, 1], out_pos[i, 2] = x, y, z
-        out_vel[i, 0], out_vel[i, 1], out_vel[i, 2] = vx, vy, vz
+        out_ids[n], out_r[n] = sysid, math.sqrt(d2)
+        out_pos[n, 0], out_pos[n, 1], out_pos[n, 2] = x, y, z
+        out_vel[n, 0], out_vel[n, 1], out_vel[n, 2] = vx, vy, vz
         n += 1
+    if n > 1:
+        order = np.argsort(out_r[:n], kind="mergesort")
+        out_ids[:n] = out_ids[:n][order]
+        out_r[:n] = out_r[:n][order]
+        out_pos[:n] = out_pos[:n][order]
+        out_vel[:n] = out_vel[:n][order]
     return n, bad
 
 

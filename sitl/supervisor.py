@@ -19,7 +19,6 @@ child: SIGTERM, STOP_GRACE_S, then SIGKILL.
 """
 from __future__ import annotations
 
-import errno
 import os
 import signal
 import socket
@@ -42,17 +41,15 @@ def say(text: str) -> None:
 
 
 def listening(endpoint: str) -> bool:
-    """Something already listens on this tcp/HOST:PORT endpoint (taken for a Zenoh router to join)."""
+    """Something accepts connections on this tcp/HOST:PORT endpoint (taken for a Zenoh router to join). A
+    connection, not a bind: a port a router just left may not be bindable yet (TIME_WAIT) yet listens to none."""
     proto, _, addr = endpoint.partition("/")
     host, _, port = addr.rpartition(":")
     if proto != "tcp":
         return False
     with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        try:
-            s.bind((host.strip("[]"), int(port)))
-        except OSError as e:
-            return e.errno == errno.EADDRINUSE
-    return False
+        s.settimeout(0.5)
+        return s.connect_ex((host.strip("[]"), int(port))) == 0
 
 
 def _agent_body(cfg: AgentConfig, board):
