@@ -12,11 +12,12 @@ from .avoidance import avoid, pair_repulsion, repulsion, repulsion_from
 from .geometric import geometric_targets
 from .metrics import leader_distances, pair_distance_table, pair_distances, settle_time
 from .potential import (
-    FIELD_MODES,
+    FieldMode,
     PotentialParams,
     attractive_force,
     attractive_potential,
     damping_force,
+    field_mode,
     neighbour_pairs,
     potential_coordinates,
     potential_energy,
@@ -30,7 +31,7 @@ from .potential import (
     slot_potential_velocity,
 )
 from .shapes import (
-    SHAPE_KINDS,
+    ShapeKind,
     ShapeSpec,
     grid_offsets,
     line_offsets,
@@ -47,10 +48,11 @@ __all__ = [
     "avoid", "pair_repulsion", "repulsion", "repulsion_from",
     "geometric_targets",
     "leader_distances", "pair_distance_table", "pair_distances", "settle_time",
-    "FIELD_MODES", "PotentialParams", "attractive_force", "attractive_potential", "damping_force",
+    "FieldMode", "PotentialParams", "attractive_force", "attractive_potential", "damping_force",
+    "field_mode",
     "neighbour_pairs", "potential_coordinates", "potential_energy", "potential_force",
     "potential_step", "potential_step_yaw", "potential_velocity", "repulsive_force",
     "repulsive_potential", "slot_potential_step", "slot_potential_velocity",
-    "SHAPE_KINDS", "ShapeSpec", "grid_offsets", "line_offsets", "make_shape",
+    "ShapeKind", "ShapeSpec", "grid_offsets", "line_offsets", "make_shape",
     "offsets_from_file", "polygon_offsets", "polygon_radius", "shape_rotation", "wedge_offsets",
 ]

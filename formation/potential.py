@@ -34,14 +34,21 @@ shapes: each follower is attracted to its own slot instead of to the ring.
 """
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ._arrays import points, positive, scatter_add, vector
 
-# The potential-field variants: which coordinates the field acts on (not flight modes).
-FIELD_MODES = ("3d", "2d", "3d_yaw")
+
+class FieldMode(StrEnum):
+    """A potential-field variant: which coordinates the field acts on (not a flight mode); the values
+    are the --pf-mode spellings."""
+    THREE_D = "3d"
+    TWO_D = "2d"
+    THREE_D_YAW = "3d_yaw"
+
 
 # Below this distance a direction is undefined; a fixed axis is used so coincident
 # vehicles still separate deterministically.
@@ -80,7 +87,7 @@ class PotentialParams:
         leader feed-forward is added on top). Default 2.0.
     max_yaw_rate : float
         Bound on the yaw-rate command in mode "3d_yaw", rad/s. Default 1.0.
-    mode : str
+    mode : FieldMode (or its value)
         "2d" (default, the thesis's comparison case), "3d" or "3d_yaw".
     """
 
@@ -91,7 +98,7 @@ class PotentialParams:
     spacing: float = 3.0 * np.sin(np.pi / 3.0)
     max_speed: float = 2.0
     max_yaw_rate: float = 1.0
-    mode: str = "2d"
+    mode: FieldMode = FieldMode.TWO_D
 
     def __post_init__(self):
         positive(self.k_att, "k_att")
@@ -103,8 +110,7 @@ class PotentialParams:
             raise ValueError(f"k_rep must be finite and >= 0, got {self.k_rep!r}")
         if not (np.isfinite(self.k_damp) and 0 <= self.k_damp < 1):
             raise ValueError(f"k_damp must be in [0, 1), got {self.k_damp!r}")
-        if self.mode not in FIELD_MODES:
-            raise ValueError(f"unknown potential mode {self.mode!r}; expected one of {', '.join(FIELD_MODES)}")
+        object.__setattr__(self, "mode", field_mode(self.mode))
 
     @property
     def R(self):
@@ -115,6 +121,14 @@ class PotentialParams:
     def d(self):
         """Alias of spacing, m."""
         return self.spacing
+
+
+def field_mode(mode) -> FieldMode:
+    """A FieldMode from itself or its value; ValueError naming the choices."""
+    try:
+        return FieldMode(mode)
+    except ValueError:
+        raise ValueError(f"unknown potential mode {mode!r}; expected one of {', '.join(FieldMode)}") from None
 
 
 def _wrap(a):
@@ -130,7 +144,7 @@ def potential_coordinates(pos_ned, leader_pos_ned, mode, yaw=None, leader_yaw=0.
         Follower positions, NED, m.
     leader_pos_ned : (3,) array_like
         Leader position, NED, m.
-    mode : str
+    mode : FieldMode or its value
         "3d" -> k = 3, "2d" -> k = 2 (x, y), "3d_yaw" -> k = 4 (x, y, z, psi).
     yaw : (n,) array_like, optional
         Follower headings, rad; required for "3d_yaw".
@@ -146,19 +160,18 @@ def potential_coordinates(pos_ned, leader_pos_ned, mode, yaw=None, leader_yaw=0.
     """
     pos = points(pos_ned, "pos_ned")
     leader = vector(leader_pos_ned, "leader_pos_ned")
-    if mode == "3d":
+    mode = field_mode(mode)
+    if mode is FieldMode.THREE_D:
         return pos, leader
-    if mode == "2d":
+    if mode is FieldMode.TWO_D:
         return pos[:, :2], leader[:2]
-    if mode == "3d_yaw":
-        if yaw is None:
-            raise ValueError("mode '3d_yaw' needs the follower headings (yaw)")
-        psi = np.asarray(yaw, dtype=np.float64).reshape(-1)
-        if psi.shape != (pos.shape[0],):
-            raise ValueError(f"yaw must have shape ({pos.shape[0]},), got {psi.shape}")
-        psi = float(leader_yaw) + _wrap(psi - float(leader_yaw))
-        return np.column_stack([pos, psi]), np.append(leader, float(leader_yaw))
-    raise ValueError(f"unknown potential mode {mode!r}; expected one of {', '.join(FIELD_MODES)}")
+    if yaw is None:
+        raise ValueError("mode '3d_yaw' needs the follower headings (yaw)")
+    psi = np.asarray(yaw, dtype=np.float64).reshape(-1)
+    if psi.shape != (pos.shape[0],):
+        raise ValueError(f"yaw must have shape ({pos.shape[0]},), got {psi.shape}")
+    psi = float(leader_yaw) + _wrap(psi - float(leader_yaw))
+    return np.column_stack([pos, psi]), np.append(leader, float(leader_yaw))
 
 
 def _pk(p, p_leader=None):
@@ -328,7 +341,7 @@ def potential_velocity(pos_ned, vel_ned, leader_pos_ned, leader_vel_ned, params,
     pos, vel, leader, lvel = _inputs(pos_ned, vel_ned, leader_pos_ned, leader_vel_ned)
     p, po = potential_coordinates(pos, leader, params.mode, yaw, leader_yaw)
     f = potential_force(p, po, params)
-    return _command(f, vel, leader, lvel, pos, params, 2 if params.mode == "2d" else 3)
+    return _command(f, vel, leader, lvel, pos, params, 2 if params.mode is FieldMode.TWO_D else 3)
 
 
 def potential_step(pos_ned, vel_ned, leader_pos_ned, leader_vel_ned, params, dt, yaw=None, leader_yaw=0.0):
@@ -357,7 +370,7 @@ def potential_step(pos_ned, vel_ned, leader_pos_ned, leader_vel_ned, params, dt,
     dt = positive(dt, "dt")
     pos = points(pos_ned, "pos_ned")
     targets = pos + dt * potential_velocity(pos, vel_ned, leader_pos_ned, leader_vel_ned, params, yaw, leader_yaw)
-    if params.mode == "2d":
+    if params.mode is FieldMode.TWO_D:
         targets[:, 2] = float(np.asarray(leader_pos_ned, dtype=np.float64)[2])
     return targets
 
@@ -373,11 +386,11 @@ def potential_step_yaw(pos_ned, vel_ned, yaw, leader_pos_ned, leader_vel_ned, le
     yaw_targets : (n,) ndarray
         yaw + dt (leader_yaw_rate + clip(F_psi, max_yaw_rate)), rad (not wrapped).
     """
-    if params.mode != "3d_yaw":
-        raise ValueError(f"potential_step_yaw needs mode '3d_yaw', params has {params.mode!r}")
+    if params.mode is not FieldMode.THREE_D_YAW:
+        raise ValueError(f"potential_step_yaw needs mode '3d_yaw', params has '{params.mode}'")
     dt = positive(dt, "dt")
     pos, vel, leader, lvel = _inputs(pos_ned, vel_ned, leader_pos_ned, leader_vel_ned)
-    p, po = potential_coordinates(pos, leader, "3d_yaw", yaw, leader_yaw)
+    p, po = potential_coordinates(pos, leader, FieldMode.THREE_D_YAW, yaw, leader_yaw)
     f = potential_force(p, po, params)
     cmd = _command(f, vel, leader, lvel, pos, params, 3)
     yaw_rate = float(leader_yaw_rate) + np.clip(f[:, 3], -params.max_yaw_rate, params.max_yaw_rate)
@@ -407,7 +420,7 @@ def slot_potential_velocity(pos_ned, vel_ned, slots_ned, leader_vel_ned, params)
     slots = points(slots_ned, "slots_ned")
     if slots.shape != pos.shape:
         raise ValueError(f"slots_ned shape {slots.shape} differs from pos_ned shape {pos.shape}")
-    k = 2 if params.mode == "2d" else 3
+    k = 2 if params.mode is FieldMode.TWO_D else 3
     f = -params.k_att * (pos[:, :k] - slots[:, :k]) + repulsive_force(pos[:, :k], params.spacing, params.k_rep)
     f += damping_force(vel[:, :k], lvel[:k], params.k_damp)
     cmd = np.tile(lvel, (pos.shape[0], 1))
@@ -422,13 +435,14 @@ def slot_potential_step(pos_ned, vel_ned, slots_ned, leader_vel_ned, params, dt)
     dt = positive(dt, "dt")
     pos = points(pos_ned, "pos_ned")
     targets = pos + dt * slot_potential_velocity(pos, vel_ned, slots_ned, leader_vel_ned, params)
-    if params.mode == "2d":
+    if params.mode is FieldMode.TWO_D:
         targets[:, 2] = points(slots_ned, "slots_ned")[:, 2]
     return targets
 
 
 __all__ = [
-    "FIELD_MODES", "PotentialParams", "potential_coordinates", "attractive_potential", "attractive_force",
+    "FieldMode", "field_mode", "PotentialParams", "potential_coordinates",
+    "attractive_potential", "attractive_force",
     "repulsive_potential", "repulsive_force", "damping_force", "neighbour_pairs", "potential_energy",
     "potential_force", "potential_velocity", "potential_step", "potential_step_yaw",
     "slot_potential_velocity", "slot_potential_step",

@@ -6,10 +6,11 @@ the body origin and is not part of the offsets.
 """
 
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 
-from ._arrays import count, points, positive, vector
+from ._arrays import count, points, positive
 from .geometric import geometric_targets
 
 
@@ -296,7 +297,24 @@ class ShapeSpec:
         return geometric_targets(leader_pos_ned, self.offsets_body, self.rotation(leader_yaw))
 
 
-SHAPE_KINDS = ("circle", "polygon", "line", "wedge", "v", "grid")
+class ShapeKind(StrEnum):
+    """A named shape (make_shape); the values are the --shape spellings."""
+    CIRCLE = "circle"
+    POLYGON = "polygon"
+    LINE = "line"
+    WEDGE = "wedge"
+    V = "v"             # the wedge by its other name
+    GRID = "grid"
+
+    @property
+    def ring(self) -> bool:
+        """Followers on a circle around the leader (the potential field's ring potential fits it)."""
+        return self in (ShapeKind.CIRCLE, ShapeKind.POLYGON)
+
+    @property
+    def wedge(self) -> bool:
+        """A V, whose half-angle is the keyword angle_rad."""
+        return self in (ShapeKind.WEDGE, ShapeKind.V)
 
 
 def make_shape(kind, n, size, **kw):
@@ -304,7 +322,7 @@ def make_shape(kind, n, size, **kw):
 
     Parameters
     ----------
-    kind : str
+    kind : ShapeKind or its value (any case)
         'circle' (size = radius R, m), 'polygon' (size = side d, m; radius from
         polygon_radius), 'line' (size = spacing, m), 'wedge' or 'v' (size = spacing
         along an arm, m; keyword angle_rad = V half-angle, rad, default pi/6),
@@ -326,27 +344,28 @@ def make_shape(kind, n, size, **kw):
     """
     if not isinstance(kind, str):
         raise ValueError(f"shape kind must be a string, got {kind!r}")
-    k = kind.strip().lower()
-    if k not in SHAPE_KINDS:
-        raise ValueError(f"unknown shape {kind!r}; expected one of {', '.join(SHAPE_KINDS)}")
+    try:
+        k = ShapeKind(kind.strip().lower())
+    except ValueError:
+        raise ValueError(f"unknown shape {kind!r}; expected one of {', '.join(ShapeKind)}") from None
     n = count(n)
     size = positive(size, "shape size")
-    allowed = {"angle_rad"} if k in ("wedge", "v") else set()
+    allowed = {"angle_rad"} if k.wedge else set()
     extra = set(kw) - allowed
     if extra:
-        raise ValueError(f"shape {k!r} takes no option(s) {', '.join(sorted(extra))}")
-    if k == "circle":
+        raise ValueError(f"shape '{k}' takes no option(s) {', '.join(sorted(extra))}")
+    if k is ShapeKind.CIRCLE:
         return polygon_offsets(n, size)
-    if k == "polygon":
+    if k is ShapeKind.POLYGON:
         return polygon_offsets(n, polygon_radius(size, n))
-    if k == "line":
+    if k is ShapeKind.LINE:
         return line_offsets(n, size)
-    if k in ("wedge", "v"):
+    if k.wedge:
         return wedge_offsets(n, size, kw.get("angle_rad", np.pi / 6))
     return grid_offsets(n, size)
 
 
 __all__ = [
     "polygon_radius", "polygon_offsets", "line_offsets", "wedge_offsets", "grid_offsets",
-    "offsets_from_file", "shape_rotation", "ShapeSpec", "make_shape", "SHAPE_KINDS",
+    "offsets_from_file", "shape_rotation", "ShapeSpec", "make_shape", "ShapeKind",
 ]

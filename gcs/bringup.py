@@ -25,6 +25,7 @@ they wait for acks, which come back at once whatever the swarm's speedup.
 """
 from __future__ import annotations
 
+import enum
 import math
 import time
 from dataclasses import dataclass
@@ -37,8 +38,18 @@ from quadswarm.geodesy import Geodetic
 from .fleet import DEFAULT_LINK_TIMEOUT_S
 
 
-NEW, WAIT_POS, GUIDED, ARMING, TAKEOFF, READY, LOST, LANDED = ("new", "wait-pos", "guided", "arming", "takeoff",
-                                                                "ready", "lost", "landed")
+class Phase(enum.StrEnum):
+    """Where a vehicle's bring-up stands (the module docstring draws the machine)."""
+    NEW = "new"
+    WAIT_POS = "wait-pos"
+    GUIDED = "guided"
+    ARMING = "arming"
+    TAKEOFF = "takeoff"
+    READY = "ready"
+    LOST = "lost"
+    LANDED = "landed"
+
+
 GUIDED_MODE = COPTER_MODES["GUIDED"]
 # a vehicle disarmed in one of these modes was landed on purpose: not brought up again
 ORDERED_LANDING_MODES = frozenset(COPTER_MODES[m] for m in ("LAND", "RTL", "AUTO"))
@@ -113,7 +124,7 @@ class _Vehicle:
 
     def __init__(self, link):
         self.link = link
-        self.phase = NEW
+        self.phase = Phase.NEW
         self.t_phase = time.monotonic()
         self.takeoff_d = None       # swarm NED z it takes off to, m
         self.ground_d = None        # swarm NED z it stood on, m
@@ -141,22 +152,23 @@ class Bringup:
         self._request_streams(link)
 
     def _request_streams(self, link):
-        link.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.rate)
-        link.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, max(5.0, self.rate / 2))
-        link.set_message_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0)
-        link.set_message_interval(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0)
-        link.set_message_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
+        c = link.commands
+        c.set_message_interval(mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, self.rate)
+        c.set_message_interval(mavlink.MAVLINK_MSG_ID_ATTITUDE, max(5.0, self.rate / 2))
+        c.set_message_interval(mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, 2.0)
+        c.set_message_interval(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, 1.0)
+        c.set_message_interval(mavlink.MAVLINK_MSG_ID_HOME_POSITION, 1.0)
         # the pre-arm state: ArduCopter streams nothing a GCS does not ask for, and arming waits on it
-        link.set_message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0)
-        link.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
-        link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+        c.set_message_interval(mavlink.MAVLINK_MSG_ID_SYS_STATUS, 1.0)
+        c.request_message(mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN)
+        c.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
         if self.mission:
-            link.set_message_interval(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 5.0)
+            c.set_message_interval(mavlink.MAVLINK_MSG_ID_MISSION_CURRENT, 5.0)
 
     def ready(self) -> list:
-        return [s for s, b in self.vehicles.items() if b.phase == READY]
+        return [s for s, b in self.vehicles.items() if b.phase is Phase.READY]
 
-    def phase_of(self, sysid: int) -> str | None:
+    def phase_of(self, sysid: int) -> Phase | None:
         b = self.vehicles.get(sysid)
         return b.phase if b else None
 
@@ -188,7 +200,7 @@ class Bringup:
                 and self.leader_known(fleet, wall)):
             self.hub.follow_clock(fleet.leader)
         for s, b in list(self.vehicles.items()):
-            if b.phase != READY or not alive.get(s, False):
+            if b.phase is not Phase.READY or not alive.get(s, False):
                 self._advance(b, fleet, wall, alive.get(s, False))
 
     def _disarmed_in_flight(self, fleet, alive, wall):
@@ -200,7 +212,7 @@ class Bringup:
         the formation and stays down (LANDED) until it is lost and back, as a restarted vehicle is; the
         leader stays as it was (its landing ends the run: a mission's end, --on-leader-loss land)."""
         for s, b in self.vehicles.items():
-            if b.phase != READY or not alive.get(s):
+            if b.phase is not Phase.READY or not alive.get(s):
                 continue
             i = fleet.row(s)
             if fleet.armed[i]:
@@ -211,10 +223,10 @@ class Bringup:
                     continue
                 self.log(f"vehicle {s}: landed in {COPTER_MODE_NAMES[mode]} (sim {fleet.t:.2f} s): "
                          "out of the formation")
-                b.phase = LANDED
+                b.phase = Phase.LANDED
                 continue
             self.log(f"vehicle {s}: disarmed in flight (sim {fleet.t:.2f} s: restarted or crashed); brought up again")
-            b.phase, b.t_back = NEW, wall
+            b.phase, b.t_back = Phase.NEW, wall
             self._request_streams(b.link)
 
     def _fix_swarm_frame(self, fleet, wall):
@@ -229,7 +241,7 @@ class Bringup:
                      f"from {lead.origin_source}")
             return
         if self.first_healthy_wall is None:
-            if any(b.link.pos_local is not None and b.link.prearm_ok() for b in self.vehicles.values()):
+            if any(b.link.pos_local is not None and b.link.telemetry.prearm_ok() for b in self.vehicles.values()):
                 self.first_healthy_wall = wall
             return
         # an ArduCopter sends its origin only once its EKF has one (GPS lock, 20-40 s of sim time), and it
@@ -242,7 +254,7 @@ class Bringup:
         """Must this vehicle (on the ground at pos, swarm NED m) wait (over_column, of the READY ones)? Says
         so once per blocking vehicle, and when it is clear."""
         clear = self.cfg.takeoff_clearance
-        ready = [s for s, o in self.vehicles.items() if o is not b and o.phase == READY]
+        ready = [s for s, o in self.vehicles.items() if o is not b and o.phase is Phase.READY]
         near = over_column(fleet, ready, pos, clear) if clear > 0 else None
         if near is not None and near != b.held_by:
             self.log(f"vehicle {b.link.sysid}: take-off held: vehicle {near} flies within {clear:g} m of its column")
@@ -253,68 +265,68 @@ class Bringup:
 
     def _advance(self, b: _Vehicle, fleet, wall: float, alive: bool):
         v = b.link
-        if b.phase == LOST:
+        if b.phase is Phase.LOST:
             if alive:
                 self.log(f"vehicle {v.sysid}: back (sim {fleet.t:.2f} s)")
-                b.phase, b.t_back = NEW, wall
+                b.phase, b.t_back = Phase.NEW, wall
                 self._request_streams(v)
             return
-        if b.phase != NEW and not alive:
+        if b.phase is not Phase.NEW and not alive:
             self.log(f"vehicle {v.sysid}: lost (sim {fleet.t:.2f} s, silent for over {self.cfg.link_timeout:g} s)")
-            b.phase = LOST
+            b.phase = Phase.LOST
             return
-        if b.phase == LANDED:
+        if b.phase is Phase.LANDED:
             return
         i = fleet.row(v.sysid) if v.sysid in fleet else None
         pos = fleet.pos_ned[i] if i is not None and fleet.has_pos[i] else None
         armed = bool(fleet.armed[i]) if i is not None else False
-        if b.phase == NEW:
-            if pos is not None and v.prearm_ok() and v.pos_wall > b.t_back:
-                b.phase, b.t_phase = WAIT_POS, wall
-        if b.phase == WAIT_POS:
+        if b.phase is Phase.NEW:
+            if pos is not None and v.telemetry.prearm_ok() and v.pos_wall > b.t_back:
+                b.phase, b.t_phase = Phase.WAIT_POS, wall
+        if b.phase is Phase.WAIT_POS:
             ground = b.ground_d if b.ground_d is not None else 0.0
             if armed and pos[2] < ground - FLYING_ABOVE_GROUND_M:
                 # already flying (a restarted service, a vehicle back after a link loss): GUIDED, no takeoff
                 if fleet.mode[i] == GUIDED_MODE:
-                    b.phase, b.t_phase = READY, wall
+                    b.phase, b.t_phase = Phase.READY, wall
                     self.log(f"vehicle {v.sysid}: already flying in GUIDED")
                 elif wall - b.t_phase > 1.0 or v.acks.get(mavlink.MAV_CMD_DO_SET_MODE) is None:
-                    v.set_mode(GUIDED_MODE)
+                    v.commands.set_mode(GUIDED_MODE)
                     b.t_phase = wall
                 return
             b.ground_d = float(pos[2]) if not armed else b.ground_d
             if self._held(b, fleet, pos):
                 return
-            v.set_mode(GUIDED_MODE)
-            b.phase, b.t_phase = GUIDED, wall
-        elif b.phase == GUIDED:
+            v.commands.set_mode(GUIDED_MODE)
+            b.phase, b.t_phase = Phase.GUIDED, wall
+        elif b.phase is Phase.GUIDED:
             res = v.acks.get(mavlink.MAV_CMD_DO_SET_MODE)
             if fleet.mode[i] == GUIDED_MODE or res == 0:
                 if not armed:
-                    v.arm(True)
-                b.phase, b.t_phase = ARMING, wall
+                    v.commands.arm(True)
+                b.phase, b.t_phase = Phase.ARMING, wall
             elif res not in (None, 0) or wall - b.t_phase > 3.0:
-                v.set_mode(GUIDED_MODE)
+                v.commands.set_mode(GUIDED_MODE)
                 b.t_phase = wall
-        elif b.phase == ARMING:
+        elif b.phase is Phase.ARMING:
             res = v.acks.get(mavlink.MAV_CMD_COMPONENT_ARM_DISARM)
             if armed or res == 0:
                 alt = self.cfg.takeoff_alt_of(v.sysid)
                 if b.ground_d is None:
                     b.ground_d = float(pos[2])
                 b.takeoff_d = b.ground_d - alt
-                v.takeoff(alt)
-                b.phase, b.t_phase = TAKEOFF, wall
+                v.commands.takeoff(alt)
+                b.phase, b.t_phase = Phase.TAKEOFF, wall
                 self.log(f"vehicle {v.sysid}: GUIDED, armed, takeoff to {alt:g} m")
             elif res not in (None, 0) or wall - b.t_phase > 3.0:
-                v.arm(True)
+                v.commands.arm(True)
                 b.t_phase = wall
-        elif b.phase == TAKEOFF:
+        elif b.phase is Phase.TAKEOFF:
             res = v.acks.get(mavlink.MAV_CMD_NAV_TAKEOFF)
             if res not in (None, 0) and wall - b.t_phase > 1.0:
                 self.log(f"vehicle {v.sysid}: takeoff refused ({res}); retrying")
-                b.phase = WAIT_POS
+                b.phase = Phase.WAIT_POS
                 return
             if pos is not None and abs(pos[2] - b.takeoff_d) < 0.05 and np.linalg.norm(fleet.vel_ned[i]) < 0.1:
-                b.phase, b.t_phase = READY, wall
+                b.phase, b.t_phase = Phase.READY, wall
                 self.log(f"vehicle {v.sysid}: ready at {np.round(pos, 3).tolist()} (sim {fleet.t:.2f} s)")

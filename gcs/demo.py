@@ -14,6 +14,7 @@ QGroundControl listens), so a ground station opened beside the demo shows the fo
 """
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import math
 import os
@@ -26,14 +27,19 @@ import tempfile
 import threading
 import time
 
-from quadswarm.ports import free_port_block
+from quadswarm import formation as fm
+from quadswarm.cli import Parser, usage_error
+from quadswarm.ports import BASE_PORT, GCS_OUT, free_port_block
 from quadswarm.signing import key_from_passphrase
 
 from . import flags, tables
-from .service import Config, FormationService
+from .config import Config
+from .laws import Method
+from .plot import plot_compare, plot_run
+from .service import FormationService
 
 SCENARIO = os.path.join(os.path.dirname(os.path.abspath(__file__)), "scenarios", "thesis-6.4.toml")
-GCS_OUT = "udp:127.0.0.1:14550"        # QGroundControl's default listening port
+BOTH = "both"             # --method: each of Method in turn
 
 
 def check_gcs_out(text: str) -> str:
@@ -109,8 +115,10 @@ class Scenario:
             raise ValueError(f"{path}: demo.speedup and demo.dwell-first must be numbers") from None
         return cls(path, speedup, dwell_first, _point(demo.get("leader-start"), "demo.leader-start"), runs)
 
-    def run_for(self, method: str, pf_mode: str = "2d") -> Run:
-        name = "potential-3d" if method == "potential" and pf_mode == "3d" else method
+    def run_for(self, method: str, pf_mode: str = fm.FieldMode.TWO_D) -> Run:
+        """The run of `method` (a Method); the potential field in 3-D is a run of its own."""
+        three_d = method == Method.POTENTIAL and pf_mode == fm.FieldMode.THREE_D
+        name = "potential-3d" if three_d else str(method)
         if name not in self.runs:
             raise ValueError(f"{self.path}: no [demo.runs.{name}]")
         return self.runs[name]
@@ -171,7 +179,7 @@ def stop_swarm(proc: subprocess.Popen) -> None:
 
 
 def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=None, quiet=True, log=print,
-        pf_mode="2d", speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT, lockstep=False,
+        pf_mode=fm.FieldMode.TWO_D, speedup=None, dwell_first=None, dwell=None, gcs_out: str = GCS_OUT, lockstep=False,
         signing_passphrase: str | None = None):
     """Spawn the agents (streaming to `gcs_out` as well), fly one run of the scenario with `method`,
     stop them; returns the service Result. With `lockstep` the agents and the service step on one
@@ -222,15 +230,15 @@ def fly(scenario: Scenario, method: str, out_dir: str | None = None, base_port=N
 
 
 def _parser(scn: Scenario, gcs_dwell: float):
-    from quadswarm.cli import Parser
     p = Parser(prog="quadswarm demo", description="The thesis's section 6.4 scenario with both formation methods.")
     p.add_argument("--scenario", default=SCENARIO, help="the scenario file; copy it to change anything")
     p.add_argument("--out-dir", default="out", help="where the CSVs, plots and tables go")
     p.add_argument("--speedup", type=float, default=scn.speedup, help="sim seconds per wall second")
     p.add_argument("--dwell-first", type=float, default=scn.dwell_first, help="s at the first waypoint (convergence)")
     p.add_argument("--dwell", type=float, default=gcs_dwell, help="s at each later waypoint")
-    p.add_argument("--method", choices=["both", "geometric", "potential"], default="both")
-    p.add_argument("--pf-mode", choices=["2d", "3d"], default="2d",
+    p.add_argument("--method", choices=[BOTH, *(m.value for m in Method)], default=BOTH)
+    p.add_argument("--pf-mode", choices=[fm.FieldMode.TWO_D.value, fm.FieldMode.THREE_D.value],
+                   default=fm.FieldMode.TWO_D.value,
                    help="potential field at a common altitude (2d, the thesis's comparison) or in 3-D "
                         "(from the thesis's 3-D initial positions)")
     p.add_argument("--base-port", type=int, default=None, help="first agent port (unset: a free block)")
@@ -248,9 +256,6 @@ def _parser(scn: Scenario, gcs_dwell: float):
 
 
 def main(argv=None) -> int:
-    import argparse
-
-    from quadswarm.cli import usage_error
     argv = sys.argv[1:] if argv is None else list(argv)
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--scenario", default=SCENARIO)
@@ -275,10 +280,10 @@ def main(argv=None) -> int:
         check_gcs_out(a.gcs_out)
     except ValueError as exc:
         return usage_error(p.prog, str(exc))
-    methods = ["geometric", "potential"] if a.method == "both" else [a.method]
+    methods = list(Method) if a.method == BOTH else [Method(a.method)]
     try:
         for m in methods:
-            scn.gcs_config(scn.run_for(m, a.pf_mode), 14560, None)     # every run's settings, before flying
+            scn.gcs_config(scn.run_for(m, a.pf_mode), BASE_PORT, None)     # every run's settings, before flying
         os.makedirs(a.out_dir, exist_ok=True)
     except SystemExit as exc:
         return int(exc.code or 2)
@@ -304,7 +309,7 @@ def main(argv=None) -> int:
     text = [tables.format_comparison(rows, conv, "all R_i and d_ij within 1 cm of the shape")]
     for m, r in results.items():
         text.append(f"{m}: " + tables.format_settle(r.settle, 0.05,
-                                                    "settle time to the slot" if m == "geometric"
+                                                    "settle time to the slot" if m is Method.GEOMETRIC
                                                     else "settle time to the shape"))
     for m, r in results.items():
         worst = [max(st.values()) if st and all(math.isfinite(v) for v in st.values()) else math.nan
@@ -312,7 +317,7 @@ def main(argv=None) -> int:
         text.append(f"{m}: shape back within 1 cm after each leg (slowest follower, s after the leader's "
                     "planned arrival): " + ", ".join("never" if not math.isfinite(w) else f"{w:.2f}" for w in worst))
     if len(results) == 2:
-        g, q = conv["geometric"], conv["potential"]
+        g, q = conv[Method.GEOMETRIC], conv[Method.POTENTIAL]
         if math.isfinite(g) and math.isfinite(q):
             text.append(f"geometric converges faster than the potential field ({g:.2f} s vs {q:.2f} s), "
                         "as the thesis claims" if g < q else f"geometric did not converge faster ({g:.2f} s vs {q:.2f} s)")
@@ -321,7 +326,6 @@ def main(argv=None) -> int:
     with open(os.path.join(a.out_dir, "tables.txt"), "w", encoding="utf-8") as fh:
         fh.write(out)
     if not a.no_plots:
-        from .plot import plot_compare, plot_run
         for m in methods:
             files = plot_run(os.path.join(a.out_dir, f"run_{m}.csv"), a.out_dir, f"{m} method:")
             print(f"plots ({m}): " + ", ".join(files))

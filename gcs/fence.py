@@ -2,7 +2,7 @@
 
 At bring-up (`Fences.request`, the hub's new-vehicle hook) every vehicle is asked for FENCE_ENABLE,
 FENCE_RADIUS and FENCE_ALT_MAX with PARAM_REQUEST_READ (ArduCopter's names: a real ArduCopter answers
-too), resent every second until answered (`VehicleLink.request_params`). Before the formation starts
+too), resent every second until answered (gcs.link.param_client). Before the formation starts
 (`Fences.refuse`), the leader's planned path is sampled every SAMPLE_S of plan time, and at every
 sample each vehicle's own target must lie inside its own fence:
 the path point for the leader, its slot around the path point for a follower (the slots just
@@ -14,6 +14,7 @@ leader is the leader's own to check (its autopilot refuses waypoints beyond its 
 """
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -25,6 +26,12 @@ SAMPLE_S = 0.1          # plan seconds between checked samples (at 0.5 m/s, 5 cm
 CEILING_MARGIN_M = 0.5
 
 
+class FencePart(enum.Enum):
+    """The part of a fence a point crosses."""
+    CIRCLE = enum.auto()        # FENCE_RADIUS around home
+    CEILING = enum.auto()       # FENCE_ALT_MAX above home
+
+
 @dataclass(frozen=True)
 class VehicleFence:
     """One vehicle's fence in the swarm frame: home_ned (m), radius (m), alt_max (m above home)."""
@@ -34,11 +41,11 @@ class VehicleFence:
     radius: float
     alt_max: float
 
-    def excess(self, pos_ned) -> tuple[float, str]:
+    def excess(self, pos_ned) -> tuple[float, FencePart]:
         """How far beyond the fence pos_ned lies (m, <= 0 inside), and which part it crosses first."""
         out_h = math.hypot(pos_ned[0] - self.home_ned[0], pos_ned[1] - self.home_ned[1]) - self.radius
         out_v = (self.home_ned[2] - pos_ned[2]) - self.alt_max
-        return (out_h, "circle") if out_h >= out_v else (out_v, "altitude")
+        return (out_h, FencePart.CIRCLE) if out_h >= out_v else (out_v, FencePart.CEILING)
 
 
 class Fences:
@@ -49,11 +56,11 @@ class Fences:
         self._ceilings: dict[int, float] = {}             # ceilings(): sysid -> z, for the known fences that are on
 
     def request(self, link) -> None:
-        """The hub's new-vehicle hook: ask for the fence parameters (answered into link.params)."""
+        """The hub's new-vehicle hook: ask for the fence parameters (answered into link.params.values)."""
         self.links[link.sysid] = link
         self._known.discard(link.sysid)                   # a restarted vehicle asks again
         self._ceilings.pop(link.sysid, None)
-        link.request_params(NAMES)
+        link.params.request(NAMES)
 
     def of(self, sysid: int) -> VehicleFence | None:
         """The vehicle's fence if it has one enabled and its home is known; None if it has none."""
@@ -80,7 +87,7 @@ class Fences:
         link = self.links.get(sysid)
         if link is None:
             return True, None
-        p = link.params
+        p = link.params.values
         if not all(n in p for n in NAMES) or link.home_local is None or link.frame is None:
             return False, None
         if p["FENCE_ENABLE"] < 1:
@@ -104,7 +111,7 @@ class Fences:
                 out, part = fence.excess(targets[sysid])
                 if out > 0:
                     p = np.round(targets[sysid], 2).tolist()
-                    limit = f"FENCE_RADIUS {fence.radius:g} m" if part == "circle" else \
+                    limit = f"FENCE_RADIUS {fence.radius:g} m" if part is FencePart.CIRCLE else \
                         f"FENCE_ALT_MAX {fence.alt_max:g} m"
                     return (f"vehicle {sysid} would fly to {p} at plan t={t:.1f} s, {out:.2f} m beyond its "
                             f"fence ({limit} from home {np.round(fence.home_ned, 2).tolist()})")

@@ -18,22 +18,24 @@ import tomllib
 from quadswarm import formation as fm
 from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, usage_error
 from quadswarm.geodesy import Geodetic
+from quadswarm.ports import BASE_PORT
 from quadswarm.signing import key_from_flags
 
 from .bringup import BringupConfig
+from .choice import values
+from .config import Config, RunConfig
 from .fleet import DEFAULT_LINK_TIMEOUT_S, LINK_TIMEOUT_MIN_WALL_S
 from .hub import LinkConfig
-from .law_approach import ApproachConfig
+from .law_approach import ApproachConfig, ApproachKind
 from .law_avoid import AvoidConfig
-from .law_potential import PotentialConfig
+from .law_potential import Feedback, PotentialConfig
 from .law_trim import TrimConfig
-from .laws import METHODS, LawConfig
-from .path import parse_waypoints, read_path_file
-from .membership import LEADER_LOSS_ACTIONS, MembershipConfig
-from .mission import check_mission_file
-from .plan import PlanConfig
-from .report import ON_EXIT_MODES, ReportConfig
-from .service import Config, RunConfig
+from .laws import METHODS, LawConfig, Method
+from .membership import LeaderLoss, MembershipConfig
+from .mission_plan import check_mission_file
+from .path import Heading, parse_waypoints, read_path_file
+from .plan import Anchor, PlanConfig
+from .report import OnExit, ReportConfig
 from .setpoints import OutputConfig
 from .slots import ShapeConfig
 from .view.server import parse_address
@@ -56,7 +58,7 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     p = _Parser(prog=prog, description="Fly N MAVLink vehicles in leader-follower formation.")
     g = p.add_argument_group("vehicles")
     g.add_argument("--count", type=int, default="0", help="vehicles on base-port .. base-port+count-1")
-    g.add_argument("--base-port", type=int, default=14560)
+    g.add_argument("--base-port", type=int, default=BASE_PORT)
     g.add_argument("--host", default="127.0.0.1")
     g.add_argument("--url", action="append", default=[], help="udpout:HOST:PORT or udpin:HOST:PORT (repeatable)")
     g.add_argument("--expect", type=int, default="0", help="vehicles to wait for before starting (0: all addressed)")
@@ -79,10 +81,10 @@ def build_parser(prog="quadswarm gcs") -> Parser:
                         f"(and at least {LINK_TIMEOUT_MIN_WALL_S:g} wall s, except with --lockstep)")
     g.add_argument("--leader-timeout", type=float, default=3.0,
                    help="sim s the followers hold after the leader is lost before --on-leader-loss acts")
-    g.add_argument("--on-leader-loss", choices=list(LEADER_LOSS_ACTIONS), default="promote",
+    g.add_argument("--on-leader-loss", choices=values(LeaderLoss), default=LeaderLoss.PROMOTE.value,
                    help="promote: the lowest remaining sysid leads on along the path; land: the swarm lands")
     s = p.add_argument_group("shape")
-    s.add_argument("--shape", choices=list(fm.SHAPE_KINDS), default="circle")
+    s.add_argument("--shape", choices=values(fm.ShapeKind), default=fm.ShapeKind.CIRCLE.value)
     s.add_argument("--size", type=float, default=1.5, help="circle radius / polygon side / spacing, m")
     s.add_argument("--offsets", default=None, help="file of body offsets 'x y z' per line (replaces --shape)")
     s.add_argument("--roll", type=float, default="0", help="shape roll theta_x, degrees")
@@ -92,8 +94,8 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     s.add_argument("--wedge-angle", type=float, default=30.0, help="V half-angle, degrees")
     s.add_argument("--slots", default=None, help="pin followers to slots SYSID:SLOT,... (from 0; unset: by distance)")
     f = p.add_argument_group("formation law")
-    f.add_argument("--method", choices=list(METHODS), default="geometric")
-    f.add_argument("--approach", choices=["smooth", "step"], default="smooth",
+    f.add_argument("--method", choices=[str(m) for m in METHODS], default=Method.GEOMETRIC.value)
+    f.add_argument("--approach", choices=values(ApproachKind), default=ApproachKind.SMOOTH.value,
                    help="geometric: a follower glides onto a newly assigned slot along a jerk-limited "
                         "profile (smooth), or its target steps there (step, the thesis's literal eq 6.2)")
     f.add_argument("--d-safe", type=float, default=1.0, help="collision avoidance distance, m")
@@ -110,9 +112,9 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     q.add_argument("--k-att", type=float, default=5.0, help="attraction gain, 1/s")
     q.add_argument("--k-rep", type=float, default=30.0, help="repulsion gain (gradient form), 1/s")
     q.add_argument("--k-damp", type=float, default=0.2, help="relative-velocity damping, [0,1)")
-    q.add_argument("--pf-mode", choices=list(fm.FIELD_MODES), default="2d",
+    q.add_argument("--pf-mode", choices=values(fm.FieldMode), default=fm.FieldMode.TWO_D.value,
                    help="2d (common altitude), 3d, or 3d_yaw (the thesis's 4-D distance)")
-    q.add_argument("--pf-feedback", choices=["reference", "measured"], default="reference",
+    q.add_argument("--pf-feedback", choices=values(Feedback), default=Feedback.REFERENCE.value,
                    help="evaluate the field on the generated reference paths or on measured positions")
     q.add_argument("--pf-max-speed", type=float, default=2.0, help="speed bound, m/s")
     lp = p.add_argument_group("leader path")
@@ -126,7 +128,7 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     lp.add_argument("--max-yaw-rate", type=float, default=30.0, help="leader heading rate limit, deg/s")
     lp.add_argument("--mission", default=None,
                     help="upload this mission (QGC WPL or 'N E D [HOLD]' lines) and fly it in AUTO")
-    lp.add_argument("--anchor", choices=["plan", "measured"], default="plan",
+    lp.add_argument("--anchor", choices=values(Anchor), default=Anchor.PLAN.value,
                     help="place the shape around the leader's plan or its measured position")
     lp.add_argument("--anchor-slack", type=float, default=0.5,
                     help="m the measured leader may stray from its plan before the anchor follows it")
@@ -146,7 +148,7 @@ def build_parser(prog="quadswarm gcs") -> Parser:
     r.add_argument("--lockstep", metavar="BOARD", default=None,
                    help="step on the swarm clock of `quadswarm spawn --lockstep --lockstep-gcs --board BOARD`: the "
                         "agents wait for each pass of the service, and the same run gives the same CSV")
-    r.add_argument("--on-exit", choices=list(ON_EXIT_MODES), default="hold",
+    r.add_argument("--on-exit", choices=values(OnExit), default=OnExit.HOLD.value,
                    help="what the vehicles do when the service ends (hold: keep the last setpoint in GUIDED)")
     r.add_argument("--quiet", action="store_true")
     r.add_argument("--view", nargs="?", const="127.0.0.1:8080", default=None, metavar="[HOST:]PORT",
@@ -189,9 +191,9 @@ def _plan(a) -> PlanConfig:
         dwell = [a.dwell if d is None else d for d in dws]
     if a.mission:
         check_mission_file(a.mission)
-    follow = a.path_yaw.strip().lower() == "follow"
+    follow = a.path_yaw.strip().lower() == Heading.FOLLOW
     return PlanConfig(waypoints, tuple(dwell), a.max_speed, a.max_accel, a.max_jerk or None,
-                      "follow" if follow else math.radians(_number(a.path_yaw, "--path-yaw")),
+                      Heading.FOLLOW if follow else math.radians(_number(a.path_yaw, "--path-yaw")),
                       math.radians(a.max_yaw_rate), a.mission, a.anchor, a.anchor_slack, a.anchor_lag)
 
 

@@ -16,6 +16,7 @@ shared timestamp, and telemetry that arrives unsigned or wrongly signed is dropp
 """
 from __future__ import annotations
 
+import enum
 import math
 import select
 import socket
@@ -24,6 +25,7 @@ from dataclasses import dataclass, field
 
 from quadswarm.dialect import mavlink
 from quadswarm.geodesy import Geodetic
+from quadswarm.ports import BASE_PORT
 from quadswarm.signing import REFUSED, MAVLink, SigningState, share
 
 from .fleet import FleetTable
@@ -34,8 +36,14 @@ from .vehicle_link import GCS_COMPID, GCS_SYSID, VehicleLink
 DRAIN_BUDGET_S = 0.02     # wall s one poll may spend receiving (see Hub.poll)
 
 
-def parse_url(url: str) -> tuple[str, str, int]:
-    """'udpout:H:P' / 'udpin:H:P' / 'udp:H:P' -> (mode 'out'|'in', host, port); ValueError otherwise."""
+class Dial(enum.Enum):
+    """How a URL's socket reaches its vehicles."""
+    OUT = enum.auto()        # udpout: it sends to HOST:PORT first
+    IN = enum.auto()         # udpin: (or udp:) it listens on HOST:PORT
+
+
+def parse_url(url: str) -> tuple[Dial, str, int]:
+    """'udpout:H:P' / 'udpin:H:P' / 'udp:H:P' -> (Dial, host, port); ValueError otherwise."""
     try:
         scheme, rest = url.split(":", 1)
         if rest.startswith("//"):
@@ -47,7 +55,7 @@ def parse_url(url: str) -> tuple[str, str, int]:
     scheme = scheme.lower()
     if scheme not in ("udpout", "udpin", "udp") or not 0 < port < 65536 or not host:
         raise ValueError(f"bad MAVLink URL {url!r} (expected udpout:HOST:PORT or udpin:HOST:PORT)")
-    return ("out" if scheme == "udpout" else "in"), host, port
+    return (Dial.OUT if scheme == "udpout" else Dial.IN), host, port
 
 
 @dataclass(frozen=True)
@@ -61,7 +69,7 @@ class LinkConfig:
     """
 
     count: int = 0
-    base_port: int = 14560
+    base_port: int = BASE_PORT
     host: str = "127.0.0.1"
     urls: tuple = field(default_factory=tuple)
     speedup_hint: float = 1.0
@@ -83,7 +91,7 @@ class LinkConfig:
     @property
     def addressed(self) -> int:
         """Vehicles addressed directly (--count plus udpout URLs); listening URLs may add more."""
-        return self.count + sum(1 for u in self.urls if u.lower().startswith("udpout"))
+        return self.count + sum(1 for u in self.urls if parse_url(u)[0] is Dial.OUT)
 
 
 class Hub:
@@ -155,7 +163,7 @@ class Hub:
 
     def add_url(self, url: str):
         mode, host, port = parse_url(url)
-        if mode == "out":
+        if mode is Dial.OUT:
             return self.add_ports(host, [port])
         return self._new_sock((host, port))
 
@@ -264,8 +272,8 @@ class Hub:
         if n:
             wall = time.monotonic()
             for v in self.vehicles.values():
-                if v.pending or v.mission_state == "uploading" or v.param_wants:
-                    v.service(wall)
+                if v.busy:
+                    v.tick(wall)
         self.msgs_in += n
         return n
 

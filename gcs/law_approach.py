@@ -13,11 +13,13 @@ at each one's own pace (the short ones done first) crossed the others' paths.
 """
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .choice import choice
 from .law import LawInput, Targets
 from .path import SCurve
 
@@ -29,14 +31,20 @@ LIFT_PEAK, LIFT_WIDTH = 1.1, 3.0
 MAX_LIFT_PEAK = 2.0
 
 
+class ApproachKind(enum.StrEnum):
+    """--approach: how a follower reaches a newly assigned slot."""
+    SMOOTH = "smooth"         # it glides there
+    STEP = "step"             # its target steps there
+
+
 @dataclass(frozen=True)
 class ApproachConfig:
-    """kind : "smooth" (glide) or "step";  speed, accel, jerk : the glide's limits, m/s, m/s^2, m/s^3
+    """kind : an ApproachKind;  speed, accel, jerk : the glide's limits, m/s, m/s^2, m/s^3
     reassign_jerk : m/s^3, the jerk of the glides after a re-assignment (the start glides at `jerk`)
     clearance : m, a glide whose line passes nearer the leader than this is lifted over it (0: never);
         a run sets it to --d-safe (gcs.laws), the distance the avoidance keeps"""
 
-    kind: str = "smooth"
+    kind: ApproachKind = ApproachKind.SMOOTH
     speed: float = 1.0
     accel: float = 2.0
     jerk: float = 10.0
@@ -49,8 +57,7 @@ class ApproachConfig:
     clearance: float = 1.0
 
     def __post_init__(self):
-        if self.kind not in ("smooth", "step"):
-            raise ValueError(f"--approach must be smooth or step, got {self.kind!r}")
+        object.__setattr__(self, "kind", choice(ApproachKind, self.kind, "--approach"))
         for name in ("speed", "accel", "jerk", "reassign_jerk"):
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):

@@ -14,6 +14,7 @@ shape); any other shape the slot potential (each follower attracted to its own s
 """
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
@@ -21,24 +22,31 @@ import numpy as np
 
 from quadswarm import formation as fm
 
+from .choice import choice
 from .law import LawInput, Targets
 
 SUBSTEP_S = 0.01
 MAX_STEP_S = 0.2          # a longer gap between ticks (a pause) is not integrated as one step
 
 
+class Feedback(enum.StrEnum):
+    """--pf-feedback: which positions the field is evaluated on (the module docstring)."""
+    REFERENCE = "reference"
+    MEASURED = "measured"
+
+
 @dataclass(frozen=True)
 class PotentialConfig:
     """k_att : attraction, 1/s;  k_rep : repulsion (gradient form, no factor 2), 1/s;
-    k_damp : the thesis's "Da", -k_damp (v_i - v_L), in [0, 1);  mode : formation.FIELD_MODES;
-    max_speed : bound of the field's velocity, m/s;  feedback : "reference" | "measured"."""
+    k_damp : the thesis's "Da", -k_damp (v_i - v_L), in [0, 1);  mode : a formation.FieldMode;
+    max_speed : bound of the field's velocity, m/s;  feedback : a Feedback."""
 
     k_att: float = 5.0
     k_rep: float = 30.0
     k_damp: float = 0.2
-    mode: str = "2d"
+    mode: fm.FieldMode = fm.FieldMode.TWO_D
     max_speed: float = 2.0
-    feedback: str = "reference"
+    feedback: Feedback = Feedback.REFERENCE
 
     def __post_init__(self):
         for name, v in (("--k-att", self.k_att), ("--pf-max-speed", self.max_speed)):
@@ -48,10 +56,8 @@ class PotentialConfig:
             raise ValueError("--k-rep must be finite and >= 0")
         if not 0 <= self.k_damp < 1:
             raise ValueError("--k-damp must be in [0, 1)")
-        if self.mode not in fm.FIELD_MODES:
-            raise ValueError(f"--pf-mode must be one of {', '.join(fm.FIELD_MODES)}, got {self.mode!r}")
-        if self.feedback not in ("reference", "measured"):
-            raise ValueError(f"--pf-feedback must be reference or measured, got {self.feedback!r}")
+        object.__setattr__(self, "mode", choice(fm.FieldMode, self.mode, "--pf-mode"))
+        object.__setattr__(self, "feedback", choice(Feedback, self.feedback, "--pf-feedback"))
 
 
 def field_params(cfg: PotentialConfig, formation) -> fm.PotentialParams:
@@ -80,7 +86,7 @@ class _Field:
             self._formation, self._params = formation, field_params(self.cfg, formation)
         if not formation.ring:
             return fm.slot_potential_velocity(P, V, slots, vel_anchor, self._params)
-        if self.cfg.mode == "3d_yaw":
+        if self.cfg.mode is fm.FieldMode.THREE_D_YAW:
             return fm.potential_velocity(P, V, anchor, vel_anchor, self._params, np.full(len(P), yaw), yaw)
         return fm.potential_velocity(P, V, anchor, vel_anchor, self._params)
 
@@ -96,7 +102,7 @@ class PotentialMeasuredLaw:
         vel = self.field.velocity(inp.formation, inp.pos_ned, inp.vel_ned, plan.anchor_ned, plan.vel_ned, plan.yaw,
                                   inp.slots_ned)
         pos = inp.pos_ned + self.dt * vel
-        if self.field.cfg.mode == "2d":
+        if self.field.cfg.mode is fm.FieldMode.TWO_D:
             pos[:, 2] = plan.anchor_ned[2] if inp.formation.ring else inp.slots_ned[:, 2]
         # the field's own rate of change depends on where the vehicles go next: only the leader's is known
         acc = np.tile(plan.acc_ned, (len(pos), 1))

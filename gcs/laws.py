@@ -5,41 +5,49 @@
 
 then, after the chain and for every steered vehicle (the leader too), the hold trim
 (gcs.law_trim.HoldTrim, with --trim-gain > 0). A new method: a gcs/law_<name>.py from
-gcs/law_template.py, and one line in METHODS.
+gcs/law_template.py, a member of Method and one line in METHODS.
 """
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field, replace
 
-from .law_approach import ApproachConfig, ApproachLaw
+from .law_approach import ApproachConfig, ApproachKind, ApproachLaw
 from .law_avoid import AvoidConfig, AvoidLaw
 from .law_geometric import GeometricLaw
-from .law_potential import PotentialConfig, PotentialMeasuredLaw, PotentialReferenceLaw
+from .law_potential import Feedback, PotentialConfig, PotentialMeasuredLaw, PotentialReferenceLaw
 from .law_trim import HoldTrim, TrimConfig
 
 
+class Method(enum.StrEnum):
+    """A formation method (--method), each a key of METHODS."""
+    GEOMETRIC = "geometric"
+    POTENTIAL = "potential"
+
+
 def _geometric(cfg, dt):
-    if cfg.approach.kind != "smooth":
+    if cfg.approach.kind is not ApproachKind.SMOOTH:
         return [GeometricLaw()]
     # the glides keep the avoidance's distance from the leader too (lifted over it: gcs.law_approach)
     return [GeometricLaw(), ApproachLaw(replace(cfg.approach, clearance=cfg.avoid.d_safe))]
 
 
 def _potential(cfg, dt):
-    if cfg.potential.feedback == "measured":
+    if cfg.potential.feedback is Feedback.MEASURED:
         return [PotentialMeasuredLaw(cfg.potential, dt)]
     return [PotentialReferenceLaw(cfg.potential)]
 
 
-# --method name -> its laws (before avoidance and trim), from (LawConfig, setpoint period s)
-METHODS = {"geometric": _geometric, "potential": _potential}
+# --method -> its laws (before avoidance and trim), from (LawConfig, setpoint period s)
+METHODS = {Method.GEOMETRIC: _geometric, Method.POTENTIAL: _potential}
 
 
 @dataclass(frozen=True)
 class LawConfig:
-    """method : a key of METHODS, and the settings of each law of the chain."""
+    """method : a key of METHODS (a Method, or the name of a method added there), and the settings of
+    each law of the chain."""
 
-    method: str = "geometric"
+    method: str = Method.GEOMETRIC
     approach: ApproachConfig = field(default_factory=ApproachConfig)
     potential: PotentialConfig = field(default_factory=PotentialConfig)
     avoid: AvoidConfig = field(default_factory=AvoidConfig)

@@ -3,7 +3,7 @@
 An observer is told when the formation starts, after every pass (with that pass's sim time
 and fleet snapshot, and the service, whose public state it may read: plan, formation,
 setpoints, t0), and when the run ends, before the report. The run record (gcs.record.
-Recorder) and a mission's progress (gcs.mission.MissionPlan) are observers; so can be a
+Recorder) and a mission's progress (gcs.mission_plan.MissionPlan) are observers; so can be a
 benchmark's timer or a live display (pass them to FormationService(observers=...)).
 """
 from __future__ import annotations

@@ -14,6 +14,7 @@ the last. Everything is a pure function of t so the service can evaluate it at s
 from __future__ import annotations
 
 import bisect
+import enum
 import math
 from dataclasses import dataclass
 
@@ -111,6 +112,17 @@ class PathSample:
     yaw_acc: float = 0.0
 
 
+class Heading(enum.StrEnum):
+    """A heading the path works out itself, instead of a fixed one (rad)."""
+    FOLLOW = "follow"          # along each leg's direction
+
+
+class _Segment(enum.Enum):
+    """A stretch of the path's timeline."""
+    DWELL = enum.auto()
+    LEG = enum.auto()
+
+
 def _wrap(a: float) -> float:
     return (a + math.pi) % (2 * math.pi) - math.pi
 
@@ -118,8 +130,8 @@ def _wrap(a: float) -> float:
 class Path:
     """Waypoints (k, 3) NED m with dwell times (s) flown with limited speed/accel/jerk.
 
-    yaw: a float (rad, fixed heading) or "follow" (point along each leg; yaw0 is the
-    heading before the first leg). The timeline is dwell 0, leg 0, dwell 1, leg 1, ...,
+    yaw: a float (rad, fixed heading) or Heading.FOLLOW, or its value "follow" (point along each leg;
+    yaw0 is the heading before the first leg). The timeline is dwell 0, leg 0, dwell 1, leg 1, ...,
     dwell k-1. arrive[i] / depart[i] are the times the path reaches / leaves waypoint i.
     """
 
@@ -140,7 +152,7 @@ class Path:
         self.waypoints = wp
         self.max_speed, self.max_accel, self.max_jerk = float(max_speed), float(max_accel), max_jerk
         follow = isinstance(yaw, str)
-        if follow and yaw != "follow":
+        if follow and yaw != Heading.FOLLOW:
             raise ValueError(f"yaw must be a number (rad) or 'follow', got {yaw!r}")
         # heading held during each dwell (after its turn) and on each leg
         headings = []
@@ -175,9 +187,9 @@ class Path:
         self.duration = t
         self._starts = []
         for i in range(k):
-            self._starts.append((self.arrive[i], "dwell", i))
+            self._starts.append((self.arrive[i], _Segment.DWELL, i))
             if i < k - 1:
-                self._starts.append((self.depart[i], "leg", i))
+                self._starts.append((self.depart[i], _Segment.LEG, i))
         self._start_t = [s[0] for s in self._starts]
 
     def sample(self, t: float) -> PathSample:
@@ -185,7 +197,7 @@ class Path:
         idx = max(0, bisect.bisect_right(self._start_t, t) - 1)
         # zero-length segments share a start time; bisect_right picks the last, which is right
         _, kind, i = self._starts[idx]
-        if kind == "leg":
+        if kind is _Segment.LEG:
             t0, a, u, prof = self._legs[i]
             s, v, acc = prof(t - t0)
             yaw = self._dwells[i][2]

@@ -1,7 +1,7 @@
 """The leader plan stage: where the leader goes, sampled once per tick into a `PlanSample`.
 
 Two plans: a `PathPlan` (the service flies the leader along --path, gcs.path) and a
-`MissionPlan` (gcs.mission: the leader flies its own uploaded mission in AUTO, and the plan
+`MissionPlan` (gcs.mission_plan: the leader flies its own uploaded mission in AUTO, and the plan
 is what it is measured doing). Either gives, at sim time t, the leader's planned motion and
 the anchor the followers' shape is placed around.
 
@@ -22,16 +22,24 @@ A path plan can be paused (`pause(t)`, while the leader is lost, gcs.membership)
 """
 from __future__ import annotations
 
+import enum
 import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from .choice import choice
 from .observer import Observer
-from .path import Path
+from .path import Heading, Path
 
 # a leader this far from the first waypoint flies to it first, as an extra leg
 FIRST_LEG_M = 0.3
+
+
+class Anchor(enum.StrEnum):
+    """--anchor: what the followers' shape is placed around (the module docstring)."""
+    PLAN = "plan"              # the leader's planned position
+    MEASURED = "measured"      # its measured position
 
 
 @dataclass(frozen=True)
@@ -41,10 +49,10 @@ class PlanConfig:
     waypoints : (k, 3) swarm NED m, or None (hold where the leader is)
     dwell : s at each waypoint; one value for all or one per waypoint
     max_speed, max_accel, max_jerk : m/s, m/s^2, m/s^3 limits of each leg (max_jerk None: trapezoid)
-    path_yaw : heading along the path, rad, or "follow" (along each leg)
+    path_yaw : heading along the path, rad, or Heading.FOLLOW (along each leg)
     max_yaw_rate : rad/s
     mission : a mission file to upload to the leader and fly in AUTO (replaces the path)
-    anchor : "plan" | "measured";  anchor_slack : m;  anchor_lag : s (see the module docstring)
+    anchor : an Anchor;  anchor_slack : m;  anchor_lag : s (see the module docstring)
     """
 
     waypoints: np.ndarray | None = None
@@ -55,7 +63,7 @@ class PlanConfig:
     path_yaw: object = 0.0
     max_yaw_rate: float = math.radians(30)
     mission: str | None = None
-    anchor: str = "plan"
+    anchor: Anchor = Anchor.PLAN
     anchor_slack: float = 0.5
     anchor_lag: float = 1.0
 
@@ -78,11 +86,11 @@ class PlanConfig:
             object.__setattr__(self, "waypoints", wps)
         if self.mission is not None and self.waypoints is not None:
             raise ValueError("--mission replaces --path: give one")
-        if not (isinstance(self.path_yaw, str) and self.path_yaw == "follow") and not (
-                isinstance(self.path_yaw, (int, float)) and math.isfinite(self.path_yaw)):
+        if isinstance(self.path_yaw, str) and self.path_yaw == Heading.FOLLOW:
+            object.__setattr__(self, "path_yaw", Heading.FOLLOW)
+        elif not (isinstance(self.path_yaw, (int, float)) and math.isfinite(self.path_yaw)):
             raise ValueError(f"--path-yaw must be degrees or 'follow', got {self.path_yaw!r}")
-        if self.anchor not in ("plan", "measured"):
-            raise ValueError(f"--anchor must be plan or measured, got {self.anchor!r}")
+        object.__setattr__(self, "anchor", choice(Anchor, self.anchor, "--anchor"))
         if not (math.isfinite(self.anchor_slack) and self.anchor_slack >= 0):
             raise ValueError("--anchor-slack must be >= 0")
         if not (math.isfinite(self.anchor_lag) and self.anchor_lag >= 0):
@@ -172,7 +180,7 @@ class PathPlan(Observer):
         anchor = s.pos_ned.copy()
         lead = fleet.leader_pos_ned
         if lead is not None and fleet.alive[fleet.row(fleet.leader)]:
-            if self.cfg.anchor == "measured":
+            if self.cfg.anchor is Anchor.MEASURED:
                 anchor = lead.copy()
             else:
                 dev = lead - anchor

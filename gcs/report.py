@@ -13,6 +13,7 @@ At the end the vehicles hold their last setpoint in GUIDED, or get --on-exit lan
 """
 from __future__ import annotations
 
+import enum
 import math
 import os
 import time
@@ -23,8 +24,21 @@ import numpy as np
 from quadswarm.dialect import COPTER_MODES
 
 from . import tables
+from .choice import choice
 
-ON_EXIT_MODES = {"hold": None, "land": "LAND", "rtl": "RTL", "brake": "BRAKE"}
+
+class OnExit(enum.StrEnum):
+    """--on-exit: what the vehicles are told when the service ends."""
+    HOLD = "hold"             # nothing: they hold the last setpoint in GUIDED
+    LAND = "land"
+    RTL = "rtl"
+    BRAKE = "brake"
+
+    @property
+    def mode(self) -> str | None:
+        """The ArduCopter mode sent (a key of COPTER_MODES), None for HOLD."""
+        return None if self is OnExit.HOLD else self.name
+
 LARGE_SWARM = 8        # more followers than this: a summary instead of one column per follower
 ACK_WAIT_S = 2.0       # wall
 
@@ -32,14 +46,14 @@ ACK_WAIT_S = 2.0       # wall
 @dataclass(frozen=True)
 class ReportConfig:
     """record : CSV path or None;  settle_band, converge_band : m;  table_window : s;
-    on_exit : one of ON_EXIT_MODES;  tlog : telemetry log path (gcs.tlog) or None;
+    on_exit : an OnExit;  tlog : telemetry log path (gcs.tlog) or None;
     record_keep : sim s of the record held in memory in a run with no end (gcs.record.Record.keep_s), 0: all."""
 
     record: str | None = None
     settle_band: float = 0.05
     converge_band: float = 0.01
     table_window: float = 1.0
-    on_exit: str = "hold"
+    on_exit: OnExit = OnExit.HOLD
     tlog: str | None = None
     record_keep: float = 600.0
 
@@ -53,8 +67,7 @@ class ReportConfig:
                 raise ValueError(f"{name} must be > 0, got {v:g}")
         if not (math.isfinite(self.record_keep) and self.record_keep >= 0):
             raise ValueError(f"--record-keep must be >= 0 s (0: hold all), got {self.record_keep:g}")
-        if self.on_exit not in ON_EXIT_MODES:
-            raise ValueError(f"--on-exit must be one of {', '.join(ON_EXIT_MODES)}, got {self.on_exit!r}")
+        object.__setattr__(self, "on_exit", choice(OnExit, self.on_exit, "--on-exit"))
 
 
 def _check_writable(flag: str, path: str):
@@ -133,12 +146,12 @@ def format_ages(ages) -> str:
 
 def on_exit(cfg: ReportConfig, hub, sysids, log):
     """Send the --on-exit mode to `sysids` and wait (wall) for their acks."""
-    mode = ON_EXIT_MODES[cfg.on_exit]
+    mode = cfg.on_exit.mode
     if mode is None:
         return
     for s in sysids:
-        hub.vehicles[s].set_mode(COPTER_MODES[mode])
+        hub.vehicles[s].commands.set_mode(COPTER_MODES[mode])
     t_end = time.monotonic() + ACK_WAIT_S
-    while time.monotonic() < t_end and any(v.pending for v in hub.vehicles.values()):
+    while time.monotonic() < t_end and any(v.commands.busy for v in hub.vehicles.values()):
         hub.poll(0.02)
     log(f"on exit: {mode} sent to {len(sysids)} vehicles")

@@ -7,7 +7,7 @@ Each pass of the loop (`FormationService._loop`, one screen) runs the stages in 
     bring-up         new -> GUIDED -> armed -> TAKEOFF -> ready, per vehicle  (gcs.bringup)
     membership       who follows and leads, which slot each holds; a lost    (gcs.membership, gcs.slots)
                      leader: hold, then promote or land
-    leader plan      the path or the mission -> one PlanSample               (gcs.plan, gcs.mission)
+    leader plan      the path or the mission -> one PlanSample               (gcs.plan, gcs.mission_plan)
     formation law    (t, snapshot, sample) -> Targets, a chain of laws       (gcs.laws, gcs.law_*)
     hold trim        each steered vehicle's hold offset removed, leader too  (gcs.law_trim)
     setpoint output  Targets -> SET_POSITION_TARGET_LOCAL_NED per vehicle    (gcs.setpoints)
@@ -25,71 +25,32 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
-from .bringup import READY, Bringup, BringupConfig
+from .bringup import Bringup, Phase
+from .config import Config, RunConfig
 from .fence import Fences
+from .flags import config_from_argv
 from .fleet import FleetView
-from .hub import Hub, LinkConfig
+from .hub import Hub
 from .law import LawInput, run_chain
 from .lockstep import BoardClock, ServiceBarrier
-from .laws import LawConfig, build_chain, build_trim
-from .membership import FLY, HOLD, LANDING, Membership, MembershipConfig
-from .mission import MissionPlan
+from .laws import Method, build_chain, build_trim
+from .membership import Membership, SwarmState
+from .mission_plan import MissionPlan
 from .path import Path
-from .plan import PathPlan, PlanConfig
+from .plan import PathPlan
 from .record import Record, Recorder
-from .report import ReportConfig, Summary, format_ages, format_summary, on_exit, summarize
-from .setpoints import OutputConfig, SetpointOutput
-from .slots import Formation, ShapeConfig
+from .report import Summary, format_ages, format_summary, on_exit, summarize
+from .setpoints import SetpointOutput
+from .slots import Formation
 from .view.observer import LiveView
+
+__all__ = ["Config", "FormationService", "Result", "RunConfig", "main"]
 
 NO_VEHICLE_S = 10.0       # wall s after --start-timeout with nobody heard: give up
 # wall s of unbroken telemetry backlog (every poll ends on its drain budget) before the service warns
 BACKLOG_WARN_S = 2.0
-
-
-@dataclass(frozen=True)
-class RunConfig:
-    """duration : sim s after the start (None: until the plan ends; 0: forever)
-    max_wall : give up after this many wall s (None: never)
-    pass_gap : wall s between the loop's wake-ups, at most;  quiet : print nothing
-    view : (host, port) to serve the live view on (gcs.view), or None
-    lockstep : the swarm's board file to step on (gcs.lockstep), or None"""
-
-    duration: float | None = None
-    max_wall: float | None = None
-    pass_gap: float = 0.005
-    quiet: bool = False
-    view: tuple | None = None
-    lockstep: str | None = None
-
-    def __post_init__(self):
-        for name, v in (("--duration", self.duration), ("--max-wall", self.max_wall)):
-            if v is not None and not (math.isfinite(v) and v >= 0):
-                raise ValueError(f"{name} must be >= 0")
-        if not (math.isfinite(self.pass_gap) and self.pass_gap > 0):
-            raise ValueError("pass_gap must be > 0")
-
-
-@dataclass(frozen=True)
-class Config:
-    """One run of the service: each stage's own config (each validates itself)."""
-
-    links: LinkConfig
-    bringup: BringupConfig = field(default_factory=BringupConfig)
-    membership: MembershipConfig = field(default_factory=MembershipConfig)
-    shape: ShapeConfig = field(default_factory=ShapeConfig)
-    law: LawConfig = field(default_factory=LawConfig)
-    plan: PlanConfig = field(default_factory=PlanConfig)
-    output: OutputConfig = field(default_factory=OutputConfig)
-    report: ReportConfig = field(default_factory=ReportConfig)
-    run: RunConfig = field(default_factory=RunConfig)
-
-    def __post_init__(self):
-        # the shape as the expected followers will fly it, against the avoidance distance
-        n = max(1, (self.bringup.expect or self.links.addressed) - 1)
-        self.shape.check(n, self.law.avoid.d_safe)
 
 
 @dataclass
@@ -148,7 +109,7 @@ class FormationService:
         self.trim = build_trim(cfg.law)
         self.setpoints = SetpointOutput(cfg.output, self.hub)
         endless = cfg.run.duration == 0 and cfg.report.record_keep > 0
-        self.recorder = Recorder(1.0 / cfg.output.rate, slot_errors=cfg.law.method == "geometric",
+        self.recorder = Recorder(1.0 / cfg.output.rate, slot_errors=cfg.law.method == Method.GEOMETRIC,
                                  keep_s=cfg.report.record_keep if endless else None,
                                  spill=cfg.report.record is not None)
         self.observers = [self.recorder, *observers]
@@ -213,7 +174,7 @@ class FormationService:
             if wall is None:
                 break
             self.fleet = fleet = self.view.snapshot(wall)
-            self.bringup.step(fleet, wall, rejoin=self.members.state != LANDING)
+            self.bringup.step(fleet, wall, rejoin=self.members.state is not SwarmState.LANDING)
             if self.plan is None:
                 if self.bringup.ready_to_start(fleet, wall):
                     self._start(fleet)
@@ -224,9 +185,9 @@ class FormationService:
             t = fleet.t
             plan = self.plan.sample(t, fleet)
             state = self.members.step(fleet, self.plan, plan)
-            if state == FLY and self.setpoints.due(fleet, self.followers, t, wall, self._gap):
+            if state is SwarmState.FLY and self.setpoints.due(fleet, self.followers, t, wall, self._gap):
                 self._fly(t, fleet, plan)
-            elif state == HOLD:
+            elif state is SwarmState.HOLD:
                 hold = self.members.hold_targets()
                 if self.setpoints.due(fleet, hold.sysids, t, wall, self._gap):
                     self.setpoints.send(t, fleet, plan, hold, False)
@@ -340,7 +301,7 @@ class FormationService:
         lead_sp = plan.pos_ned
         if self.trim is not None:
             targets, lead_sp = self.trim(t, fleet, plan, targets)
-        leader_ready = self.bringup.phase_of(fleet.leader) == READY
+        leader_ready = self.bringup.phase_of(fleet.leader) is Phase.READY
         self.setpoints.send(t, fleet, plan, targets, leader_ready, force, lead_sp)
 
     def _over(self, t) -> bool:
@@ -363,7 +324,7 @@ class FormationService:
         if self.plan is not None and record.ticks:
             summary = summarize(c.report, record, self.plan)
             if not c.run.quiet:
-                print(format_summary(c.report, summary, c.law.method, c.law.method == "geometric"), file=self.out)
+                print(format_summary(c.report, summary, c.law.method, c.law.method == Method.GEOMETRIC), file=self.out)
             if c.report.record:
                 record.write_csv(c.report.record)
                 self.log(f"recorded {len(record.ticks) + record.dropped} ticks to {c.report.record}")
@@ -378,7 +339,6 @@ class FormationService:
 
 def main(argv=None) -> int:
     """`quadswarm gcs`: flags (or --config RUN.toml) -> a run; exit 2 on a user's mistake."""
-    from .flags import config_from_argv
     cfg = config_from_argv(argv)
     if isinstance(cfg, int):
         return cfg

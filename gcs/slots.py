@@ -15,14 +15,14 @@ import numpy as np
 
 from quadswarm import formation as fm
 
-RING_SHAPES = ("circle", "polygon")
+from .choice import choice
 
 
 @dataclass(frozen=True)
 class ShapeConfig:
     """The formation's shape.
 
-    shape : one of formation.SHAPE_KINDS;  size : m (circle radius, polygon side, or spacing)
+    shape : a formation.ShapeKind;  size : m (circle radius, polygon side, or spacing)
     offsets_file : body offsets 'x y z' per line, m (replaces shape and size)
     roll, pitch, yaw : the shape's attitude (thesis theta_x, theta_y, theta_z), rad
     heading_locked : the shape turns with the leader's heading
@@ -30,7 +30,7 @@ class ShapeConfig:
     fixed_slots : ((sysid, slot), ...) followers pinned to slots (see the module docstring)
     """
 
-    shape: str = "circle"
+    shape: fm.ShapeKind = fm.ShapeKind.CIRCLE
     size: float = 1.5
     offsets_file: str | None = None
     roll: float = 0.0
@@ -45,8 +45,7 @@ class ShapeConfig:
         sysids, slots = [a for a, _ in self.fixed_slots], [b for _, b in self.fixed_slots]
         if len(set(sysids)) < len(sysids) or len(set(slots)) < len(slots) or min(slots, default=0) < 0:
             raise ValueError("--slots: each follower and each slot (from 0) at most once")
-        if self.shape not in fm.SHAPE_KINDS:
-            raise ValueError(f"--shape must be one of {', '.join(fm.SHAPE_KINDS)}, got {self.shape!r}")
+        object.__setattr__(self, "shape", choice(fm.ShapeKind, self.shape, "--shape"))
         if not (math.isfinite(self.size) and self.size > 0):
             raise ValueError(f"--size must be > 0, got {self.size:g}")
         for name in ("roll", "pitch", "yaw", "wedge_angle"):
@@ -56,7 +55,7 @@ class ShapeConfig:
     @property
     def ring(self) -> bool:
         """A ring (circle/polygon): the potential field uses the thesis's ring potential for it."""
-        return self.shape in RING_SHAPES and not self.offsets_file
+        return self.shape.ring and not self.offsets_file
 
     def offsets(self, n: int) -> np.ndarray:
         """Body offsets of n followers, m (n, 3); ValueError if the shape cannot hold them."""
@@ -65,7 +64,7 @@ class ShapeConfig:
             if off.shape[0] < n:
                 raise ValueError(f"offsets file has {off.shape[0]} slots for {n} followers")
             return off[:n]
-        kw = {"angle_rad": self.wedge_angle} if self.shape in ("wedge", "v") else {}
+        kw = {"angle_rad": self.wedge_angle} if self.shape.wedge else {}
         return fm.make_shape(self.shape, n, self.size, **kw)
 
     @staticmethod
@@ -83,7 +82,7 @@ class ShapeConfig:
 
     def check(self, n: int, d_safe: float):
         """Raise ValueError if n followers cannot fly the shape (coinciding slots, d_safe above the spacing)."""
-        if self.shape == "polygon" and n < 2 and not self.offsets_file:
+        if self.shape is fm.ShapeKind.POLYGON and n < 2 and not self.offsets_file:
             n = 2
         off = self.spec(n).offsets_body
         if any(slot >= len(off) for _, slot in self.fixed_slots):

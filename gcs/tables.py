@@ -12,16 +12,18 @@ import numpy as np
 
 from quadswarm.formation import settle_time
 
+from .laws import Method
+
 # The thesis's tables (section 6.4), rows = leader positions (1,0,2) .. (5,0,2).
 THESIS_R = {
-    "potential": [(1.5005, 1.5000, 1.5000), (1.4992, 1.4999, 1.4999), (1.5003, 1.5003, 1.5003),
+    Method.POTENTIAL: [(1.5005, 1.5000, 1.5000), (1.4992, 1.4999, 1.4999), (1.5003, 1.5003, 1.5003),
                   (1.5015, 1.5014, 1.5015), (1.5024, 1.5022, 1.5022)],
-    "geometric": [(1.5000, 1.5000, 1.5000)] * 5,
+    Method.GEOMETRIC: [(1.5000, 1.5000, 1.5000)] * 5,
 }
 THESIS_D = {
-    "potential": [(2.5984, 2.5984, 2.5983), (2.5970, 2.5970, 2.5983), (2.5978, 2.5978, 2.5979),
+    Method.POTENTIAL: [(2.5984, 2.5984, 2.5983), (2.5970, 2.5970, 2.5983), (2.5978, 2.5978, 2.5979),
                   (2.5967, 2.5967, 2.5968), (2.5959, 2.5957, 2.5959)],
-    "geometric": [(2.5981, 2.5981, 2.5981)] * 5,
+    Method.GEOMETRIC: [(2.5981, 2.5981, 2.5981)] * 5,
 }
 THESIS_LEADER = [(1, 0, 2), (2, 0, 2), (3, 0, 2), (4, 0, 2), (5, 0, 2)]
 
@@ -156,7 +158,7 @@ def format_closest(closest) -> str:
 
 def format_comparison(rows_by_method: dict, conv: dict, band_text: str) -> str:
     """Both methods' tables side by side with the thesis's values (3 followers, 5 waypoints)."""
-    methods = [m for m in ("potential", "geometric") if m in rows_by_method]
+    methods = [m for m in (Method.POTENTIAL, Method.GEOMETRIC) if m in rows_by_method]
     out = []
     for name, key, thesis, labels in (
             ("Table 6.1: R_i (m)", "R", THESIS_R, ["R_1", "R_2", "R_3"]),

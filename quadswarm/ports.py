@@ -1,8 +1,14 @@
-"""Free loopback ports for the processes a run starts (demo, tests, benchmarks)."""
+"""The swarm's UDP port defaults, and free loopback ports for the processes a run starts (demo, tests, benchmarks)."""
 from __future__ import annotations
 
 import random
 import socket
+
+# agent K (sysid K) listens on BASE_PORT + K - 1 unless told otherwise
+BASE_PORT = 14560
+# where a ground station listens (QGroundControl's default), and the agents' --out form of it
+GCS_PORT = 14550
+GCS_OUT = f"udp:127.0.0.1:{GCS_PORT}"
 
 
 def free_port_block(n: int, kind: int = socket.SOCK_DGRAM) -> int:

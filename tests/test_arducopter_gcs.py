@@ -22,7 +22,7 @@ import pytest
 
 from quadswarm.dialect import mavlink
 from quadswarm.gcs import flags
-from quadswarm.gcs.frames import FrameMap
+from quadswarm.gcs.frame_map import FrameMap
 from quadswarm.gcs.service import FormationService
 from quadswarm.geodesy import ARDUPILOT, Geodetic
 from quadswarm.ports import free_port_block

@@ -40,7 +40,7 @@ def test_arducopter_home_position_is_on_ardupilots_sphere():
             link = _pump(hub, lambda: hub.vehicles.get(1), 30, "ArduCopter's heartbeat")
             assert link.autopilot == mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA and link.geodesy is ARDUPILOT
             for msgid in (mavlink.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, mavlink.MAVLINK_MSG_ID_HOME_POSITION):
-                link.set_message_interval(msgid, 2.0)
+                link.commands.set_message_interval(msgid, 2.0)
             # the EKF has an origin once GPS is locked (20-40 s of sim time at 20x: a few wall s)
             _pump(hub, lambda: link.origin_source == "GPS_GLOBAL_ORIGIN" and link.home is not None, 60,
                   "the EKF origin")
@@ -51,7 +51,7 @@ def test_arducopter_home_position_is_on_ardupilots_sphere():
                                       0, 0, 0, 0, lat, lon, float(origin.alt))
             _pump(hub, lambda: mavlink.MAV_CMD_DO_SET_HOME in link.acks, 10, "the DO_SET_HOME ack")
             assert link.acks[mavlink.MAV_CMD_DO_SET_HOME] == mavlink.MAV_RESULT_ACCEPTED
-            link.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
+            link.commands.request_message(mavlink.MAVLINK_MSG_ID_HOME_POSITION)
             _pump(hub, lambda: round(link.home.lat * 1e7) == lat, 10, "HOME_POSITION at the new home")
             assert procs[0].poll() is None
         finally:

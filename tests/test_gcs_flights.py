@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from quadswarm.gcs.bringup import BringupConfig
-from quadswarm.gcs.frames import FrameMap
+from quadswarm.gcs.frame_map import FrameMap
 from quadswarm.gcs.hub import LinkConfig
 from quadswarm.gcs.law_avoid import AvoidConfig
 from quadswarm.gcs.laws import LawConfig

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from quadswarm.gcs.frames import FrameMap
+from quadswarm.gcs.frame_map import FrameMap
 from quadswarm.geodesy import ARDUPILOT, WGS84, Geodetic
 from quadswarm.gcs.path import Path, SCurve, parse_waypoints
 
@@ -86,3 +86,32 @@ def test_frame_map_between_origins(model):
     assert np.allclose(fm.vec_to_local(fm.vec_to_swarm(v)), v)
     assert fm.yaw_to_local(fm.yaw_to_swarm(0.3)) == pytest.approx(0.3)
     assert FrameMap.between(swarm, swarm).is_identity
+
+
+def test_every_setting_given_as_text_is_read_into_its_enum_and_prints_as_given():
+    from quadswarm.formation import FieldMode, ShapeKind
+    from quadswarm.gcs import flags
+    from quadswarm.gcs.law_approach import ApproachConfig, ApproachKind
+    from quadswarm.gcs.law_potential import Feedback
+    from quadswarm.gcs.membership import LeaderLoss
+    from quadswarm.gcs.path import Heading
+    from quadswarm.gcs.plan import Anchor
+    from quadswarm.gcs.report import OnExit
+
+    cfg = flags.config_from_argv(["--count", "3"])
+    assert (cfg.shape.shape, cfg.law.approach.kind, cfg.law.potential.mode, cfg.law.potential.feedback,
+            cfg.plan.anchor, cfg.plan.path_yaw, cfg.membership.on_leader_loss, cfg.report.on_exit) == (
+        ShapeKind.CIRCLE, ApproachKind.SMOOTH, FieldMode.TWO_D, Feedback.REFERENCE, Anchor.PLAN, 0.0,
+        LeaderLoss.PROMOTE, OnExit.HOLD)
+    cfg = flags.config_from_argv(["--count", "3", "--shape", "v", "--approach", "step", "--pf-mode", "3d_yaw",
+                                  "--pf-feedback", "measured", "--anchor", "measured", "--path-yaw", "Follow",
+                                  "--on-leader-loss", "land", "--on-exit", "rtl"])
+    assert cfg.shape.shape is ShapeKind.V and cfg.shape.shape.wedge and not cfg.shape.ring
+    assert cfg.law.approach.kind is ApproachKind.STEP and cfg.law.potential.mode is FieldMode.THREE_D_YAW
+    assert cfg.law.potential.feedback is Feedback.MEASURED and cfg.plan.anchor is Anchor.MEASURED
+    assert cfg.plan.path_yaw is Heading.FOLLOW and cfg.membership.on_leader_loss is LeaderLoss.LAND
+    assert cfg.report.on_exit is OnExit.RTL and cfg.report.on_exit.mode == "RTL" and OnExit.HOLD.mode is None
+    # the log, the CSV and the tables print a state as the flag spells it
+    assert f"{FieldMode.THREE_D_YAW} {Anchor.MEASURED:<9}|" == "3d_yaw measured |"
+    with pytest.raises(ValueError, match="--approach must be one of smooth, step, got 'glide'"):
+        ApproachConfig("glide")

@@ -263,7 +263,7 @@ def test_fake_fleet_different_origins_swarm_frame():
     origins = [swarm] + [Geodetic(round(g.lat, 7), round(g.lon, 7), round(g.alt, 3)) for g in (
         ARDUPILOT.to_geodetic(p, swarm) for p in ([300.0, -200.0, 2.0], [-150.0, 400.0, -1.0], [50.0, 50.0, 0.0]))]
     want = [(0, 0, 0), (-2, 1, 0), (-2, -1, 0), (1, 3, 0)]
-    from quadswarm.gcs.frames import FrameMap
+    from quadswarm.gcs.frame_map import FrameMap
     starts = [FrameMap.between(o, swarm).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     cfg = Config(links=LinkConfig(count=4, base_port=base, speedup_hint=10),
                  plan=PlanConfig(waypoints=np.array([[0, 0, -2], [2, 1, -2]], float), dwell=[10.0]),
@@ -288,7 +288,7 @@ def test_px4_vehicles_are_placed_on_wgs84():
     origins = [swarm] + [Geodetic(round(g.lat, 7), round(g.lon, 7), round(g.alt, 3)) for g in (
         WGS84.to_geodetic(p, swarm) for p in ([300.0, -200.0, 2.0], [-150.0, 400.0, -1.0], [250.0, 250.0, 0.0]))]
     want = [(0, 0, 0), (-2, 1, 0), (-2, -1, 0), (1, 3, 0)]
-    from quadswarm.gcs.frames import FrameMap
+    from quadswarm.gcs.frame_map import FrameMap
     starts = [FrameMap.between(o, swarm, WGS84).to_local(np.array(w, float)) for o, w in zip(origins, want)]
     cfg = Config(links=LinkConfig(count=4, base_port=base, speedup_hint=10),
                  plan=PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[12.0]), run=RunConfig(quiet=True))

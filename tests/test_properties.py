@@ -2,7 +2,7 @@
 
 - setpoint decoding (sitl/mavlink/setpoints.py, on a real in-process agent): finite fields never put a
   NaN into the target or the reference; a LOCAL_NED position inside the limits lands exactly;
-- frame conversion (quadswarm/geodesy.py, gcs/frames.py): finite out, and there and back again;
+- frame conversion (quadswarm/geodesy.py, gcs/frame_map.py): finite out, and there and back again;
 - the formation math (formation/, gcs/slots.py): shapes and targets finite and rigid, potential-field
   commands finite, slot assignment a permutation;
 - the repulsion (formation/avoidance.py, the potential field's, sitl/avoidance.py): it never attracts,
@@ -19,7 +19,7 @@ from hypothesis import strategies as st
 
 from quadswarm import formation as fm
 from quadswarm.dialect import mavlink as M
-from quadswarm.gcs.frames import FrameMap
+from quadswarm.gcs.frame_map import FrameMap
 from quadswarm.gcs.slots import Formation, ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, WGS84, Geodetic
 from quadswarm.sitl import avoidance as onboard
@@ -151,7 +151,7 @@ def test_the_agents_global_to_local_is_finite_and_takes_altitude_as_its_frame_sa
 
 
 # ---------------------------------------------------------------- formation math
-SHAPES = st.sampled_from(fm.SHAPE_KINDS)
+SHAPES = st.sampled_from(fm.ShapeKind)
 
 
 @FAST
@@ -171,7 +171,7 @@ def test_shape_targets_are_finite_and_rigid(kind, n, size, angles, locked, leade
 
 
 @FAST
-@given(n=st.integers(1, 12), data=st.data(), mode=st.sampled_from(fm.FIELD_MODES))
+@given(n=st.integers(1, 12), data=st.data(), mode=st.sampled_from(fm.FieldMode))
 def test_the_potential_field_command_is_finite_for_finite_states(n, data, mode):
     pos = np.array(data.draw(st.lists(vec3(-100, 100), min_size=n, max_size=n)))
     vel = np.array(data.draw(st.lists(vec3(-10, 10), min_size=n, max_size=n)))

@@ -1,7 +1,7 @@
 """`quadswarm gcs --view [HOST:]PORT`: the live view, an observer of the service loop.
 
 Each pass of the loop hands the view its snapshot (`tick`: one assignment, the whole per-pass cost);
-a thread of the view's own turns the latest one into a frame (gcs.view.frames) VIEW_HZ times a wall
+a thread of the view's own turns the latest one into a frame (gcs.view.frame_json) VIEW_HZ times a wall
 second and gives it to the server (gcs.view.server), so the JSON is built at the view's rate, never
 per pass, and the page updates at that rate even while the loop is busy. Everything it reads is
 frozen or replaced whole by the loop (the snapshot, the Formation, the record's ticks), so the view
@@ -9,6 +9,7 @@ needs no lock with the service.
 """
 from __future__ import annotations
 
+import enum
 import json
 import sys
 import threading
@@ -18,7 +19,7 @@ from quadswarm.dialect import COPTER_MODE_NAMES
 
 from ..fleet import DEFAULT_LINK_TIMEOUT_S as LINK_TIMEOUT_S
 from ..observer import Observer
-from .frames import live_frame
+from .frame_json import live_frame
 from .server import ViewServer
 
 # frames a wall second: the page must update at 10 Hz or more, and on a loaded machine (load 20 on
@@ -26,8 +27,14 @@ from .server import ViewServer
 VIEW_HZ = 15.0
 
 
-def meta(kind: str, source: str = "") -> dict:
-    """The page's /meta.json: "live" or "replay", what it shows, and the mode names."""
+class ViewKind(enum.StrEnum):
+    """What the page shows (meta.json's "kind")."""
+    LIVE = "live"             # a running service's passes
+    REPLAY = "replay"         # a record CSV
+
+
+def meta(kind: ViewKind, source: str = "") -> dict:
+    """The page's /meta.json: its ViewKind, what it shows, and the mode names."""
     return {"kind": kind, "source": source, "rate_hz": VIEW_HZ, "link_timeout_s": LINK_TIMEOUT_S,
             "modes": {str(k): v for k, v in COPTER_MODE_NAMES.items()}}
 
@@ -37,7 +44,7 @@ class LiveView(Observer):
     formation has started. OSError if the address cannot be bound. Says where it listens on `out`."""
 
     def __init__(self, address: tuple[str, int], rate: float = VIEW_HZ, out=None):
-        self.server = ViewServer(*address, meta("live"))
+        self.server = ViewServer(*address, meta(ViewKind.LIVE))
         self.period = 1.0 / rate
         self.frames_built = 0
         self._latest = None                  # (snapshot, service) of the last pass

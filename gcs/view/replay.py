@@ -1,6 +1,6 @@
 """`quadswarm view RUN.csv`: a recorded run (`quadswarm gcs --record`) in the live view's page, with a time slider.
 
-The whole run is turned into frames once (gcs.view.frames.replay_frames) and served as /frames.json;
+The whole run is turned into frames once (gcs.view.frame_json.replay_frames) and served as /frames.json;
 the page then plays it without the server. Runs until Ctrl-C or SIGTERM.
 """
 from __future__ import annotations
@@ -15,8 +15,8 @@ import threading
 from quadswarm.cli import Parser, usage_error
 
 from ..record import read_csv
-from .frames import replay_frames
-from .observer import meta
+from .frame_json import replay_frames
+from .observer import ViewKind, meta
 from .server import DEFAULT_HOST, DEFAULT_PORT, ViewServer, parse_address
 
 PROG = "quadswarm view"
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     except ValueError as exc:
         return usage_error(PROG, str(exc))
     try:
-        server = ViewServer(*address, meta("replay", os.path.basename(a.record)),
+        server = ViewServer(*address, meta(ViewKind.REPLAY, os.path.basename(a.record)),
                             json.dumps(frames, separators=(",", ":")))
     except OSError as exc:
         print(f"{PROG}: {exc}", file=sys.stderr)

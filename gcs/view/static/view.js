@@ -1,4 +1,4 @@
-// quadswarm view: the swarm drawn on canvas from frames (gcs/view/frames.py says what a frame holds).
+// quadswarm view: the swarm drawn on canvas from frames (gcs/view/frame_json.py says what a frame holds).
 // Live: frames arrive over server-sent events (/events); replay: all of them at once (/frames.json)
 // and a slider picks the instant. No library, no build step. Positions are swarm NED metres.
 "use strict";

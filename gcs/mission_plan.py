@@ -17,6 +17,7 @@ import numpy as np
 from quadswarm.dialect import COPTER_MODES, mavlink
 from quadswarm.geodesy import Geodetic
 
+from .link.mission_client import MissionState
 from .observer import Observer
 from .path import read_path_file
 from .plan import PlanSample, TableWaypoints
@@ -91,15 +92,15 @@ class MissionPlan(Observer):
         self.cfg, self.t0 = cfg, t0
         origin = hub.swarm_origin or link.origin
         items, self.waypoints = mission_items(cfg.mission, link, origin, cfg.dwell[0])
-        link.upload_mission(items)
+        up = link.mission
+        up.upload(items)
         t_end = time.monotonic() + UPLOAD_TIMEOUT_S
-        while link.mission_state == "uploading" and time.monotonic() < t_end:
+        while up.state is MissionState.UPLOADING and time.monotonic() < t_end:
             hub.poll(0.02)
-        if link.mission_state != "done":
-            raise RuntimeError(f"mission upload to vehicle {link.sysid} failed ({link.mission_state}, "
-                               f"{link.mission_result})")
+        if up.state is not MissionState.DONE:
+            raise RuntimeError(f"mission upload to vehicle {link.sysid} failed ({up.state}, {up.result})")
         log(f"mission: {len(items)} items uploaded to vehicle {link.sysid}")
-        link.set_mode(COPTER_MODES["AUTO"])
+        link.commands.set_mode(COPTER_MODES["AUTO"])
         log(f"vehicle {link.sysid}: AUTO")
         self.link = link
         self.depart: list = []       # (seq, s after t0) the leader left each waypoint
@@ -124,15 +125,16 @@ class MissionPlan(Observer):
 
     def tick(self, t: float, fleet, svc):
         """Follow MISSION_CURRENT: when the leader leaves a waypoint, and when the mission is done."""
-        cur = self.link.mission_current
+        progress = self.link.mission
+        cur = progress.current
         if cur != self.current:
             if self.current >= 1:
                 self.depart.append((self.current, t - self.t0))
             self.current = cur
-        n_items = len(self.link.mission_items)
+        n_items = len(progress.items)
         i = fleet.row(fleet.leader) if fleet.leader in fleet else None
         still = i is not None and float(np.linalg.norm(fleet.vel_ned[i])) < AT_REST_MPS
-        finished = self.link.mission_reached >= n_items - 1 or self.link.custom_mode != COPTER_MODES["AUTO"]
+        finished = progress.reached >= n_items - 1 or self.link.custom_mode != COPTER_MODES["AUTO"]
         if self.done_t is None and finished and t - self.t0 > 2.0 and still:
             self.done_t = t
 
