@@ -25,9 +25,10 @@ import time
 
 import numpy as np
 
-from quadswarm.board import RUNNING, SPIN_S, STALL_S, START_GRACE_S, STOPPED, Board
+from quadswarm.board import RUNNING, STALL_S, START_GRACE_S, STOPPED, Board
 
 TOUCH_S = 0.2            # wall s between the keep-alive thread's stamps
+WAIT_S = 0.002           # wall s the service sleeps at the barrier at most before it looks again
 OPEN_S = 30.0            # wall s the service waits for the board file, then for a first agent (spawn starting)
 
 
@@ -133,15 +134,16 @@ class ServiceBarrier:
         if steps.size:
             self.release += float(steps.min())
             self.slot["t"] = self.release
+            b.next_round()                   # the agents asleep at the barrier may go on
 
     def wait(self, stop: threading.Event) -> float | None:
         """Until every live agent stands at the release (its next step would pass it); the least advanced
-        one's time (s), or None if `stop` was set or no agent was live for START_GRACE_S. It yields the
-        CPU for SPIN_S (the agents it waits for are runnable), then sleeps in millisecond waits."""
+        one's time (s), or None if `stop` was set or no agent was live for START_GRACE_S. It sleeps on the
+        board's round (the last agent to arrive moves it on), looking again every WAIT_S at most."""
         b = self.board
-        now = time.monotonic()
-        spin_until, gone_since = now + SPIN_S, None
+        gone_since = None
         while not stop.is_set():
+            seen = b.round()
             live = b.live(self.stall_s)
             if not live.any():               # every agent silent: a stall of the machine, or the swarm ended
                 now = time.monotonic()
@@ -154,10 +156,7 @@ class ServiceBarrier:
             if np.all(t + step > self.release + 1e-9):
                 self._note(live, float(t.min()))
                 return float(t.min())
-            if time.monotonic() < spin_until:
-                os.sched_yield()
-            else:
-                time.sleep(0.001)
+            b.wait_round(seen, WAIT_S)
         return None
 
     def _note(self, live: np.ndarray, t: float) -> None:

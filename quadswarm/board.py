@@ -7,7 +7,8 @@ tools read it (numpy only, no simulator code).
 
 Layout, one mapping:
 
-    header   magic, version, the local sysid range (first, count), the host session's counters
+    header   magic, version, the local sysid range (first, count), the lockstep barrier's round
+             (a futex word: see `Board.wait_round`), the host session's counters
     slots    one per local vehicle, sysids first..first+count-1 (`slots[sysid - first]`)
     service  one slot: the formation service's, for lockstep (`quadswarm gcs --lockstep FILE`)
     remote   one per sysid 1..250 (`remote[sysid - 1]`): vehicles of other hosts, written by this
@@ -46,6 +47,8 @@ import time
 
 import numpy as np
 
+from . import futex as _futex
+
 MAX_SYSID = 250
 MAGIC = 0x32445241424D5351          # b"QSMBARD2" little-endian
 VERSION = 2
@@ -56,15 +59,15 @@ SLOT = np.dtype([("wall", "<f8"), ("t", "<f8"), ("pos_ned", "<f8", 3), ("vel_ned
 # why a neighbour datum was refused: the host session counts each in header["dropped_by"][index]
 REASONS = ("size", "version", "count", "duplicate", "sysid", "cell", "value", "impostor", "source", "json",
            "type", "board")
-HEADER = np.dtype([("magic", "<i8"), ("version", "<i8"), ("first", "<i8"), ("count", "<i8"),
+HEADER = np.dtype([("magic", "<i8"), ("version", "<i8"), ("first", "<i8"), ("count", "<i8"), ("round", "<i8"),
                    ("session_pid", "<i8"), ("session_wall", "<f8"), ("connected", "<i8"), ("heard", "<i8"),
                    ("dropped", "<i8"), ("published", "<i8"), ("dropped_by", "<i8", len(REASONS))], align=True)
 EMPTY, RUNNING, STOPPED, REMOTE = 0, 1, 2, 3
 START_GRACE_S = 10.0     # wall s an expected agent may take to write its slot the first time
 STALL_S = 1.0            # wall s without a write after which an agent (or the service) is out of the barrier
-SPIN_S = 0.005           # wall s a barrier yields the CPU before it sleeps
 SERVICE_GRACE_S = 60.0   # wall s an expected service may take (started by hand, after the swarm)
 COLUMN = {name: SLOT.fields[name][1] // 8 for name in SLOT.names}   # a field's first 8-byte word in a slot
+_WALL, _T, _STATE, _PID = COLUMN["wall"], COLUMN["t"], COLUMN["state"], COLUMN["pid"]
 
 
 def _mark_expected(slot) -> None:
@@ -108,6 +111,7 @@ class Board:
         self.words = np.frombuffer(self.mem, dtype="<f8", offset=HEADER.itemsize).reshape(-1, words)
         self.ints = self.words.view("<i8")
         self.count, self.first = count, first
+        self._round_addr = self.header.ctypes.data + HEADER.fields["round"][1]
         if _mem is None:
             h = self.header
             h["magic"], h["version"], h["first"], h["count"] = MAGIC, VERSION, first, count
@@ -154,15 +158,18 @@ class Board:
     def service_release(self, stall_s: float, now: float | None = None) -> float:
         """Sim s up to which the service lets the agents run; inf when no live service takes part."""
         now = time.monotonic() if now is None else now
-        s = self.service[0]
-        age = now - s["wall"]
-        if s["state"] == RUNNING and (age < stall_s or (s["pid"] == 0 and age < SERVICE_GRACE_S)):
-            return float(s["t"])
+        row, ints, words = self.count, self.ints, self.words      # plain 8-byte words: read in a wake-up's hot path
+        if ints[row, _STATE] != RUNNING:
+            return math.inf
+        age = now - words[row, _WALL]
+        if age < stall_s or (ints[row, _PID] == 0 and age < SERVICE_GRACE_S):
+            return float(words[row, _T])
         return math.inf
 
     def clear(self, sysid: int) -> None:
         """The agent is gone (spawn saw it die): nobody waits for it, the host session withdraws it."""
         self.slot(sysid)["state"] = STOPPED
+        self.next_round()
 
     def live(self, stall_s: float, now: float | None = None) -> np.ndarray:
         """Mask of the local slots whose agent runs and wrote within stall_s wall seconds; an expected agent
@@ -191,6 +198,22 @@ class Board:
         live = self.live(stall_s)
         t = self.times()[live]
         return float(t.max() - t.min()) if t.size else float("nan")
+
+    # ---- the lockstep barrier's wake-ups -------------------------------------------------
+    def round(self) -> int:
+        """The barrier's round: read it, check the condition you wait for, then `wait_round(it)`."""
+        return int(self.header["round"][0]) & 0xFFFFFFFF
+
+    def wait_round(self, seen: int, timeout_s: float) -> None:
+        """Sleep in the kernel until the round moves on from `seen` (`next_round`) or timeout_s passes: a
+        waiting agent takes no CPU from the ones it waits for (a futex on the board's shared memory)."""
+        _futex.wait(self._round_addr, seen, timeout_s)
+
+    def next_round(self) -> None:
+        """Move the round on and wake every waiter: the last agent to reach a time, a service releasing one."""
+        h = self.header
+        h["round"] = (int(h["round"][0]) + 1) & 0xFFFFFFFF
+        _futex.wake(self._round_addr)
 
     def close(self) -> None:
         """Unmap; the board's maker also removes its file."""

@@ -160,13 +160,13 @@ class Agent:
 
     def next_dt(self) -> float:
         """Sim seconds the next wake-up integrates: --wake-ms, or while idle up to IDLE_WAKE_S but never
-        longer than the fastest enabled telemetry stream's or the Zenoh plane's interval (rates hold on
-        the ground too)."""
+        longer than the fastest enabled telemetry stream's or, with Zenoh, the plane's interval (rates hold
+        on the ground too)."""
         if not self.idle() or self.lockstep is not None:    # lockstep: every agent on one grid
             return self.dt
         fastest = self.streams.fastest_interval()
-        if self.neighbour_link is not None:     # the plane publishes on the ground too
-            fastest = min(fastest, 1.0 / self.params["ZN_RATE"])
+        if self.cfg.zenoh_connect:              # the plane publishes on the ground too (a board with no host
+            fastest = min(fastest, 1.0 / self.params["ZN_RATE"])    # session has no one to publish for)
         n = int(min(IDLE_WAKE_S, fastest) / self.dt + 1e-9)
         return self.dt * max(1, n)
 
@@ -184,6 +184,8 @@ class Agent:
         self.transport.flush()
         if self.slot is not None:
             self._write_slot()
+            if self.lockstep is not None:
+                self.lockstep.arrived(v.t)
 
     def _write_slot(self) -> None:
         st = self.state

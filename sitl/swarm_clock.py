@@ -30,11 +30,15 @@ agents' sockets before they step, so each setpoint acts at the same sim instant 
 from __future__ import annotations
 
 import math
-import os
 import time
 from dataclasses import dataclass
 
-from quadswarm.board import SPIN_S, STALL_S, SlotWriter
+from quadswarm.board import COLUMN, RUNNING, STALL_S, START_GRACE_S, SlotWriter
+
+from .jit import jit
+
+WAIT_S = 0.02          # wall s a waiting agent sleeps at most before it looks at its socket again
+_WALL, _T, _STATE, _PID = COLUMN["wall"], COLUMN["t"], COLUMN["state"], COLUMN["pid"]
 
 
 @dataclass(frozen=True)
@@ -74,6 +78,19 @@ class SwarmEpoch:
         return cls(us, speedup)
 
 
+@jit
+def _others_min(words, ints, n_local, me, now, stall_s):
+    """`Board.live` and the least t over it, leaving out row me, compiled: it runs several times a wake-up."""
+    least = math.inf
+    for row in range(n_local):
+        if row == me or ints[row, _STATE] != RUNNING:
+            continue
+        age = now - words[row, _WALL]
+        if age < stall_s or (ints[row, _PID] == 0 and age < START_GRACE_S):
+            least = min(least, words[row, _T])
+    return least
+
+
 class Lockstep:
     """One agent's side of the barrier: its slot's writer on the shared board."""
 
@@ -83,17 +100,17 @@ class Lockstep:
         self.waits = 0                  # wake-ups that had to wait for a slower agent
 
     def _others_min(self) -> float:
-        """The least advanced other live agent's sim time (s); inf when there is none."""
+        """The least advanced other live agent's sim time (s); inf when there is none (`Board.live`'s rule)."""
         b = self.board
-        live = b.live(self.stall_s)
-        live[self.me] = False
-        return float(b.slots["t"][live].min()) if live.any() else math.inf
+        return _others_min(b.words, b.ints, b.count, self.me, time.monotonic(), self.stall_s)
 
     def ready(self, t: float) -> bool:
         """Every other live agent has reached sim time t (s), and a formation service taking part lets
         this agent's next wake-up (to t + step) run."""
-        return (self._others_min() >= t - 1e-9
-                and self.board.service_release(self.stall_s) >= t + self.writer.step - 1e-9)
+        b = self.board
+        now = time.monotonic()
+        return (_others_min(b.words, b.ints, b.count, self.me, now, self.stall_s) >= t - 1e-9
+                and b.service_release(self.stall_s, now) >= t + self.writer.step - 1e-9)
 
     def slowest(self) -> float:
         """Where an agent (re)starting now joins: the least advanced other live agent's time, else 0."""
@@ -104,19 +121,23 @@ class Lockstep:
         """Block until `ready(t)` or until running() is false (the agent was told to stop); serve(timeout_s)
         handles datagrams while it waits (it may return early).
 
-        It yields the CPU rather than sleeping for the first SPIN_S: the agent it waits for is runnable,
-        and a sleep's wake-up latency (50-100 us and more on a loaded machine) would be paid once per
-        wake-up of the whole swarm. Past SPIN_S (a stalled agent) it sleeps in millisecond waits."""
+        It sleeps in the kernel on the board's round (`Board.wait_round`), which the last agent to reach a
+        time moves on (`arrived`), so waiting agents take no CPU from those they wait for; every WAIT_S it
+        looks at its socket and at who is still live (a stalled agent leaves the barrier after stall_s)."""
         if self.ready(t):
             return
         self.waits += 1
-        spin_until = time.monotonic() + SPIN_S
+        b = self.board
         while True:
             self.writer.touch()
-            if time.monotonic() < spin_until:
-                os.sched_yield()
-                serve(0.0)
-            else:
-                serve(0.001)
+            seen = b.round()
             if self.ready(t) or not running():
                 return
+            b.wait_round(seen, WAIT_S)
+            serve(0.0)
+
+    def arrived(self, t: float) -> None:
+        """This agent has written its slot at t: if no other live agent is behind it, it was the last to
+        reach t, and the agents waiting for t may go on."""
+        if self._others_min() >= t - 1e-9:
+            self.board.next_round()

@@ -16,6 +16,7 @@ def warm_up() -> None:
     from .autopilot import Autopilot
     from .avoidance import AvoidSettings, Neighbours, limit_velocity, repulsion
     from .board_link import query
+    from .swarm_clock import Lockstep
     from .vehicle import Vehicle
     v = Vehicle(pos_ned=(0.0, 0.0, 0.0))
     ap = Autopilot(v)
@@ -28,6 +29,7 @@ def warm_up() -> None:
         v.vel_ned, v.power_w, v.volts, v.euler, v.rates_body  # noqa: B018 - compile the read-outs too
     board = Board(2)
     SlotWriter(board, 2, 0.04).write(0.04, (0.5, 0.0, -1.0), (0.0, 0.0, 0.0))
+    Lockstep(SlotWriter(board, 1, 0.04)).ready(0.04)
     near = Neighbours(4)
     for lockstep in (False, True):
         query(board, 1, (0.0, 0.0, -1.0), 0.04, 5.0, 0.5, near, lockstep, 0, 0.04)
