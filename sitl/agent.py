@@ -36,13 +36,14 @@ from quadswarm.cli import parse_args_with_config, usage_error
 from .autopilot import Autopilot, Params, Severity
 from quadswarm.board import SlotWriter
 
+from .avoidance import compile_now
 from .board_link import BoardLink
 from .clock import Pacer
 from .config import AgentConfig, build_parser, config_from_args
 from .mavlink import build_services
 from .mavlink.host import Host
 from .mavlink.registry import Registry
-from .mavlink.service import overrides
+from .mavlink.link_service import overrides
 from .mavlink.signing import SigningService, startup_key, streams_file
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
@@ -112,6 +113,7 @@ class Agent:
             self.neighbour_link = BoardLink(self.slot, self.state, self.params, self.ap.set_neighbours,
                                             lockstep=cfg.lockstep, say=warn)
         elif cfg.zenoh_connect:
+            compile_now()                        # not at the first neighbour, mid-flight
             plane = ZenohPlane(cfg.sysid, PlaneSettings(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config))
             self.neighbour_link = NeighbourLink(plane, self.state, self.params, self.ap.set_neighbours, warn)
         if self.neighbour_link is not None:

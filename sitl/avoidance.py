@@ -167,3 +167,14 @@ def limit_velocity(own_pos_ned, own_sysid: int, vel_ned, neighbours, s: AvoidSet
                                   nb.vel_ned, nb.n, float(s.dist), float(s.brake_accel), float(s.sidestep),
                                   goal_ned is not None, float(g[0]), float(g[1]), float(g[2]))
     return (vx, vy, vz), withheld
+
+
+def compile_now() -> None:
+    """Compile the terms (numba; from its disk cache after the first time) before a vehicle flies: the
+    first compile takes about a second, which a vehicle meeting its first neighbour must not spend."""
+    near = Neighbours(1)
+    near.fill([(2, (0.5, 0.0, -1.0), (0.0, 0.0, 0.0), 0.5)])
+    s = AvoidSettings()
+    limit_velocity((0.0, 0.0, -1.0), 1, (1.0, 0.0, 0.0), near, s, (2.0, 0.0, -1.0))
+    limit_velocity((0.0, 0.0, -1.0), 1, (1.0, 0.0, 0.0), near, s)
+    repulsion((0.0, 0.0, -1.0), 1, near, s)

@@ -14,7 +14,7 @@ def warm_up() -> None:
 
     from . import mavlink  # noqa: F401 - every MAVLink service
     from .autopilot import Autopilot
-    from .avoidance import AvoidSettings, Neighbours, limit_velocity, repulsion
+    from .avoidance import Neighbours, compile_now
     from .board_link import query
     from .swarm_clock import Lockstep
     from .vehicle import Vehicle
@@ -33,8 +33,5 @@ def warm_up() -> None:
     near = Neighbours(4)
     for lockstep in (False, True):
         query(board, 1, (0.0, 0.0, -1.0), 0.04, 5.0, 0.5, near, lockstep, 0, 0.04)
-    s = AvoidSettings()
-    limit_velocity((0.0, 0.0, -1.0), 1, (1.0, 0.0, 0.0), near, s, (2.0, 0.0, -1.0))
-    limit_velocity((0.0, 0.0, -1.0), 1, (1.0, 0.0, 0.0), near, s)
-    repulsion((0.0, 0.0, -1.0), 1, near, s)
+    compile_now()
     board.close()

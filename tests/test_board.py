@@ -15,6 +15,16 @@ pytestmark = pytest.mark.fast
 STEP = 0.04
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _compiled():
+    """The query compiled before any slot is written: a cold compile takes over a second, after which
+    slots written before it would read as stalled (STALL_S 1 s of wall time)."""
+    board = Board(1)
+    for lockstep in (False, True):
+        query(board, 0, (0.0, 0.0, 0.0), 0.0, 1.0, 0.5, Neighbours(), lockstep, 0, STEP)
+    board.close()
+
+
 def _board(positions, first=1, vel=(0.5, 0.0, 0.0), t=7 * STEP):
     board = Board(len(positions), first=first)
     writers = {k: SlotWriter(board, k, STEP) for k in board.sysids}

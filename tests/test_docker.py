@@ -325,7 +325,7 @@ def test_the_dockerfile_builds_on_any_base_as_a_user_with_the_kernels_compiled()
     users = re.findall(r"^USER (\S+)$", text, re.M)
     assert users and users[-1].split(":")[0] not in ("root", "0")
     # the kernels are compiled as that user, after the last USER line
-    assert re.search(r"^USER \S+$(?:.|\n)*^RUN python -c \"from quadswarm\.sitl\.spawn import warm_up; warm_up\(\)\"",
+    assert re.search(r"^USER \S+$(?:.|\n)*^RUN python -c \"from quadswarm\.sitl\.warmup import warm_up; warm_up\(\)\"",
                      text, re.M)
     assert "COPY docker/swarm-host.sh /usr/local/bin/quadswarm-host" in text
     # the context is the repository root: its ignore file lets in exactly what is copied, no __pycache__
