@@ -146,7 +146,7 @@ class HostSession:
         batches = {}
         for n, i in enumerate(due.tolist()):
             sysid, ti, p, w = self.board.first + i, float(t[i]), tuple(pos[n]), tuple(vel[n])
-            if not (nb._finite_in_range(ti, p, w) and math.isfinite(yaw[n])):
+            if not (nb.finite_in_range(ti, p, w) and math.isfinite(yaw[n])):
                 with self.hearing.lock:
                     self.hearing.refuse(["board"])      # never published: a broken slot must not reach anyone
                 continue

@@ -128,7 +128,8 @@ class BadMessage(ValueError):
     """A neighbour message that is refused; str() is the reason counted."""
 
 
-def _finite_in_range(t, pos, vel) -> bool:
+def finite_in_range(t, pos, vel) -> bool:
+    """A state a neighbour may hold: every value finite, |pos| <= POS_LIMIT_M, |vel| <= VEL_LIMIT_MS, t >= 0."""
     return (all(math.isfinite(x) for x in (t, *pos, *vel)) and max(map(abs, pos)) <= POS_LIMIT_M
             and max(map(abs, vel)) <= VEL_LIMIT_MS and t >= 0)
 
@@ -159,7 +160,7 @@ def unpack_batch(payload: bytes, cell: tuple[int, int], size: float = CELL_M):
         seen.add(sysid)
         if not 1 <= sysid <= MAX_SYSID:
             refused.append("sysid")
-        elif not (_finite_in_range(t, (n, e, d), (vn, ve, vd)) and math.isfinite(yaw)):
+        elif not (finite_in_range(t, (n, e, d), (vn, ve, vd)) and math.isfinite(yaw)):
             refused.append("value")
         elif cell_of((n, e), size) != cell:
             refused.append("cell")
@@ -210,7 +211,7 @@ def unpack_state_json(payload: bytes, key_sysid: int | None) -> NeighbourState:
         t, yaw, pos, vel = float(t), float(yaw), tuple(map(float, pos)), tuple(map(float, vel))
     except OverflowError:
         raise BadMessage("value") from None
-    if not (_finite_in_range(t, pos, vel) and math.isfinite(yaw)):
+    if not (finite_in_range(t, pos, vel) and math.isfinite(yaw)):
         raise BadMessage("value")
     return NeighbourState(sysid, t, pos, vel, yaw, armed)
 

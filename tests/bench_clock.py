@@ -1,24 +1,25 @@
-"""Swarm clock benchmark: the skew between agents' sim clocks, paced and in lockstep, and what lockstep
-costs flat out.
+"""Swarm clock benchmark (issue 19's targets 5 and 6): the skew between agents' sim clocks, paced and in
+lockstep, and what lockstep costs flat out.
 
-    python -m tests.bench_clock [--counts 100] [--seconds 4]
+    python -m tests.bench_clock [--skew-count 30] [--skew-speedup 5] [--count 100] [--seconds 6]
 
-Skew: max minus min of the live agents' sim times on the board at one instant (`Board.skew`), sampled
-for --seconds of wall time once every agent runs; printed as max and median, and as the ratio to the
-issue's lockstep target of one physics step (2 ms). Throughput: total sim seconds per wall second of N
-agents in lockstep at --speedup max against the same agents flat out unsynchronised (target >= 80 %).
-Numbers are this machine's, under whatever else runs on it.
+Skew: max minus min of the live agents' sim times on the board at one instant (`Board.times`: two equal
+copies), sampled for --seconds of wall time once every agent runs; printed as max, p99 and median, against
+the target of two wake-ups (80 ms) for --skew-count agents paced at --skew-speedup with the plane on, as
+spawn runs by default. Throughput: total sim seconds per wall second of --count agents at --speedup max,
+lockstep against unsynchronised, in one run, both with the plane on (so both wake every 40 ms on the
+ground: the host session publishes their states at 20 Hz) and both with it off (then an idle free agent
+wakes every 100 ms, a lockstep one stays on the 40 ms grid); target >= 50 %. Numbers are this machine's,
+under whatever else runs on it.
 """
 from __future__ import annotations
 
 import argparse
-import statistics
 import tempfile
 import time
 
+from tests.bench_plane import pct
 from tests.swarmboard import spawned
-
-STEP_S = 0.002
 
 
 def _skews(board, seconds):
@@ -30,34 +31,44 @@ def _skews(board, seconds):
 
 
 def _rate(board, seconds):
-    t0, w0 = board.slots["t"].copy(), time.monotonic()
+    t0, w0 = board.times(), time.monotonic()
     time.sleep(seconds)
-    return float((board.slots["t"] - t0).sum() / (time.monotonic() - w0))
+    return float((board.times() - t0).sum() / (time.monotonic() - w0))
+
+
+def skew(count, speedup, seconds, plane=True, lockstep=False):
+    with tempfile.TemporaryDirectory() as d, spawned(d, count, speedup, *(["--lockstep"] if lockstep else []),
+                                                     timeout=120, plane=plane) as (_, board, _b):
+        time.sleep(2.0)
+        return _skews(board, seconds)
+
+
+def rate(count, seconds, plane, lockstep):
+    with tempfile.TemporaryDirectory() as d, spawned(d, count, "max", *(["--lockstep"] if lockstep else []),
+                                                     timeout=120, plane=plane) as (_, board, _b):
+        time.sleep(2.0)
+        return _rate(board, seconds)
 
 
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--counts", default="100")
-    ap.add_argument("--seconds", type=float, default=4.0)
-    ap.add_argument("--wake-ms", type=float, default=40.0, help="the agents' --wake-ms (2: one physics step)")
+    ap.add_argument("--skew-count", type=int, default=30)
+    ap.add_argument("--skew-speedup", default="5")
+    ap.add_argument("--count", type=int, default=100)
+    ap.add_argument("--seconds", type=float, default=6.0)
     a = ap.parse_args(argv)
-    for n in (int(c) for c in a.counts.split(",")):
-        print(f"swarm clock, {n} agents (wake {a.wake_ms:g} ms = {a.wake_ms / 2:g} physics steps)")
-        rates = {}
-        for speedup in ("1", "10", "max"):
-            for mode in ((), ("--lockstep",)):
-                with tempfile.TemporaryDirectory() as d, spawned(d, n, speedup, f"--wake-ms={a.wake_ms:g}", *mode,
-                                                                 timeout=120) as (_, board, _b):
-                    time.sleep(1.0)
-                    sk = _skews(board, a.seconds)
-                    if speedup == "max":
-                        rates[mode] = _rate(board, a.seconds)
-                name = "lockstep" if mode else "paced" if speedup != "max" else "free"
-                print(f"  speedup {speedup:>3} {name:<8}: skew max {max(sk) * 1e3:9.1f} ms, median "
-                      f"{statistics.median(sk) * 1e3:8.1f} ms  ({max(sk) / STEP_S:7.1f}x one physics step)")
-        free, lock = rates[()], rates[("--lockstep",)]
-        print(f"  flat out: lockstep {lock:.0f} sim-s/s in all, unsynchronised {free:.0f}: "
-              f"{lock / free * 100:.0f} % (target >= 80 %: ratio {lock / free / 0.8:.2f})")
+    n, sp = a.skew_count, a.skew_speedup
+    for lockstep in (False, True):
+        sk = skew(n, sp, a.seconds, lockstep=lockstep)
+        print(f"skew, {n} agents at --speedup {sp}{' --lockstep' if lockstep else ''}, plane on: max {max(sk) * 1e3:.1f} "
+              f"ms, p99 {pct(sk, 99) * 1e3:.1f} ms, median {pct(sk, 50) * 1e3:.1f} ms "
+              f"({len(sk)} samples; target max <= 80 ms: ratio {0.080 / max(max(sk), 1e-9):.2f})", flush=True)
+    for plane in (True, False):
+        free = rate(a.count, a.seconds, plane, False)
+        lock = rate(a.count, a.seconds, plane, True)
+        print(f"flat out, {a.count} agents, plane {'on' if plane else 'off'}: lockstep {lock:.0f} sim-s/s in all, "
+              f"unsynchronised {free:.0f}: {lock / free * 100:.0f} % (target >= 50 %: ratio {lock / free / 0.5:.2f})",
+              flush=True)
 
 
 if __name__ == "__main__":

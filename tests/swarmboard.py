@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import socket
 import subprocess
 import time
 
@@ -21,13 +22,16 @@ def started(board) -> bool:
 
 
 @contextlib.contextmanager
-def spawned(tmp_path, count, speedup, *extra, timeout=30.0, ready=ran):
-    """Yields (spawn process, its board, base port) once `ready(board)`; stops it on exit."""
+def spawned(tmp_path, count, speedup, *extra, timeout=30.0, ready=ran, plane=False):
+    """Yields (spawn process, its board, base port) once `ready(board)`; stops it on exit. plane: with its
+    Zenoh router (on a free port) and host session, as by default; else no Zenoh."""
     path = os.path.join(str(tmp_path), "swarm.board")
     base = free_port_block(count)
+    zenoh = ([f"--router=tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}", f"--swarm=b{os.getpid()}{count}"]
+             if plane else ["--zenoh-connect=none", "--router=none"])
     proc = subprocess.Popen(agent_cmd("spawn", f"--count={count}", f"--speedup={speedup}", f"--base-port={base}",
-                                      "--out=none", "--zenoh-connect=none", "--router=none", "--quiet",
-                                      f"--board={path}", *extra), cwd=REPO, stdin=subprocess.DEVNULL)
+                                      "--out=none", *zenoh, "--quiet", f"--board={path}", *extra),
+                            cwd=REPO, stdin=subprocess.DEVNULL)
     try:
         board = _open(path, proc, timeout, ready)
         yield proc, board, base
