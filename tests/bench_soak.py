@@ -1,21 +1,18 @@
 """Soak: a swarm in formation for a long sim time, with shape changes, followers killed and restarted,
 and the formation service killed and started again. `make bench` runs a short version; the issue's run:
 
-    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 0.5 --lockstep
+    python -m tests.bench_soak --agents 50 --sim-minutes 30 --speedup 1
 
-(--lockstep on a 2-core machine: paced, 50 agents with the Zenoh plane need more than both cores (each hears
-its 49 neighbours at 20 Hz; load average 50-110 even at 0.5x), and starved agents fall silent: at 0.5x the
-first service saw 664 link losses, each one re-assigning the swarm, the leader lost and a follower promoted,
-and vehicles came within 0.13-0.28 m. In lockstep no agent runs past the slowest and the swarm's neighbours
-come from the board, so the machine slows the swarm instead (load average 2-40 at 0.5x, no link lost), measured
-at stop 18; the agents also run at nice 10, below.)
+(paced at real time, the agents at the service's priority, not in lockstep; `--lockstep` and `--nice N` are
+there for a machine too small for the swarm.)
 
 What it does, on one sim clock (the spawn's board, `spawn --board FILE`): `spawn --restart` flies the
 agents; a `quadswarm gcs` holds them in a shape; every --phase-minutes the service is stopped and a new
 one started with the next shape (it takes the flying swarm over, no new take-off), once by SIGKILL; every
 shape has its neighbours SPACING_M apart;
 every --kill-minutes a follower is SIGKILLed (spawn restarts it on the ground, the service gives it a
-slot again). It reports: crashes (agent deaths it did not cause, service deaths it did not cause),
+slot again). It reports: crashes (agent deaths it did not cause, service deaths it did not cause), the
+link losses the services logged other than those of a killed follower within LOSS_AFTER_KILL_S of its kill,
 resident memory of the agents (mean, from /proc) and of the service at the start and at the end, the
 minimum separation over the run (ground truth from the board, between airborne vehicles; with the pair and
 the event it followed) and the longest
@@ -28,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -47,7 +45,7 @@ STILL_MPS, STILL_S, AIRBORNE_M = 0.05, 1.0, 0.5
 EVENT_GAP_S = 45.0
 # wall s a SIGTERMed service has to finish (its report and CSV: a 50-vehicle one on a loaded machine takes >10 s)
 SERVICE_STOP_S = 120.0
-NICE_AGENTS = 10
+LOSS_AFTER_KILL_S = 30.0   # sim s after a kill in which that follower's loss is the kill's, not a fault
 SPACING_M = 1.5     # neighbour spacing of every shape: AVD_DIST (1 m) + room, and CAPT's 2 sqrt(2) x 0.5 m
 
 
@@ -66,18 +64,26 @@ def rss_mb(pid: int) -> float:
         return float("nan")
 
 
-def service(count, base, shape, speedup, record=None):
-    """A `quadswarm gcs` holding `shape`; with `record` (a CSV path) it writes the CSV and its log beside it."""
-    rec = [f"--record={record}"] if record else ["--quiet"]
-    log = open(record[:-4] + ".log", "w") if record else subprocess.DEVNULL
-    try:
+def service(count, base, shape, speedup, log_path, record=False):
+    """A `quadswarm gcs` holding `shape`, its log in log_path; with `record` its CSV beside it."""
+    rec = [f"--record={log_path[:-4]}.csv"] if record else []
+    with open(log_path, "w") as log:
         return subprocess.Popen(agent_cmd("gcs", f"--count={count}", f"--base-port={base}", f"--shape={shape}",
                                           f"--size={shape_size(shape, count - 1):g}", "--duration=0",
                                           "--on-exit=hold", f"--speedup-hint={speedup}", *rec),
                                 cwd=REPO, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.PIPE, text=True)
-    finally:
-        if record:
-            log.close()
+
+
+def spurious_losses(logs, kills) -> list[str]:
+    """The services' "vehicle K: lost (sim T s" lines but those of a follower killed LOSS_AFTER_KILL_S before."""
+    out = []
+    for path in logs:
+        with open(path, encoding="utf-8", errors="replace") as f:
+            for line in f:
+                m = re.search(r"vehicle (\d+): lost \(sim ([\d.]+) s", line)
+                if m and not any(k == int(m[1]) and 0 <= float(m[2]) - t <= LOSS_AFTER_KILL_S for t, k in kills):
+                    out.append(f"{os.path.basename(path)}: {line.strip()}")
+    return out
 
 
 class Watch:
@@ -141,24 +147,25 @@ def main(argv=None) -> None:
                          "down instead of starving some agents into silence)")
     ap.add_argument("--trace", help="npz of the board at every sample (t, pos_ned, live) and the events, to replay "
                                     "a close pair")
-    ap.add_argument("--record-dir", help="each service's --record CSV there, phase<k>.csv (not the SIGKILLed one's)")
+    ap.add_argument("--record-dir", help="each service's --record CSV and log there, phase<k>.csv / .log "
+                                         "(the SIGKILLed one's CSV is never written)")
+    ap.add_argument("--nice", type=int, default=0, help="run the agents at this nice value (0: the service's priority)")
     a = ap.parse_args(argv)
+    logs = []
 
-    def record(k):
-        return os.path.join(a.record_dir, f"phase{k}.csv") if a.record_dir else None
+    def log_path(k):
+        logs.append(os.path.join(a.record_dir or d, f"phase{k}.log"))
+        return logs[-1]
 
     n = a.agents
     base = free_port_block(n)
     with tempfile.TemporaryDirectory() as d:
         path = os.path.join(d, "soak.board")
-        # on a real fleet the ground station has a computer of its own; here it shares the cores with every
-        # agent, and at the same priority a 50-agent swarm starved it (hundreds of links timed out, each loss
-        # re-assigning the swarm): the agents run at nice NICE_AGENTS
         cmd = agent_cmd("spawn", f"--count={n}", f"--base-port={base}", f"--speedup={a.speedup:g}", "--layout=grid",
                         "--spacing=3", "--restart", "--max-restarts=100", *(["--lockstep"] if a.lockstep else []),
                         "--quiet", f"--board={path}", "--out=none",
                         f"--router=tcp/127.0.0.1:{free_port_block(1, socket.SOCK_STREAM)}")
-        swarm = subprocess.Popen(["nice", "-n", str(NICE_AGENTS), *cmd],
+        swarm = subprocess.Popen(["nice", "-n", str(a.nice), *cmd],
                                  cwd=REPO, stdin=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         svc = None
         try:
@@ -168,9 +175,9 @@ def main(argv=None) -> None:
             time.sleep(1.0)
             board = Board.open(path)
             watch = Watch(board, trace=bool(a.trace))
-            svc = service(n, base, SHAPES[0], a.speedup, record(0))
+            svc = service(n, base, SHAPES[0], a.speedup, log_path(0), bool(a.record_dir))
             rss0, svc_rss0 = None, None
-            phase, kills, events = 0, 0, []
+            phase, kills, events, killed = 0, 0, [], []
             t_end = a.sim_minutes * 60.0
             t = watch.sample()
             t_start = t
@@ -181,7 +188,8 @@ def main(argv=None) -> None:
                 t = watch.sample()
                 if svc.poll() is not None:
                     events.append(f"service died unasked at sim {t:.0f} s: {svc.stderr.read()[-300:]}")
-                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, record(f"{phase}b"))
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, log_path(f"{phase}b"),
+                                  bool(a.record_dir))
                 if rss0 is None and t - t_start > 60:
                     rss0 = np.nanmean([rss_mb(int(p)) for p in board.slots["pid"] if p])
                     svc_rss0 = rss_mb(svc.pid)
@@ -195,7 +203,7 @@ def main(argv=None) -> None:
                     phase += 1
                     sig = signal.SIGKILL if phase == 2 else signal.SIGTERM
                     stop_process(svc, sig, SERVICE_STOP_S)
-                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, record(phase))
+                    svc = service(n, base, SHAPES[phase % len(SHAPES)], a.speedup, log_path(phase), bool(a.record_dir))
                     pending, next_phase = (f"shape {SHAPES[phase % len(SHAPES)]}"
                                            + (" after a SIGKILLed service" if sig == signal.SIGKILL else ""), t), \
                         t + a.phase_minutes * 60
@@ -206,6 +214,7 @@ def main(argv=None) -> None:
                     k = 2 + kills % (n - 1)
                     pid = int(board.slots["pid"][k - 1])
                     os.kill(pid, signal.SIGKILL)
+                    killed.append((t, k))
                     kills += 1
                     pending, next_kill = (f"follower {k} killed", t), t + a.kill_minutes * 60
                     watch.event()
@@ -217,6 +226,7 @@ def main(argv=None) -> None:
             if svc is not None:
                 stop_process(svc, timeout=SERVICE_STOP_S)
             stop_process(swarm)
+        lost = spurious_losses(logs, killed)
         log = swarm.stderr.read()
         deaths = [line for line in log.splitlines() if " died" in line]
         restarts = sum("restarted:" in line for line in log.splitlines())
@@ -229,6 +239,7 @@ def main(argv=None) -> None:
           f"{kills} followers killed and {restarts} restarted by spawn")
     print(f"  crashes: {len(unasked)} agent deaths not caused by the soak, {sum('unasked' in e for e in events)} "
           "service deaths" + ("".join("\n    " + x for x in unasked + events)))
+    print(f"  link losses but the killed followers': {len(lost)}" + "".join("\n    " + x for x in lost[:10]))
     print(f"  memory: agents {rss0:.1f} -> {rss1:.1f} MB RSS each (mean); service {svc_rss0:.1f} -> {svc_rss1:.1f} MB")
     before = max((e for e in timeline if e[0] <= watch.closest_t), default=timeline[0])
     print(f"  minimum separation between airborne vehicles: {watch.min_sep:.2f} m (floor 0.5 m: ratio "
