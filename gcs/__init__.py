@@ -1,7 +1,8 @@
 """quadswarm.gcs: the ground-station formation service (`quadswarm gcs`, `demo`, `plot`).
 
 It knows vehicles only through MAVLink, so it flies any autopilot with an ArduCopter
-personality, not only quadswarm's agents; it never imports `sitl`. The service is a
+personality, not only quadswarm's agents; it never imports `sitl` (an import-linter contract in
+pyproject.toml). Its stand-in vehicles for tests are `quadswarm.testing.FakeFleet`. The service is a
 pipeline of stages on sim time (service.py wires them; its docstring draws the loop):
 
     hub           UDP sockets and parsers; routes messages to each vehicle's link; GCS heartbeat
@@ -27,6 +28,5 @@ pipeline of stages on sim time (service.py wires them; its docstring draws the l
     config        Config (each stage's config) and RunConfig: one run as data
     flags         the command line and --config RUN.toml -> a Config;  choice: a flag's text -> its enum
     demo          the thesis's section 6.4 experiment, from scenarios/thesis-6.4.toml
-    fakefleet     point-mass MAVLink vehicles for tests and the 100-vehicle benchmark
     plot          the thesis's figures from a --record CSV;  view/: the swarm in a browser, live or replayed
 """

@@ -9,6 +9,8 @@ BASE_PORT = 14560
 # where a ground station listens (QGroundControl's default), and the agents' --out form of it
 GCS_PORT = 14550
 GCS_OUT = f"udp:127.0.0.1:{GCS_PORT}"
+# the stand-in fleet's (quadswarm.testing.fakefleet), a thousand above the agents' so the two never meet
+STAND_IN_BASE_PORT = 15560
 
 
 def free_port_block(n: int, kind: int = socket.SOCK_DGRAM) -> int:

@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 from quadswarm.cli import Parser, add_config_flag, parse_speedup, parse_triple
 from quadswarm.geodesy import DEFAULT_ORIGIN, Geodetic
+from quadswarm.ports import BASE_PORT, GCS_OUT
 from quadswarm.signing import key_from_flags
 
 from .autopilot.control import POS_LIMIT_M
@@ -20,8 +21,6 @@ from .neighbours import check_swarm_name
 from .swarm_clock import SwarmEpoch
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
-DEFAULT_BASE_PORT = 14560
-DEFAULT_OUT = "udp:127.0.0.1:14550"
 DEFAULT_WAKE_MS = 40.0
 
 
@@ -30,9 +29,9 @@ class AgentConfig:
     """Validated settings for one agent (from flags by `config_from_args`, or built by spawn)."""
     sysid: int = 1
     port: int | None = None              # None: base_port + sysid - 1
-    base_port: int = DEFAULT_BASE_PORT
+    base_port: int = BASE_PORT
     bind: str = "127.0.0.1"
-    outs: list = field(default_factory=lambda: [DEFAULT_OUT])
+    outs: list = field(default_factory=lambda: [GCS_OUT])
     start_ned: tuple = (0.0, 0.0, 0.0)   # swarm frame, m; the ground height is start_ned[2]
     yaw_deg: float = 0.0
     origin: Geodetic = DEFAULT_ORIGIN    # the swarm's LOCAL_NED origin
@@ -59,14 +58,14 @@ class AgentConfig:
 
 # ---------------------------------------------------------------- flags both commands take
 def add_network_flags(g) -> None:
-    g.add_argument("--base-port", type=int, default=DEFAULT_BASE_PORT,
+    g.add_argument("--base-port", type=int, default=BASE_PORT,
                    help="port of sysid 1: sysid K listens on base-port + K - 1")
     g.add_argument("--bind", default="127.0.0.1", help="address to listen on")
     g.add_argument("--listen-all", action="store_true",
                    help="listen on every interface (same as --bind 0.0.0.0): anyone who can reach the port "
                         "can command the vehicle unless signing is on")
     g.add_argument("--out", action="append", metavar="udp:HOST:PORT",
-                   help=f"also stream to this address; repeatable, 'none' for no target (default: {DEFAULT_OUT})")
+                   help=f"also stream to this address; repeatable, 'none' for no target (default: {GCS_OUT})")
 
 
 def add_signing_flags(g) -> None:
@@ -143,7 +142,7 @@ def parse_origin(text: str) -> Geodetic:
 def parse_outs(outs, resolve: bool) -> list[str]:
     """--out values ('none' dropped); each checked, and its host looked up if resolve."""
     checked = []
-    for o in (outs or [DEFAULT_OUT]):
+    for o in (outs or [GCS_OUT]):
         if o.strip().lower() == "none":
             continue
         host, _ = parse_endpoint(o)

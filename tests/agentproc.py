@@ -1,24 +1,32 @@
-"""Helpers for tests (and benches) that run real agent processes over loopback.
+"""What our tests need besides `quadswarm.testing.Swarm`, which starts their swarms wherever it can
+(N agents on loopback, their own Zenoh router, kill / restart / pause, sim time: see quadswarm/testing).
+Each helper here is kept for something Swarm does not do, or does not mean to:
 
-    from tests.agentproc import start_agents
+- `Gcs`: a pymavlink ground station on one vehicle (sends first, heartbeats from a thread, waits on the
+  agent's sim time). Swarm ships vehicles, not a ground station: tests use it on `Gcs(v.port, v.sysid)`.
+- `start_agents` (and its `Fleet`): standalone `quadswarm agent` processes started from their command
+  line. Swarm's agents are forked onto a shared board behind one host session, so what only a
+  standalone agent has runs here: its own Zenoh client session (--zenoh-connect, with `router`: the
+  neighbour plane's own tests), a --params file as a user writes it, --signing-passphrase; and the fuzz
+  bench, whose figure is measured on a standalone agent.
+- `router`: a `quadswarm router` process of the test's own, which a test stops and starts again mid-flight.
+- `agent_cmd`, `REPO`, `stop_process`: any quadswarm command as a process of its own, with the flags under
+  test (spawn, gcs, agent; bad flags exit 2), stopped SIGTERM then SIGKILL.
+- `InProcessAgent` (on `MemoryTransport`): the same agent (autopilot, physics, every MAVLink service) in
+  this process, no socket, no wall clock: for fast unit tests of the services.
+- `until`, `udp_listener` (a socket for --out), `free_port_block` (re-exported), `M`, `MODES`, `mavutil`.
 
-    with start_agents(count=2, speedup=20) as fleet:      # picks free ports
-        gcs = fleet.gcs(1)                                # pymavlink GCS on agent 1, heartbeating
+    from tests.agentproc import Gcs
+
+    with Swarm(count=2, speedup=20) as swarm, Gcs(swarm[1].port) as gcs:
         gcs.wait_heartbeat()
         gcs.arm(); gcs.set_mode("GUIDED"); ...
 
-Ports: ``free_port_block(n)`` finds n consecutive free UDP ports (random start, bind-checked), so
-parallel test runs do not collide. Agents get ``--out none`` unless ``out`` is given, so nothing
-leaks to 14550. Every process started here is stopped (SIGTERM, then SIGKILL) on exit.
 Assertions should use SIM time: ``Gcs.sim_time`` is the latest time_boot_ms seen, in seconds.
-
-``InProcessAgent`` is the same agent (autopilot, physics, every MAVLink service) in this process
-on an in-memory transport: no socket, no wall clock, for fast unit tests of the services.
 """
 from __future__ import annotations
 
 import contextlib
-import math
 import os
 import signal
 import socket
@@ -110,6 +118,12 @@ class Gcs:
         if self._hb:
             self._hb.join(2)
         self.conn.close()
+
+    def __enter__(self) -> Gcs:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     # -- receiving
     def _note(self, m):
@@ -224,11 +238,10 @@ class Gcs:
 
 
 class Fleet:
-    def __init__(self, base_port: int, count: int, procs, out_port=None):
+    def __init__(self, base_port: int, count: int, procs):
         self.base_port = base_port
         self.count = count
-        self.procs = procs            # sysid -> Popen (or one spawn Popen under key 0)
-        self.out_port = out_port
+        self.procs = procs            # sysid -> Popen
         self._gcs: list[Gcs] = []
 
     def port(self, sysid: int) -> int:
@@ -244,20 +257,18 @@ class Fleet:
 
 
 @contextlib.contextmanager
-def start_agents(count: int = 1, base_port: int | None = None, speedup="20", extra_args=(), out=None,
-                 per_agent_args=None, zenoh: str | None = None, swarm: str = "test"):
-    """Start `count` agent processes (sysid 1..count) on free ports; yields a Fleet; stops them all.
+def start_agents(count: int = 1, speedup="20", extra_args=(), per_agent_args=None, zenoh: str | None = None,
+                 swarm: str = "test"):
+    """Start `count` agent processes (sysid 1..count) on free ports, streaming nowhere (--out none, so
+    nothing leaks to 14550); yields a Fleet; stops them all (SIGTERM, then SIGKILL).
 
-    out: list of --out targets (default: none). per_agent_args: {sysid: [args]} added per agent.
-    zenoh: the router endpoint the agents join (see `router`), under key space `swarm`; None: no
-    neighbour plane, so parallel tests never hear each other.
+    per_agent_args: {sysid: [args]} added per agent. zenoh: the router endpoint the agents join (see
+    `router`), under key space `swarm`; None: no neighbour plane, so parallel tests never hear each other.
     """
-    base = base_port or free_port_block(count)
+    base = free_port_block(count)
     procs = {}
     fleet = None
-    outs = []
-    for o in (out or ["none"]):
-        outs += ["--out", o]
+    outs = ["--out", "none"]
     outs += ["--zenoh-connect", "none"] if zenoh is None else ["--zenoh-connect", zenoh, "--swarm", swarm]
     try:
         for k in range(1, count + 1):
@@ -296,10 +307,6 @@ def udp_listener(port: int | None = None) -> tuple[socket.socket, int]:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", port or 0))
     return s, s.getsockname()[1]
-
-
-def finite(*xs) -> bool:
-    return all(math.isfinite(x) for x in xs)
 
 
 class MemoryTransport:

@@ -4,7 +4,7 @@ Measures, over the formation flight only (bring-up excluded), at real time:
   - the service's CPU share of one core (target < 25 %),
   - the age of the position each setpoint was computed from: wall time from the position's
     arrival to the setpoint leaving (target p99 < 20 ms).
-The vehicles are the stand-in fleet (gcs.fakefleet, one separate process, MAVLink over UDP
+The vehicles are the stand-in fleet (quadswarm.testing.fakefleet, one separate process, MAVLink over UDP
 with the agent's default telemetry streams), so the numbers are the service's own cost; 100
 real agents at real time would need more than this machine's two cores.
 Prints each measurement with its ratio to the target (< 1 is within target).
@@ -54,7 +54,7 @@ def _cpu():
 
 def _start_fleet(count, base, speedup, real):
     if not real:
-        return [subprocess.Popen([sys.executable, "-m", "quadswarm.gcs.fakefleet", "--count", str(count), "--base-port",
+        return [subprocess.Popen([sys.executable, "-m", "quadswarm.testing.fakefleet", "--count", str(count), "--base-port",
                                   str(base), "--speedup", str(speedup), "--grid", "2.5"], cwd=REPO)]
     side = int(np.ceil(np.sqrt(count)))
     return [subprocess.Popen([sys.executable, "-m", "quadswarm", "agent", "--zenoh-connect", "none", "--sysid", str(k), "--base-port", str(base),

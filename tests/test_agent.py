@@ -1,6 +1,7 @@
-"""One agent process, pymavlink as the ground station, real UDP sockets on loopback.
+"""One agent process (a `Swarm` of one), pymavlink as the ground station, real UDP sockets on loopback;
+and the `quadswarm agent` command line itself (its --params file, its bad flags).
 
-Agents run at --speedup 20 (or more); every assertion about time is on the agent's sim clock
+Agents run at --speedup 10 (or more); every assertion about time is on the agent's sim clock
 (time_boot_ms), waits are bounded by deadlines.
 """
 from __future__ import annotations
@@ -9,25 +10,24 @@ import math
 import os
 import socket
 import subprocess
-import sys
 
 import pytest
 
-from tests.agentproc import M, REPO, agent_cmd, start_agents
+from quadswarm.testing import Swarm
+from tests.agentproc import REPO, Gcs, M, agent_cmd, start_agents
 
-SPEED = "25"
+pytestmark = pytest.mark.swarm(count=1, speedup=25)      # the `agent` fixture's vehicle
 
 
 @pytest.fixture
-def agent():
-    with start_agents(1, speedup=SPEED) as fleet:
-        g = fleet.gcs(1)
+def agent(swarm):
+    with Gcs(swarm[1].port) as g:
         g.wait_heartbeat()
-        yield fleet, g
+        yield swarm[1], g
 
 
 def test_identity_params_mission_and_a_flight(agent):
-    fleet, g = agent
+    vehicle, g = agent
     hb = g.wait_heartbeat()
     assert hb.type == M.MAV_TYPE_QUADROTOR and hb.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
     assert hb.custom_mode == 4 and not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
@@ -112,7 +112,7 @@ def test_identity_params_mission_and_a_flight(agent):
     es = g.wait("EXTENDED_SYS_STATE", timeout=5)
     assert es.landed_state == M.MAV_LANDED_STATE_ON_GROUND
     assert any("Disarming" in t for t in g.statustexts)
-    assert fleet.alive()
+    assert vehicle.alive
 
 
 def test_refusals_leave_the_vehicle_where_it_is(agent):
@@ -175,13 +175,13 @@ def test_refusals_leave_the_vehicle_where_it_is(agent):
 
 
 def test_garbage_counted_and_agent_still_answers(agent):
-    fleet, g = agent
+    vehicle, g = agent
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     # random bytes, a truncated frame, a frame with a bad CRC
     hb = g.mav.heartbeat_encode(6, 8, 0, 0, 4).pack(g.mav)
     bad_crc = hb[:-1] + bytes([hb[-1] ^ 0xFF])
     for data in (os.urandom(200), b"\xfd\x09\x00", bad_crc, b"", b"\x00" * 1000):
-        s.sendto(data, ("127.0.0.1", fleet.port(1)))
+        s.sendto(data, ("127.0.0.1", vehicle.port))
     s.close()
     g.wait_sim(1.0)
     g.wait_until(lambda g: (g.param_get("STAT_BADPKT") or g.last["PARAM_VALUE"]).param_value >= 3, 10,
@@ -240,9 +240,9 @@ def test_message_intervals_and_data_streams(agent):
     assert stime.time_boot_ms > 0 and stime.time_unix_usec > 1.6e15
 
 
-def test_global_setpoint_offset_frames_and_rtl():
-    with start_agents(1, speedup="30", extra_args=["--start", "2,-1,0"]) as fleet:
-        g = fleet.gcs(1)
+@pytest.mark.swarm(count=1, speedup=30, layout=[(2, -1, 0)])
+def test_global_setpoint_offset_frames_and_rtl(swarm):
+    with Gcs(swarm[1].port) as g:
         g.wait_heartbeat()
         for name, v in (("RTL_ALT", 800), ("RTL_LOIT_TIME", 1000)):
             assert g.param_set(name, v).param_value == v
@@ -285,10 +285,10 @@ def test_global_setpoint_offset_frames_and_rtl():
         assert g.mode() == 6
 
 
-def test_gcs_failsafe_brakes_then_lands():
+@pytest.mark.swarm(count=1, speedup=10)
+def test_gcs_failsafe_brakes_then_lands(swarm):
     # heartbeats come on wall time: at --speedup 10 and 50 Hz they are 0.2 s of sim time apart
-    with start_agents(1, speedup="10") as fleet:
-        g = fleet.gcs(1, heartbeat_hz=50)
+    with Gcs(swarm[1].port, heartbeat_hz=50) as g:
         g.wait_heartbeat()
         for name, v in (("FS_GCS_ENABLE", 7), ("FS_GCS_TIMEOUT", 3), ("FS_GCS_HOLD", 4)):
             assert g.param_set(name, v).param_value == v
@@ -348,8 +348,7 @@ def test_port_in_use_names_the_agent():
 
 def _climb_profile(speedup: str):
     """Sim seconds from the takeoff ACK's time to 1, 2 and 2.9 m, as seen in 25 Hz LOCAL_POSITION_NED."""
-    with start_agents(1, speedup=speedup) as fleet:
-        g = fleet.gcs(1)
+    with Swarm(1, speedup=speedup) as swarm, Gcs(swarm[1].port) as g:
         g.wait_heartbeat()
         assert g.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 40000).result == 0
         assert g.arm().result == 0

@@ -7,9 +7,9 @@ import pytest
 
 from quadswarm.sitl.autopilot import (AUTO, BRAKE, GUIDED, LAND, LOITER, RTL, Autopilot, MissionItem, Outcome, Params,
                                       Result)
-from quadswarm.sitl.autopilot import mission as AM
+from quadswarm.sitl.autopilot import mission_items as AM
 from quadswarm.sitl.autopilot.battery import Battery
-from quadswarm.sitl.autopilot.mission import ItemProblem, Progress, check_mission_item
+from quadswarm.sitl.autopilot.mission_items import ItemProblem, Progress, check_mission_item
 from quadswarm.sitl.state import LandedState
 from quadswarm.sitl.vehicle import Vehicle
 

@@ -10,7 +10,7 @@ import pytest
 
 from quadswarm.dialect import COPTER_MODES
 from quadswarm.sitl.autopilot import AUTO, BRAKE, GUIDED, LAND, LOITER, RTL, Autopilot, MissionItem, Params, Result
-from quadswarm.sitl.autopilot import mission as AM
+from quadswarm.sitl.autopilot import mission_items as AM
 from quadswarm.sitl.autopilot.modes import MODE_CLASSES, Auto, Brake, Guided, Land, Loiter, Rtl
 from quadswarm.sitl.autopilot.modes.auto import ItemPhase, LandPhase
 from quadswarm.sitl.autopilot.modes.base import Mode

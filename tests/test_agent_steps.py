@@ -13,7 +13,7 @@ import pytest
 from quadswarm.dialect import mavlink as M
 from quadswarm.gcs.path import SCurve
 from quadswarm.sitl.autopilot.modes import guided
-from tests.agentproc import InProcessAgent, start_agents
+from tests.agentproc import InProcessAgent
 from tests.step_response import MavVehicle, fly_step_in_process
 
 ARM, TAKEOFF = M.MAV_CMD_COMPONENT_ARM_DISARM, M.MAV_CMD_NAV_TAKEOFF
@@ -150,19 +150,19 @@ def test_acceleration_with_velocity_alone_body_frame_and_refusals():
     assert not core.target.vel_only
 
 
-def test_guided_step_on_an_agent_process_over_mavlink():
+@pytest.mark.swarm(count=1, speedup=10)
+def test_guided_step_on_an_agent_process_over_mavlink(swarm):
     """The same steps flown by a real agent process, commanded and measured over MAVLink (pymavlink:
     LOCAL_POSITION_NED and ATTITUDE at 25 Hz, time_boot_ms)."""
-    with start_agents(1, speedup="10") as fleet:
-        v = MavVehicle(f"udpout:127.0.0.1:{fleet.port(1)}")
-        try:
-            v.hover_at()
-            pos = v.fly_step("position")
-            assert pos.failures() == [], pos.row()
-            vel = v.fly_step("velocity")
-            assert vel.failures() == [], vel.row()
-        finally:
-            v.close()
+    v = MavVehicle(swarm[1].url)
+    try:
+        v.hover_at()
+        pos = v.fly_step("position")
+        assert pos.failures() == [], pos.row()
+        vel = v.fly_step("velocity")
+        assert vel.failures() == [], vel.row()
+    finally:
+        v.close()
 
 
 def test_a_stalled_stream_of_trajectory_points_does_not_carry_the_target_away():

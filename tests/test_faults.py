@@ -28,7 +28,8 @@ from quadswarm.gcs.membership import MembershipConfig
 from quadswarm.gcs.plan import PlanConfig
 from quadswarm.gcs.service import Config, FormationService, RunConfig
 from quadswarm.gcs.slots import ShapeConfig
-from tests.agentproc import REPO, agent_cmd, start_agents, stop_process
+from quadswarm.testing import Swarm
+from tests.agentproc import REPO, Gcs, agent_cmd, stop_process
 from tests.test_gcs_service import wait_sim, wait_until
 
 # a busy 2-core machine stalls a process for a tenth of a second now and then: at 10x that is a second of
@@ -39,21 +40,15 @@ REFORM_S = 5.0          # ... and the rest settle in the n-1 shape within this m
 SETTLE_BAND_M = 0.05    # "settled": every follower within this of its slot
 
 
-def _per_agent(starts):
-    return {k: ["--start=" + ",".join(f"{v:g}" for v in s)] for k, s in starts.items()}
+# four agents, the leader in the middle of the other three, flying the service's setpoints alone (no
+# on-board avoidance): what re-forms them is the service
+RING = pytest.mark.swarm(count=4, speedup=SPEED, layout=[(0, 0, 0), (-2, 2, 0), (-2, -2, 0), (2, 0, 0)],
+                         params={"AVD_ENABLE": 0})
 
 
-RING_STARTS = {1: (0, 0, 0), 2: (-2, 2, 0), 3: (-2, -2, 0), 4: (2, 0, 0)}
-
-
-def _ring_agents():
-    """Four agents at RING_STARTS, the leader in the middle."""
-    return start_agents(count=4, speedup=SPEED, per_agent_args=_per_agent(RING_STARTS))
-
-
-def _ring_config(fleet, plan: PlanConfig, **stages) -> Config:
+def _ring_config(swarm, plan: PlanConfig, **stages) -> Config:
     """The service flying those four in a 1.5 m ring along `plan` (other stages' configs by keyword)."""
-    return Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=SPEED),
+    return Config(links=LinkConfig(count=4, base_port=swarm.base_port, speedup_hint=SPEED),
                   bringup=BringupConfig(start_timeout=30), shape=ShapeConfig(size=1.5), plan=plan,
                   run=RunConfig(quiet=True, max_wall=150), **stages)
 
@@ -83,36 +78,30 @@ def _settled_at(record, followers, t_from, t_to, band=SETTLE_BAND_M):
     return since
 
 
-def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted():
-    with _ring_agents() as fleet:
-        svc = FormationService(_ring_config(fleet, PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[600.0])))
-        th, out = _run_in_thread(svc)
-        try:
-            deadline = time.monotonic() + 90
-            wait_until(lambda: svc.started and len(svc.followers) == 3, deadline, "three followers")
-            wait_sim(svc, 12.0, deadline)                     # formed: every follower on its slot
-            t_kill = svc.now()
-            fleet.procs[4].send_signal(signal.SIGKILL)
-            fleet.procs[4].wait(5)
-            wait_until(lambda: _event_time(svc, "lost", 4) is not None, deadline, "the loss to be noticed")
-            t_notice = _event_time(svc, "lost", 4)
-            assert svc.followers == (2, 3)
-            wait_sim(svc, REFORM_S + 3.0, deadline)
-            t_restart = svc.now()
-            # the same agent again, on the ground where it started
-            fleet.procs[4] = subprocess.Popen(
-                agent_cmd("agent", "--sysid", "4", "--base-port", str(fleet.base_port), "--speedup", str(SPEED),
-                          "--out", "none", "--zenoh-connect", "none", *_per_agent(RING_STARTS)[4]),
-                cwd=REPO, stdin=subprocess.DEVNULL)
-            # an agent process starts in 2-6 s of wall time on a busy machine: 20-60 s of this sim
-            wait_until(lambda: svc.followers == (2, 3, 4), deadline + 30, "the restarted follower to rejoin")
-            wait_sim(svc, 10.0, deadline + 30)
-            svc.stop()
-            th.join(30)
-            assert not th.is_alive()
-        finally:
-            svc.stop()
-            th.join(10)
+@RING
+def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted(swarm):
+    svc = FormationService(_ring_config(swarm, PlanConfig(waypoints=np.array([[0, 0, -2]], float), dwell=[600.0])))
+    th, out = _run_in_thread(svc)
+    try:
+        deadline = time.monotonic() + 90
+        wait_until(lambda: svc.started and len(svc.followers) == 3, deadline, "three followers")
+        wait_sim(svc, 12.0, deadline)                     # formed: every follower on its slot
+        t_kill = svc.now()
+        swarm.kill(4)
+        wait_until(lambda: _event_time(svc, "lost", 4) is not None, deadline, "the loss to be noticed")
+        t_notice = _event_time(svc, "lost", 4)
+        assert svc.followers == (2, 3)
+        wait_sim(svc, REFORM_S + 3.0, deadline)
+        t_restart = svc.now()
+        swarm.restart(4)                                  # the same agent again, on the ground where it started
+        wait_until(lambda: svc.followers == (2, 3, 4), deadline + 30, "the restarted follower to rejoin")
+        wait_sim(svc, 10.0, deadline + 30)
+        svc.stop()
+        th.join(30)
+        assert not th.is_alive()
+    finally:
+        svc.stop()
+        th.join(10)
     res = out["res"]
     notice = t_notice - t_kill
     assert 0 < notice <= NOTICE_S, notice
@@ -135,70 +124,70 @@ def test_follower_killed_is_noticed_reformed_and_rejoins_when_restarted():
 
 
 @pytest.mark.parametrize("action", ["promote", "land"])
-def test_leader_killed_followers_hold_then_promote_or_land(action):
+@RING
+def test_leader_killed_followers_hold_then_promote_or_land(action, swarm):
     goal = np.array([8.0, 0.0, -2.0])
     timeout = MembershipConfig().leader_timeout
-    with _ring_agents() as fleet:
-        svc = FormationService(_ring_config(fleet, PlanConfig(waypoints=np.array([[0, 0, -2], goal]), dwell=[3.0, 8.0]),
-                                            membership=MembershipConfig(on_leader_loss=action)))
-        th, out = _run_in_thread(svc)
-        try:
-            deadline = time.monotonic() + 120
-            wait_until(lambda: svc.started and len(svc.followers) == 3, deadline, "three followers")
-            depart = svc.plan.path.depart[0]
-            wait_until(lambda: svc.plan.path_time(svc.now()) > depart + 5.0, deadline, "mid-leg")
-            t_kill = svc.now()
-            progress_at_kill = svc.plan.path_time(t_kill)
-            fleet.procs[1].send_signal(signal.SIGKILL)
-            th.join(120)
-            assert not th.is_alive()
-        finally:
-            svc.stop()
-            th.join(10)
-        res = out["res"]
-        ev = {k: (t, s) for k, t, s in svc.members.events}
-        t_lost, lost = ev["leader lost"]
-        assert lost == 1 and 0 < t_lost - t_kill <= NOTICE_S
-        hold = svc.members.hold_targets()
-        assert hold.sysids == (2, 3, 4)
-        t0 = res.t_start_sim
-        kind = "promoted" if action == "promote" else "land"
-        t_act, who = ev[kind]
-        assert timeout <= t_act - t_lost <= timeout + 0.2, (t_act, t_lost)
-        # the followers held where they were when the loss was noticed. Flying at v they trail their
-        # reference by 0.65 s x v (gcs.plan) and brake at 2 m/s^2 (WPNAV_ACCEL) from it, so they stop up to
-        # 0.65 v + v^2 / 4 beyond (v from their positions at the notice); back within 10 cm 2.5 s after it
-        ticks = [k for k in res.record.ticks if t_lost - t0 <= k.t <= t_act - t0]
-        # v over the 0.1 s before the notice: after it they already brake, and a speed taken there was low
-        before = [k for k in res.record.ticks if t_lost - t0 - 0.1 - 1e-9 <= k.t <= t_lost - t0]
-        v = np.linalg.norm(before[-1].pos[1:] - before[0].pos[1:], axis=1) / (before[-1].t - before[0].t)
-        stop = 0.65 * v + v ** 2 / 4 + 0.05
-        worst = 0.0
-        for k in ticks:
-            off = np.linalg.norm(k.pos[1:] - hold.pos_ned, axis=1)
-            assert np.all(off < (stop if k.t < t_lost - t0 + 2.5 else 0.1)), (k.t, off, v)
-            worst = max(worst, off.max())
-        said = (f"\nleader lost: noticed {t_lost - t_kill:.2f} s after the kill, followers held (at most "
-                f"{worst:.2f} m off) for {t_act - t_lost:.2f} s, then {kind}")
-        if action == "promote":
-            assert who == 2                                   # the lowest remaining sysid
-            assert svc.view.leader == 2 and res.followers == (3, 4)
-            # the path's progress was kept: the plan stood still from the loss to the promotion
-            assert svc.plan.paused_s == pytest.approx(t_act - t_lost, abs=1e-6)
-            assert progress_at_kill < t_lost - svc.plan.t0 < progress_at_kill + NOTICE_S
-            # and flown to its end by the new leader, the two others in the n-2 shape around it
-            last = res.record.ticks[-1]
-            assert last.leader == 2 and np.linalg.norm(last.pos[0] - goal) < 0.1, last.pos[0]
-            assert np.allclose(last.R, 1.5, atol=SETTLE_BAND_M), last.R
-            formed = _settled_at(res.record, (3, 4), t_act - t0, math.inf)
-            print(said + f" (vehicle 2); 3 and 4 on their new slots {formed - (t_act - t0):.2f} s later (sim)")
-        else:
-            assert any("landing the swarm" in e for e in res.events)
-            # the run ended on its own once every vehicle still heard had landed and disarmed
-            f = svc.fleet
-            rows = f.rows((2, 3, 4))
-            assert not f.armed[rows].any() and np.all(np.abs(f.pos_ned[rows, 2]) < 0.05), f.pos_ned[rows]
-            print(said + f"; every vehicle landed and disarmed {f.t - t_act:.1f} s later (sim)")
+    svc = FormationService(_ring_config(swarm, PlanConfig(waypoints=np.array([[0, 0, -2], goal]), dwell=[3.0, 8.0]),
+                                        membership=MembershipConfig(on_leader_loss=action)))
+    th, out = _run_in_thread(svc)
+    try:
+        deadline = time.monotonic() + 120
+        wait_until(lambda: svc.started and len(svc.followers) == 3, deadline, "three followers")
+        depart = svc.plan.path.depart[0]
+        wait_until(lambda: svc.plan.path_time(svc.now()) > depart + 5.0, deadline, "mid-leg")
+        t_kill = svc.now()
+        progress_at_kill = svc.plan.path_time(t_kill)
+        swarm.kill(1)
+        th.join(120)
+        assert not th.is_alive()
+    finally:
+        svc.stop()
+        th.join(10)
+    res = out["res"]
+    ev = {k: (t, s) for k, t, s in svc.members.events}
+    t_lost, lost = ev["leader lost"]
+    assert lost == 1 and 0 < t_lost - t_kill <= NOTICE_S
+    hold = svc.members.hold_targets()
+    assert hold.sysids == (2, 3, 4)
+    t0 = res.t_start_sim
+    kind = "promoted" if action == "promote" else "land"
+    t_act, who = ev[kind]
+    assert timeout <= t_act - t_lost <= timeout + 0.2, (t_act, t_lost)
+    # the followers held where they were when the loss was noticed. Flying at v they trail their
+    # reference by 0.65 s x v (gcs.plan) and brake at 2 m/s^2 (WPNAV_ACCEL) from it, so they stop up to
+    # 0.65 v + v^2 / 4 beyond (v from their positions at the notice); back within 10 cm 2.5 s after it
+    ticks = [k for k in res.record.ticks if t_lost - t0 <= k.t <= t_act - t0]
+    # v over the 0.1 s before the notice: after it they already brake, and a speed taken there was low
+    before = [k for k in res.record.ticks if t_lost - t0 - 0.1 - 1e-9 <= k.t <= t_lost - t0]
+    v = np.linalg.norm(before[-1].pos[1:] - before[0].pos[1:], axis=1) / (before[-1].t - before[0].t)
+    stop = 0.65 * v + v ** 2 / 4 + 0.05
+    worst = 0.0
+    for k in ticks:
+        off = np.linalg.norm(k.pos[1:] - hold.pos_ned, axis=1)
+        assert np.all(off < (stop if k.t < t_lost - t0 + 2.5 else 0.1)), (k.t, off, v)
+        worst = max(worst, off.max())
+    said = (f"\nleader lost: noticed {t_lost - t_kill:.2f} s after the kill, followers held (at most "
+            f"{worst:.2f} m off) for {t_act - t_lost:.2f} s, then {kind}")
+    if action == "promote":
+        assert who == 2                                   # the lowest remaining sysid
+        assert svc.view.leader == 2 and res.followers == (3, 4)
+        # the path's progress was kept: the plan stood still from the loss to the promotion
+        assert svc.plan.paused_s == pytest.approx(t_act - t_lost, abs=1e-6)
+        assert progress_at_kill < t_lost - svc.plan.t0 < progress_at_kill + NOTICE_S
+        # and flown to its end by the new leader, the two others in the n-2 shape around it
+        last = res.record.ticks[-1]
+        assert last.leader == 2 and np.linalg.norm(last.pos[0] - goal) < 0.1, last.pos[0]
+        assert np.allclose(last.R, 1.5, atol=SETTLE_BAND_M), last.R
+        formed = _settled_at(res.record, (3, 4), t_act - t0, math.inf)
+        print(said + f" (vehicle 2); 3 and 4 on their new slots {formed - (t_act - t0):.2f} s later (sim)")
+    else:
+        assert any("landing the swarm" in e for e in res.events)
+        # the run ended on its own once every vehicle still heard had landed and disarmed
+        f = svc.fleet
+        rows = f.rows((2, 3, 4))
+        assert not f.armed[rows].any() and np.all(np.abs(f.pos_ned[rows, 2]) < 0.05), f.pos_ned[rows]
+        print(said + f"; every vehicle landed and disarmed {f.t - t_act:.1f} s later (sim)")
 
 
 @pytest.mark.fast
@@ -301,24 +290,21 @@ def _closest_aligned(trace, speed):
 
 
 def test_service_killed_mid_leg_agents_keep_apart_brake_land_and_a_new_service_takes_over(tmp_path):
-    from tests.agentproc import router
     from tests.zobserver import client_config
-    speed, swarm = 5, f"faults{int(time.time() * 1000) % 100000}"
+    speed = 5
     BRAKE, LAND = "BRAKE", "LAND"                               # the Zenoh state names the mode
     # ArduCopter's default FS_GCS_TIMEOUT: 1 s of wall time at 5x, more than a busy machine stalls a process
     fs_timeout, short_hold, avd_dist = 5.0, 3.0, 1.0
-    starts = {1: (0, 0, 0), 2: (-1.5, 1.5, 0), 3: (-1.5, -1.5, 0), 4: (1.5, 1.5, 0)}
-    per = _per_agent(starts)
-    for k in starts:                    # sysid 4 lands after a short brake; the others brake and hold
-        f = tmp_path / f"agent{k}.parm"
-        f.write_text(f"FS_GCS_ENABLE 7\nFS_GCS_TIMEOUT {fs_timeout:g}\nFS_GCS_HOLD {short_hold if k == 4 else 600:g}\n"
-                     f"AVD_DIST {avd_dist:g}\nAVD_BRAKE_ACC {AVD_BRAKE_CMSS}\n")
-        per[k] += ["--params", str(f)]
+    starts = [(0, 0), (-1.5, 1.5), (-1.5, -1.5), (1.5, 1.5)]
+    params = {"FS_GCS_ENABLE": 7, "FS_GCS_TIMEOUT": fs_timeout, "FS_GCS_HOLD": 600, "AVD_DIST": avd_dist,
+              "AVD_BRAKE_ACC": AVD_BRAKE_CMSS}
     procs = []
-    with router() as ep, start_agents(count=4, speedup=speed, per_agent_args=per, zenoh=ep, swarm=swarm) as fleet:
-        watch = obs = _watcher(client_config(ep), swarm, speed)
+    with Swarm(4, speedup=speed, layout=starts, params=params, workdir=tmp_path / "quadswarm") as swarm:
+        with Gcs(swarm[4].port, 4) as g:      # sysid 4 lands after a short brake; the others brake and hold
+            assert g.param_set("FS_GCS_HOLD", short_hold).param_value == short_hold
+        watch = obs = _watcher(client_config(swarm.router), swarm.name, speed)
         try:
-            gcs1, out1 = _gcs(fleet.base_port, speed, "--path", "0,0,-2;10,0,-2", "--dwell", "2")
+            gcs1, out1 = _gcs(swarm.base_port, speed, "--path", "0,0,-2;10,0,-2", "--dwell", "2")
             procs.append(gcs1)
             # mid-leg: the leader 4 m along it at 1 m/s
             watch.until(lambda d: 1 in d and d[1]["pos_ned"][0] > 4.0 and math.hypot(*d[1]["vel_ned"][:2]) > 0.8,
@@ -340,7 +326,7 @@ def test_service_killed_mid_leg_agents_keep_apart_brake_land_and_a_new_service_t
             land = watch.first[(4, LAND)] - watch.first[(4, BRAKE)]
             # a new service: the three still braked in the air are taken over, the landed one takes off again
             watch.arm()
-            gcs2, out2 = _gcs(fleet.base_port, speed, "--path", "8,0,-2", "--dwell", "8")
+            gcs2, out2 = _gcs(swarm.base_port, speed, "--path", "8,0,-2", "--dwell", "8")
             procs.append(gcs2)
             watch.until(lambda d: gcs2.poll() is not None, 150, "the new service's run")
             assert gcs2.returncode == 0, "".join(out2)

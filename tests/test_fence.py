@@ -207,17 +207,15 @@ def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_
     takeoff point (one line on stderr, exit 1). The same path with 3's fence at 30 m is flown."""
     from quadswarm.gcs import service
     from quadswarm.gcs.service import FormationService
-    from tests.agentproc import Gcs, start_agents
+    from quadswarm.testing import Swarm
+    from tests.agentproc import Gcs
     speed = 20
-    starts = {1: (0, 0), 2: (0, 2), 3: (0, -2)}
-    args = {}
-    for k, (n, e) in starts.items():
-        parm = tmp_path / f"agent{k}.parm"
-        parm.write_text(f"FENCE_ENABLE 1\nFENCE_RADIUS {6 if k == 3 else 30}\nFENCE_ALT_MAX 10\n")
-        args[k] = [f"--start={n},{e},0", "--params", str(parm)]
+    params = {"FENCE_ENABLE": 1, "FENCE_RADIUS": 30, "FENCE_ALT_MAX": 10, "AVD_ENABLE": 0}
     path = [[0, 0, -2], [9, 0, -2]]
-    with start_agents(3, speedup=speed, per_agent_args=args) as fleet:
-        rc = service.main(["--count", "3", "--base-port", str(fleet.base_port), "--speedup-hint", str(speed),
+    with Swarm(3, speedup=speed, layout=[(0, 0), (0, 2), (0, -2)], params=params, workdir=tmp_path / "quadswarm") as swarm:
+        with Gcs(swarm[3].port, 3) as g:
+            assert g.param_set("FENCE_RADIUS", 6).param_value == 6
+        rc = service.main(["--count", "3", "--base-port", str(swarm.base_port), "--speedup-hint", str(speed),
                            "--takeoff-alt", "2", "--start-timeout", "60", "--shape", "circle", "--size", "1.5",
                            "--path", "0,0,-2;9,0,-2", "--dwell", "1", "--max-speed", "2", "--max-accel", "1",
                            "--duration", "2", "--max-wall", "90", "--quiet"])
@@ -226,15 +224,12 @@ def test_the_service_reads_every_fence_and_refuses_a_path_that_takes_a_follower_
         assert rc == 1 and len(refused) == 1, (rc, err[-2000:])
         assert refused[0].startswith("quadswarm gcs: path refused: vehicle 3 would fly to"), refused
         assert "FENCE_RADIUS 6 m from home [0.0, -2.0, 0.0]" in refused[0]
-        g = Gcs(fleet.port(3), 3)
-        try:
+        with Gcs(swarm[3].port, 3) as g:
             assert g.param_set("FENCE_RADIUS", 30).param_value == 30
-        finally:
-            g.close()
-        svc = FormationService(service_config(fleet.base_port, path, speed))
+        svc = FormationService(service_config(swarm.base_port, path, speed))
         res = svc.run()
         assert not [e for e in res.events if e.startswith("path refused")], res.events
         # every ceiling known, in the swarm frame, CEILING_MARGIN_M under FENCE_ALT_MAX 10 m (the lift's limit)
-        assert svc.fences.ceilings() == {k: pytest.approx(-9.5, abs=0.05) for k in starts}
+        assert svc.fences.ceilings() == {k: pytest.approx(-9.5, abs=0.05) for k in (1, 2, 3)}
         assert res.record.ticks
-        assert fleet.alive()
+        assert all(v.alive for v in swarm)

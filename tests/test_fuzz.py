@@ -10,7 +10,9 @@ from __future__ import annotations
 
 import math
 
-from tests.agentproc import M, MODES, start_agents
+import pytest
+
+from tests.agentproc import MODES, Gcs, M
 from tests.fuzz import Fuzzer, FuzzSender
 
 HOLD_NED = (0.0, 0.0, -3.0)
@@ -47,13 +49,13 @@ class Excursion:
                 self.worst = max(self.worst, math.dist(p, self.point))
 
 
-def test_a_flying_agent_shrugs_off_5000_hostile_datagrams():
-    with start_agents(1, speedup=10) as fleet:
-        g = fleet.gcs(1)
+@pytest.mark.swarm(count=1, speedup=10)
+def test_a_flying_agent_shrugs_off_5000_hostile_datagrams(swarm):
+    with Gcs(swarm[1].port) as g:
         fly_to_hold(g)
         before = bad_packets(g)
         fuzzer = Fuzzer(1, seed=9, hover_ned=HOLD_NED)
-        sender = FuzzSender(fuzzer, fleet.port(1))
+        sender = FuzzSender(fuzzer, swarm[1].port)
         excursion = Excursion(g, g.position())     # from where it was when the fuzz began
         t0 = g.sim_time
         try:
@@ -62,7 +64,7 @@ def test_a_flying_agent_shrugs_off_5000_hostile_datagrams():
             sender.close()
         g.wait_sim(1.0)
         excursion.sample()
-        assert fleet.alive()
+        assert swarm[1].alive
         hb = g.wait_heartbeat(5)
         assert hb.custom_mode == MODES["GUIDED"] and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
         ack = g.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)

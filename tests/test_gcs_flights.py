@@ -4,6 +4,8 @@
 - vehicles whose LOCAL_NED origins differ, plus a follower that joins late and gets a slot;
 - the leader flying its own uploaded mission in AUTO while the followers keep the shape.
 Assertions are on sim time; agents run faster than real time, and the tests wait on sim time.
+The agents' on-board avoidance is off (AVD_ENABLE 0, or no neighbour plane): they fly the service's
+setpoints alone, so what is measured is the service's.
 """
 import math
 import queue
@@ -23,35 +25,36 @@ from quadswarm.gcs.plan import PlanConfig
 from quadswarm.gcs.service import Config, FormationService, RunConfig
 from quadswarm.gcs.slots import ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, Geodetic
-from tests.agentproc import REPO, agent_cmd, free_port_block, start_agents, stop_process
+from quadswarm.ports import free_port_block
+from quadswarm.testing import Swarm
+from tests.agentproc import REPO, agent_cmd, stop_process
 from tests.separation import assert_separated
 from tests.test_gcs_service import wait_until
 
 
-def _per_agent(starts, origins=None):
-    out = {}
-    for k, s in enumerate(starts, 1):
-        out[k] = ["--start=" + ",".join(f"{v:.6f}" for v in s)]
-        if origins:
-            o = origins[k - 1]
-            out[k] += [f"--origin={o.lat:.9f},{o.lon:.9f},{o.alt:.4f}"]
-    return out
+ALONE = {"AVD_ENABLE": 0}
 
 
-def test_v_of_six_behind_a_leader_flying_a_square():
-    speed = 5
-    starts = [(0, 0, 0)] + [(-2.0 - 1.5 * (k // 3), -2.0 + 2.0 * (k % 3), 0) for k in range(6)]
+def _per_agent(starts, origins):
+    """Each agent's --start and its own --origin: a Swarm's vehicles share one origin, so these run alone."""
+    return {k: ["--start=" + ",".join(f"{v:.6f}" for v in s), f"--origin={o.lat:.9f},{o.lon:.9f},{o.alt:.4f}"]
+            for k, (s, o) in enumerate(zip(starts, origins), 1)}
+
+
+@pytest.mark.swarm(count=7, speedup=5, params=ALONE,
+                   layout=[(0, 0, 0)] + [(-2.0 - 1.5 * (k // 3), -2.0 + 2.0 * (k % 3), 0) for k in range(6)])
+def test_v_of_six_behind_a_leader_flying_a_square(swarm):
+    speed = swarm.speedup
     side = 4.0
     square = np.array([[0, 0, -3], [side, 0, -3], [side, side, -3], [0, side, -3], [0, 0, -3]], float)
-    with start_agents(count=7, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
-        cfg = Config(links=LinkConfig(count=7, base_port=fleet.base_port, speedup_hint=speed),
-                     bringup=BringupConfig(takeoff_alt=3.0, start_timeout=60),
-                     shape=ShapeConfig("wedge", size=1.5, wedge_angle=math.radians(35), heading_locked=True),
-                     law=LawConfig("geometric", avoid=AvoidConfig(d_safe=1.0)),
-                     plan=PlanConfig(waypoints=square, dwell=[8.0], path_yaw="follow", max_yaw_rate=math.radians(20),
-                                     max_speed=0.5),
-                     run=RunConfig(quiet=True, max_wall=200))
-        res = FormationService(cfg).run()
+    cfg = Config(links=LinkConfig(count=7, base_port=swarm.base_port, speedup_hint=speed),
+                 bringup=BringupConfig(takeoff_alt=3.0, start_timeout=60),
+                 shape=ShapeConfig("wedge", size=1.5, wedge_angle=math.radians(35), heading_locked=True),
+                 law=LawConfig("geometric", avoid=AvoidConfig(d_safe=1.0)),
+                 plan=PlanConfig(waypoints=square, dwell=[8.0], path_yaw="follow", max_yaw_rate=math.radians(20),
+                                 max_speed=0.5),
+                 run=RunConfig(quiet=True, max_wall=200))
+    res = FormationService(cfg).run()
     assert len(res.followers) == 6 and len(res.rows) == 5
     slots = res.formation.shape.offsets_body
     for row, wp in zip(res.rows, range(5)):
@@ -134,8 +137,8 @@ def test_leader_flies_its_mission_in_auto(tmp_path, fmt):
                            f"1\t0\t3\t16\t10\t0\t0\t0\t{a.lat:.8f}\t{a.lon:.8f}\t2.0\t1\n"
                            f"2\t0\t3\t16\t10\t0\t0\t0\t{b.lat:.8f}\t{b.lon:.8f}\t2.0\t1\n")
     starts = [(0, 0, 0), (-1.0, 1.3, 0), (-1.0, -1.3, 0), (1.5, 0, 0)]
-    with start_agents(count=4, speedup=speed, per_agent_args=_per_agent(starts)) as fleet:
-        cfg = Config(links=LinkConfig(count=4, base_port=fleet.base_port, speedup_hint=speed),
+    with Swarm(4, speedup=speed, layout=starts, params=ALONE, workdir=tmp_path / "quadswarm") as swarm:
+        cfg = Config(links=LinkConfig(count=4, base_port=swarm.base_port, speedup_hint=speed),
                      bringup=BringupConfig(start_timeout=60), plan=PlanConfig(mission=str(mission), dwell=[8.0]),
                      run=RunConfig(quiet=True, max_wall=150))
         res = FormationService(cfg).run()
@@ -156,11 +159,8 @@ def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
     import sys
     speed = 10
     listen = free_port_block(1)
-    base = free_port_block(3)
-    starts = {1: "0,0,0", 2: "-1,1,0", 3: "-1,-1,0"}
-    procs = [subprocess.Popen(agent_cmd("agent", "--zenoh-connect", "none", "--sysid", str(k), "--base-port", str(base), "--speedup", str(speed),
-                                        "--out", f"udp:127.0.0.1:{listen}", f"--start={starts[k]}"),
-                              cwd=REPO, stdin=subprocess.DEVNULL) for k in (1, 2, 3)]
+    swarm = Swarm(3, speedup=speed, layout=[(0, 0, 0), (-1, 1, 0), (-1, -1, 0)], params=ALONE,
+                  out=[f"udp:127.0.0.1:{listen}"], workdir=tmp_path / "quadswarm").start()
     rec = tmp_path / "run.csv"
     gcs = subprocess.Popen([sys.executable, "-m", "quadswarm", "gcs", "--url", f"udpin:127.0.0.1:{listen}",
                             "--expect", "3", "--shape", "line", "--size", "2", "--path", "0,0,-2;2,0,-2",
@@ -186,8 +186,7 @@ def test_command_line_listening_url_record_and_ctrl_c(tmp_path):
     finally:
         if gcs.poll() is None:
             gcs.kill()
-        for p in procs:
-            stop_process(p)
+        swarm.stop()
     while not lines.empty():
         seen.append(lines.get())
     text = "".join(seen)

@@ -1,6 +1,6 @@
 """The formation service's flags, tables, record/plot, and its loop against the stand-in fleet.
 
-The stand-in fleet (gcs.fakefleet) speaks MAVLink over real UDP sockets, so the service runs
+The stand-in fleet (quadswarm.testing.fakefleet) speaks MAVLink over real UDP sockets, so the service runs
 the same code path as with real agents, only against point-mass vehicles (fast, cheap).
 Waits are on the service's sim clock, with a wall deadline.
 """
@@ -21,7 +21,6 @@ import pytest
 
 from quadswarm.gcs import flags, service, tables
 from quadswarm.gcs.bringup import BringupConfig
-from quadswarm.gcs.fakefleet import FakeFleet
 from quadswarm.gcs.hub import LinkConfig
 from quadswarm.gcs.law_approach import ApproachConfig
 from quadswarm.gcs.laws import LawConfig
@@ -31,6 +30,7 @@ from quadswarm.gcs.report import ReportConfig
 from quadswarm.gcs.service import Config, FormationService, RunConfig
 from quadswarm.gcs.slots import ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, Geodetic
+from quadswarm.testing.fakefleet import FakeFleet
 from tests.separation import MIN_SEPARATION_M, assert_separated
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -138,19 +138,9 @@ def test_the_demo_scenario_is_a_gcs_config_file(tmp_path, capsys):
     assert err.count("\n") == 1 and f"--config {bad}: unknown setting 'gcs.shape.sise'" in err, err
 
 
-@contextlib.contextmanager
 def _fake_fleet(duration=400, **fleet_kw):
-    """A FakeFleet flying in its own thread for `duration` sim s; stopped and its sockets closed on the way out."""
-    fleet = FakeFleet(**fleet_kw)
-    th = threading.Thread(target=fleet.run, kwargs={"duration": duration}, daemon=True)
-    th.start()
-    try:
-        yield fleet
-    finally:
-        fleet.stop = True
-        th.join(5)
-        for sock in fleet.socks:
-            sock.close()
+    """A FakeFleet flying in its own thread for `duration` sim s; a context manager that closes it."""
+    return FakeFleet(**fleet_kw).start(duration)
 
 
 def _run_fake(cfg, fleet_kw, out=None):

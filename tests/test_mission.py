@@ -9,11 +9,13 @@ import time
 import pytest
 
 from quadswarm.geodesy import ARDUPILOT, DEFAULT_ORIGIN, Geodetic
-from tests.agentproc import InProcessAgent, M, free_port_block, start_agents
+from quadswarm.ports import free_port_block
+from tests.agentproc import Gcs, InProcessAgent, M
 from tests.arducopter import arducopter_or_skip, start_arducopters
 
 ORIGIN = (DEFAULT_ORIGIN.lat, DEFAULT_ORIGIN.lon, DEFAULT_ORIGIN.alt)
 REL = M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+pytestmark = pytest.mark.swarm(count=1, speedup=30)      # the `agent` fixture's vehicle
 
 
 def _items(points, alt=5.0, takeoff=True, land=True):
@@ -54,9 +56,8 @@ def download(g, mtype=M.MAV_MISSION_TYPE_MISSION):
 
 
 @pytest.fixture
-def agent():
-    with start_agents(1, speedup="30") as fleet:
-        g = fleet.gcs(1)
+def agent(swarm):
+    with Gcs(swarm[1].port) as g:
         g.wait_heartbeat()
         yield g
 

@@ -24,7 +24,7 @@ from quadswarm.gcs.slots import Formation, ShapeConfig
 from quadswarm.geodesy import ARDUPILOT, WGS84, Geodetic
 from quadswarm.sitl import avoidance as onboard
 from quadswarm.sitl.autopilot.control import POS_LIMIT_M
-from quadswarm.sitl.mavlink.frames import global_to_local
+from quadswarm.sitl.mavlink.global_frames import global_to_local
 from tests.agentproc import InProcessAgent
 
 pytestmark = pytest.mark.fast

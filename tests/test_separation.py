@@ -3,7 +3,7 @@ straight at each other; the service's own avoidance (gcs.law_avoid, --d-safe) ke
 d_safe - 10 % apart, and they still end on their slots.
 
 - the law alone, on synthetic snapshots of point masses that track their setpoints (fast);
-- real agent processes with their on-board avoidance off (AVD_ENABLE 0, no Zenoh plane), so what
+- real agent processes (a `Swarm`) with their on-board avoidance off (AVD_ENABLE 0), so what
   keeps them apart is the service's, over MAVLink on loopback; assertions on sim time.
 """
 from __future__ import annotations
@@ -23,7 +23,8 @@ from quadswarm.gcs.laws import LawConfig, build_chain
 from quadswarm.gcs.plan import PlanConfig, PlanSample
 from quadswarm.gcs.service import Config, FormationService, RunConfig
 from quadswarm.gcs.slots import Formation, ShapeConfig
-from tests.agentproc import start_agents
+from quadswarm.testing import Swarm
+from tests.agentproc import Gcs
 from tests.separation import assert_separated
 
 D_SAFE = 1.0
@@ -106,14 +107,9 @@ def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
     speed = 3
     off = tmp_path / "slots.txt"
     off.write_text(SLOTS_BODY)
-    starts = {1: (0, 0, 0), 2: (-2, -1.5, 0), 3: (-2, 1.5, 0)}
-    per_agent = {}
-    for k, s in starts.items():
-        params = tmp_path / f"agent{k}.parm"
-        params.write_text("AVD_ENABLE 0\n")
-        per_agent[k] = ["--start=" + ",".join(f"{v:g}" for v in s), "--params", str(params)]
-    with start_agents(count=3, speedup=speed, per_agent_args=per_agent) as fleet:
-        cfg = Config(links=LinkConfig(count=3, base_port=fleet.base_port, speedup_hint=speed),
+    starts = [(0, 0, 0), (-2, -1.5, 0), (-2, 1.5, 0)]
+    with Swarm(3, speedup=speed, layout=starts, params={"AVD_ENABLE": 0}, workdir=tmp_path / "quadswarm") as swarm:
+        cfg = Config(links=LinkConfig(count=3, base_port=swarm.base_port, speedup_hint=speed),
                      bringup=BringupConfig(takeoff_alt=ALT, start_timeout=60),
                      shape=ShapeConfig(offsets_file=str(off), fixed_slots=SWAP),
                      law=LawConfig("geometric", avoid=AvoidConfig(d_safe=D_SAFE)),
@@ -121,7 +117,10 @@ def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
                      run=RunConfig(quiet=True, max_wall=120))
         svc = FormationService(cfg)
         res = svc.run()
-        onboard = [fleet.gcs(k).param_get("AVD_ENABLE") for k in (2, 3)]
+        onboard = []
+        for k in (2, 3):
+            with Gcs(swarm[k].port, k) as g:
+                onboard.append(g.param_get("AVD_ENABLE"))
     assert all(m is not None and m.param_value == 0 for m in onboard), onboard
     assert res.slots == {2: 1, 3: 0}, res.events
     rec = res.record

@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import pathlib
 import socket
 import subprocess
 import time
@@ -27,6 +28,7 @@ import pytest
 from quadswarm.dialect import mavlink
 from quadswarm.signing import (NEW_STREAM_WINDOW, REFUSED, MAVLink, SigningState, clock_timestamp,
                                key_from_passphrase, load_streams, save_streams, share)
+from quadswarm.testing import Swarm
 from tests.agentproc import (REPO, Gcs, M, agent_cmd, free_port_block, mavutil, start_agents, stop_process, udp_listener,
                              until)
 
@@ -185,20 +187,18 @@ def _attack(g, target=1) -> int:
 
 
 def test_unsigned_and_wrong_key_clients_cannot_arm_or_move_a_signed_agent(tmp_path):
-    key_file = tmp_path / "swarm.key"
-    key_file.write_bytes(KEY)
     tap, tap_port = udp_listener()
     tap.settimeout(0.5)
-    with start_agents(1, speedup=20, extra_args=["--signing-key", str(key_file)],
-                      out=[f"udp:127.0.0.1:{tap_port}"]) as fleet:
-        owner = fleet.gcs(1, signing_key=KEY, source_system=254, heartbeat_hz=2)
+    with Swarm(1, speedup=20, signing_key=KEY, out=[f"udp:127.0.0.1:{tap_port}"],
+               workdir=tmp_path / "quadswarm") as swarm, contextlib.ExitStack() as links:
+        owner = links.enter_context(Gcs(swarm[1].port, signing_key=KEY, source_system=254, heartbeat_hz=2))
         owner.wait_heartbeat()
         owner.wait_sim(1.0)
         owner.wait_until(lambda g: g.position() is not None, 10, "the owner's first position")
         start = owner.position()
-        unsigned = fleet.gcs(1, heartbeat_hz=0)
+        unsigned = links.enter_context(Gcs(swarm[1].port, heartbeat_hz=0))
         sent = 1 + _attack(unsigned)                              # its first HEARTBEAT, then the attack
-        wrong = fleet.gcs(1, signing_key=WRONG, heartbeat_hz=0)
+        wrong = links.enter_context(Gcs(swarm[1].port, signing_key=WRONG, heartbeat_hz=0))
         # the wrong key also forges the owner's stream far into the future (pymavlink's own parser would
         # then refuse the owner from now on)
         wrong.conn.mav.signing.timestamp = 2**48 - 1000
@@ -215,7 +215,8 @@ def test_unsigned_and_wrong_key_clients_cannot_arm_or_move_a_signed_agent(tmp_pa
         assert owner.arm().result == M.MAV_RESULT_ACCEPTED
         assert owner.takeoff(2.0).result == M.MAV_RESULT_ACCEPTED
         owner.wait_position(start[0], start[1], -2.0, tol=0.15, timeout=30)
-        assert key_file.read_bytes() == KEY
+        with open(swarm.signing_key_file, "rb") as f:
+            assert f.read() == KEY
         # everything the agent sent to its --out target was signed with the key
         check = _parser(MAVLink, KEY)
         check.signing.timestamp = 0
@@ -228,12 +229,10 @@ def test_unsigned_and_wrong_key_clients_cannot_arm_or_move_a_signed_agent(tmp_pa
         [m for m in frames if m.get_type() == "BAD_DATA"][:3]
 
 
-def test_a_replayed_signed_datagram_is_refused_and_counted(tmp_path):
-    key_file = tmp_path / "swarm.key"
-    key_file.write_bytes(KEY)
-    with start_agents(1, speedup=20, extra_args=["--signing-key", str(key_file)]) as fleet:
-        agent = ("127.0.0.1", fleet.port(1))
-        owner = fleet.gcs(1, signing_key=KEY, source_system=254, heartbeat_hz=2)
+@pytest.mark.swarm(count=1, speedup=20, signing_key=KEY)
+def test_a_replayed_signed_datagram_is_refused_and_counted(swarm):
+    with Gcs(swarm[1].port, signing_key=KEY, source_system=254, heartbeat_hz=2) as owner:
+        agent = ("127.0.0.1", swarm[1].port)
         owner.wait_heartbeat()
         # a real signed pymavlink sender; its datagrams captured on their way (through this socket)
         capture, capture_port = udp_listener()
@@ -364,11 +363,10 @@ def test_mavproxy_with_the_key_flies_a_signed_agent_and_rotates_the_key(tmp_path
     from tests.test_mavproxy import MAVPROXY, _kill_tree, start_mavproxy
     if MAVPROXY is None:
         pytest.skip("MAVProxy not installed")
-    key_file = tmp_path / "swarm.key"
-    key_file.write_bytes(key_from_passphrase("alpha"))
-    with start_agents(1, speedup=10, extra_args=["--signing-key", str(key_file)]) as fleet:
-        mp, out = start_mavproxy(fleet.port(1), tmp_path)
-        obs = fleet.gcs(1, signing_key=key_from_passphrase("alpha"), source_system=254, heartbeat_hz=2)
+    with Swarm(1, speedup=10, signing_key=key_from_passphrase("alpha"), workdir=tmp_path / "quadswarm") as swarm:
+        key_file = pathlib.Path(swarm.signing_key_file)
+        mp, out = start_mavproxy(swarm[1].port, tmp_path)
+        obs = Gcs(swarm[1].port, signing_key=key_from_passphrase("alpha"), source_system=254, heartbeat_hz=2)
 
         def cmd(text):
             mp.stdin.write(text + "\n")

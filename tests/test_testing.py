@@ -94,7 +94,9 @@ def test_swarm_heartbeats_on_its_ports_publishes_truth_and_stops_everything():
 
 
 def test_pause_resume_kill_restart_one_vehicle():
-    with Swarm(count=2, speedup=20) as swarm:
+    with Swarm(count=2, speedup=20, layout=[(1, 1), (-2, 3, 0)]) as swarm:      # the starts given as such
+        assert [v.start_ned for v in swarm] == [(1.0, 1.0, 0.0), (-2.0, 3.0, 0.0)]
+        assert np.allclose(swarm.positions()[1], (1.0, 1.0, 0.0), atol=1e-3)
         swarm.pause(2)
         swarm.wait_sim(0.5)                                  # what 2 sent before it froze has landed
         t2 = swarm.sim_time(2)
@@ -200,6 +202,9 @@ def test_bad_arguments_are_clear_errors_and_leave_nothing():
         Swarm(count=1, out=["nowhere"]).start()
     with pytest.raises(ValueError, match="layout"):
         Swarm(count=1, layout="/nonexistent/layout.txt").start()
+    for starts in ([(0, 0)], [(0, 0), (1, float("nan"))], [(0, 0), (1,)], [(0, 0), "ab"], 3):
+        with pytest.raises(ValueError, match="layout"):
+            Swarm(count=2, layout=starts)
     assert _server_children() == []
     assert not [d for d in os.listdir(tempfile.gettempdir()) if d.startswith("quadswarm-") and d not in before]
 

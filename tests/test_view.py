@@ -22,7 +22,8 @@ import pytest
 from quadswarm.__main__ import main as quadswarm_main
 from quadswarm.gcs import flags
 from quadswarm.gcs.record import read_csv
-from tests.agentproc import REPO, agent_cmd, start_agents, stop_process
+from quadswarm.testing import Swarm
+from tests.agentproc import REPO, agent_cmd, stop_process
 
 CHROMIUM = "/usr/bin/chromium"
 SPEED = 10
@@ -93,10 +94,11 @@ def chromium():
 
 @pytest.fixture(scope="module")
 def live(tmp_path_factory, chromium):
-    csv = str(tmp_path_factory.mktemp("view") / "run.csv")
-    starts = {k: [f"--start={n},{e},{d}"] for k, (n, e, d) in enumerate(STARTS, 1)}
-    with start_agents(count=COUNT, speedup=SPEED, per_agent_args=starts) as fleet:
-        gcs = Proc("gcs", "--count", str(COUNT), "--base-port", str(fleet.base_port), "--speedup-hint", str(SPEED),
+    where = tmp_path_factory.mktemp("view")
+    csv = str(where / "run.csv")
+    # on-board avoidance off: the agents fly the service's setpoints alone
+    with Swarm(COUNT, speedup=SPEED, layout=STARTS, params={"AVD_ENABLE": 0}, workdir=where / "quadswarm") as swarm:
+        gcs = Proc("gcs", "--count", str(COUNT), "--base-port", str(swarm.base_port), "--speedup-hint", str(SPEED),
                    "--shape", "circle", "--size", "1.5", "--path", "0,0,-2;4,0,-2", "--dwell", "4", "--duration", "0",
                    "--start-timeout", "60", "--max-wall", "150", "--record", csv, "--view", "127.0.0.1:0")
         try:
@@ -104,7 +106,7 @@ def live(tmp_path_factory, chromium):
             page = Page(chromium)
             page.page.goto(url)
             gcs.wait_line(r"formation started", 90)
-            yield {"gcs": gcs, "fleet": fleet, "page": page.page, "errors": page.errors, "csv": csv}
+            yield {"gcs": gcs, "swarm": swarm, "page": page.page, "errors": page.errors, "csv": csv}
         finally:
             gcs.stop()
 
@@ -217,7 +219,7 @@ def test_killed_vehicle_turns_lost_within_5_s(live):
     page = live["page"]
     assert page.evaluate(f"qsView.link({KILLED})") == "ok"
     t_kill = time.monotonic()
-    live["fleet"].procs[KILLED].send_signal(signal.SIGKILL)
+    live["swarm"].kill(KILLED)
     # the view's drawing, the table's row and the header's count all say so
     _wait(page, f"""qsView.link({KILLED}) === 'lost' && document.querySelector("#lost").textContent === '1'
                     && document.querySelector("#vehicles tr[data-sysid='{KILLED}'].lost td.link")?.textContent === 'lost'""",

@@ -42,7 +42,7 @@ def swarm(request, tmp_path):
 @pytest.fixture
 def formation_service(swarm, request):
     """A factory: formation_service(*flags) starts `quadswarm gcs` with those flags on the swarm."""
-    from quadswarm.testing.service import FormationService
+    from quadswarm.testing.formation_service import FormationService
     started = []
 
     def start(*flags, record: bool = True) -> FormationService:

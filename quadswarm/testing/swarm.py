@@ -54,6 +54,18 @@ LOG_TAIL_CHARS = 1500
 _counter = itertools.count(1)
 
 
+def _starts(layout, count: int) -> list[tuple[float, float, float]]:
+    """Swarm(layout=[(N, E[, D]), ...]): one finite start per vehicle, D 0 when not given."""
+    try:
+        starts = [tuple(float(v) for v in s) for s in layout]
+    except (TypeError, ValueError):
+        raise ValueError(f"Swarm(layout=...) must be line, circle, grid, a file or (N, E[, D]) starts, "
+                         f"got {layout!r}") from None
+    if len(starts) != count or not all(len(s) in (2, 3) and all(map(math.isfinite, s)) for s in starts):
+        raise ValueError(f"Swarm(layout=...) needs {count} finite (N, E[, D]) starts, got {layout!r}")
+    return [s if len(s) == 3 else (*s, 0.0) for s in starts]
+
+
 class SwarmError(RuntimeError):
     """A swarm could not start, or a vehicle did not come back (the message says which and why)."""
 
@@ -93,7 +105,8 @@ class Swarm:
     """A context manager over N agents; see the module docstring.
 
     count: vehicles, sysids 1..count. speedup: sim s per wall s (a number, or 'max'). layout: 'line'
-    (east), 'circle', 'grid' or a file of 'N,E[,D]' lines, `spacing` m apart (as `quadswarm spawn`).
+    (east), 'circle', 'grid' or a file of 'N,E[,D]' lines, `spacing` m apart (as `quadswarm spawn`); or
+    the starts themselves, one (N, E[, D]) per vehicle in sysid order (swarm NED, m).
     params: {NAME: value} loaded by every agent at boot (checked first: a bad one is a ValueError).
     lockstep: no agent advances past the slowest (`spawn --lockstep`'s shared-memory barrier); either way
     the swarm's agents share one epoch, so their sim times agree. out: extra --out targets ('udp:127.0.0.1:P') every agent streams to, for a
@@ -117,7 +130,11 @@ class Swarm:
             raise ValueError(f"Swarm(speedup=...) must be a positive number or 'max', got {speedup!r}") from None
         if not (math.isfinite(spacing) and 0.1 <= spacing <= 1000):
             raise ValueError(f"Swarm(spacing=...) must be 0.1..1000 m, got {spacing!r}")
-        self.layout, self.spacing = str(layout), float(spacing)
+        self.spacing = float(spacing)
+        if isinstance(layout, (str, os.PathLike)):
+            self.layout, self.starts = os.fspath(layout), None
+        else:
+            self.layout, self.starts = "line", _starts(layout, count)      # the plan still checks the rest
         if not (math.isfinite(wake_ms) and 2 <= wake_ms <= 1000):
             raise ValueError(f"Swarm(wake_ms=...) must be 2..1000 sim ms, got {wake_ms!r}")
         self.params = dict(params or {})
@@ -172,6 +189,7 @@ class Swarm:
             os.makedirs(self.workdir, exist_ok=True)
         positions = launch.request("plan", layout=self.layout, count=self.count, spacing=self.spacing,
                                    params=self.params, outs=self.out)["positions"]
+        positions = self.starts or positions
         self.base_port = free_port_block(self.count)
         self.vehicles = [Vehicle(k, self.base_port + k - 1, tuple(positions[k - 1]), state_key(self.name, k),
                                  _exits=launch.exits) for k in range(1, self.count + 1)]

@@ -8,7 +8,7 @@ from __future__ import annotations
 from quadswarm.dialect import COPTER_MODES
 
 from .copter import FORCE_ARM_MAGIC, FORCE_DISARM_MAGIC, Autopilot
-from .mission import MissionItem
+from .mission_items import MissionItem
 from .params import PARAM_DEFS, Params
 from .results import Outcome, Result, Severity
 

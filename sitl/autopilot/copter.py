@@ -13,7 +13,7 @@ says on its own ("Arming motors", "Mode RTL", failsafes) waits in `pop_messages(
 progress in `pop_mission_events()`.
 
 Rooms: modes/ (one class per flight mode), control.py (the position-control core they all fly
-through), mission.py, params.py, battery.py, failsafe.py. The vehicle is read through a narrow
+through), mission_items.py, params.py, battery.py, failsafe.py. The vehicle is read through a narrow
 interface (pos_ned, vel_ned, acc_ned, euler, landed, ground_z, t, power_w, arm/disarm/armed, set_reference).
 """
 from __future__ import annotations
@@ -27,7 +27,7 @@ from .battery import Battery
 from .control import ALT_LIMIT_M, ARRIVED_M, MAX_SPEED_H, PositionControl
 from .failsafe import GcsFailsafe
 from .fence import Fence
-from .mission import Mission, item_position_ned
+from .mission_items import Mission, item_position_ned
 from .modes import MODE_CLASSES, Auto, Guided
 from .params import Params
 from .results import ACCEPTED, Outcome, Severity

@@ -14,14 +14,14 @@ from quadswarm.dialect import mavlink as M
 from ..autopilot import FORCE_ARM_MAGIC, FORCE_DISARM_MAGIC, GUIDED, LAND, RTL, Outcome
 from ..autopilot.control import ALT_LIMIT_M
 from .command import Command, send_ack
-from .frames import global_to_local
+from .global_frames import global_to_local
+from .link_service import LinkService
 from .registry import To
-from .service import Service
 
 NO_CUSTOM_MODE = "Mode change refused: custom mode flag not set"
 
 
-class ActionService(Service):
+class ActionService(LinkService):
     def register(self, reg) -> None:
         for command, handler in ((M.MAV_CMD_COMPONENT_ARM_DISARM, self.arm_disarm),
                                  (M.MAV_CMD_NAV_TAKEOFF, self.takeoff),

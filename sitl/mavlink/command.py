@@ -14,7 +14,7 @@ import math
 from quadswarm.dialect import mavlink as M
 
 from ..autopilot import Outcome, Result, Severity
-from .service import Service
+from .link_service import LinkService
 
 
 class BadParam(Exception):
@@ -58,7 +58,7 @@ def send_ack(host, command: int, outcome: Outcome, src: int, srccomp: int) -> No
         host.statustext(Severity.WARNING, outcome.reason)
 
 
-class CommandService(Service):
+class CommandService(LinkService):
     def register(self, reg) -> None:
         self.commands = reg.commands
         reg.on_message("COMMAND_LONG", self.on_command)

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import struct
 
-from .service import Service
+from .link_service import LinkService
 
 OP_TERMINATE_SESSION, OP_RESET_SESSIONS, OP_LIST_DIRECTORY, OP_OPEN_FILE_RO = 1, 2, 3, 4
 OP_ACK, OP_NAK = 128, 129
@@ -17,7 +17,7 @@ ERR_UNKNOWN_COMMAND, ERR_FILE_NOT_FOUND = 7, 10
 _HDR = struct.Struct("<HBBBBBBI")     # seq, session, opcode, size, req_opcode, burst_complete, padding, offset
 
 
-class FtpService(Service):
+class FtpService(LinkService):
     def register(self, reg) -> None:
         reg.on_message("FILE_TRANSFER_PROTOCOL", self.on_ftp)
 

@@ -7,11 +7,11 @@ from __future__ import annotations
 
 from quadswarm.dialect import mavlink as M
 
+from .link_service import LinkService
 from .registry import To
-from .service import Service
 
 
-class HeartbeatService(Service):
+class HeartbeatService(LinkService):
     def register(self, reg) -> None:
         reg.on_message("HEARTBEAT", self.on_heartbeat, to=To.ANYONE)
 

@@ -11,13 +11,13 @@ from __future__ import annotations
 from quadswarm.dialect import mavlink as M
 
 from ..autopilot import Severity
-from .service import Service
+from .link_service import LinkService
 
 TYPE_OF = {"f": M.MAV_PARAM_TYPE_REAL32, "i": M.MAV_PARAM_TYPE_INT32}
 LIST_BUDGET = 64       # PARAM_VALUEs per wake-up while answering a list request (bounds a wake's work)
 
 
-class ParamService(Service):
+class ParamService(LinkService):
     def __init__(self, host):
         super().__init__(host)
         self.p = host.params

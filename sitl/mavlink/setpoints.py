@@ -26,9 +26,9 @@ import math
 from quadswarm.dialect import mavlink as M
 
 from ..autopilot import Result, Severity
-from .frames import global_to_local
+from .global_frames import global_to_local
+from .link_service import LinkService
 from .registry import To
-from .service import Service
 
 IGNORE_POS = 0b111
 IGNORE_VEL = 0b111000
@@ -42,7 +42,7 @@ GLOBAL_FRAMES = (M.MAV_FRAME_GLOBAL, M.MAV_FRAME_GLOBAL_INT, M.MAV_FRAME_GLOBAL_
                  M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 
 
-class SetpointService(Service):
+class SetpointService(LinkService):
     def __init__(self, host):
         super().__init__(host)
         self._last_note = -math.inf

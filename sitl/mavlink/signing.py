@@ -31,7 +31,7 @@ from quadswarm.signing import (SigningState, disables, key_from_flags, load_stre
                                write_key_file)
 
 from ..autopilot import Severity
-from .service import Service
+from .link_service import LinkService
 
 KEY_SUFFIX = ".key"       # the key a vehicle keeps beside its parameter file: agent1.parm -> agent1.key
 STREAMS_SUFFIX = ".streams"
@@ -62,7 +62,7 @@ def startup_key(key_file: str | None, passphrase: str | None, params_file: str |
     return (None if key is None or disables(key) else key), store
 
 
-class SigningService(Service):
+class SigningService(LinkService):
     def __init__(self, host, signing: SigningState, store: str | None, streams: str | None = None):
         super().__init__(host)
         self.signing = signing

@@ -18,8 +18,8 @@ from quadswarm.dialect import mavlink as M
 from ..autopilot import Outcome
 from . import telemetry as T
 from .command import Command
+from .link_service import LinkService
 from .registry import To
-from .service import Service
 
 # default interval (sim s; 0 = off) of every streamable message
 DEFAULT_INTERVALS = {
@@ -51,7 +51,7 @@ STREAM_GROUPS = {
 STREAM_GROUPS[0] = tuple(m for g in STREAM_GROUPS.values() for m in g)
 
 
-class StreamService(Service):
+class StreamService(LinkService):
     def __init__(self, host, min_interval: float):
         super().__init__(host)
         self.min_interval = min_interval      # sim s: one wake-up

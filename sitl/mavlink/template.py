@@ -15,11 +15,11 @@ from quadswarm.dialect import mavlink as M
 
 from ..autopilot import Outcome
 from .command import Command
+from .link_service import LinkService
 from .registry import To
-from .service import Service
 
 
-class TemplateService(Service):
+class TemplateService(LinkService):
     def register(self, reg) -> None:
         reg.on_message("NAMED_VALUE_FLOAT", self.on_named_value, to=To.ANYONE)
         reg.on_command(M.MAV_CMD_USER_1, self.user_1)

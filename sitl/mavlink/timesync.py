@@ -1,11 +1,11 @@
 """TIMESYNC and PING, answered on sim time (a ground station's clock offset and link latency)."""
 from __future__ import annotations
 
+from .link_service import LinkService
 from .registry import To
-from .service import Service
 
 
-class TimesyncService(Service):
+class TimesyncService(LinkService):
     def register(self, reg) -> None:
         reg.on_message("TIMESYNC", self.on_timesync, to=To.ANYONE)
         reg.on_message("PING", self.on_ping, to=To.ANYONE)

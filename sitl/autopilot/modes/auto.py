@@ -1,9 +1,9 @@
-"""AUTO (3): fly the uploaded mission, item by item (`autopilot/mission.py` holds the items).
+"""AUTO (3): fly the uploaded mission, item by item (`autopilot/mission_items.py` holds the items).
 
 Items: NAV_TAKEOFF, NAV_WAYPOINT (param1 hold s, param2 acceptance radius m), NAV_LOITER_TIME
 (param1 s), NAV_LOITER_UNLIM, NAV_LAND (at a location: fly over it first), NAV_RETURN_TO_LAUNCH
 (the RTL sequence), and DO_CHANGE_SPEED (param2 m/s; -1 no change, -2 back to the default) between
-them. Fields left at NaN (MISSION_ITEM_INT: x/y INT32_MAX) take their defaults (mission.py:
+them. Fields left at NaN (MISSION_ITEM_INT: x/y INT32_MAX) take their defaults (mission_items.py:
 COMMAND_FIELDS): no hold, WPNAV_RADIUS, the current position or altitude; the heading is kept. Each flown item is reported
 reached (MISSION_ITEM_REACHED); after the last one the vehicle holds where it stops. A landing
 item ends the mission with the touchdown's disarm. Starting AUTO on the ground takes off first.
@@ -16,7 +16,7 @@ import enum
 
 from quadswarm.dialect import COPTER_MODES
 
-from ..mission import (DO_CHANGE_SPEED, NAV_COMMANDS, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RTL,
+from ..mission_items import (DO_CHANGE_SPEED, NAV_COMMANDS, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RTL,
                        NAV_TAKEOFF, NAV_WAYPOINT, acceptance_radius, has_location, hold_time, item_position_ned,
                        takeoff_altitude)
 from ..results import Severity

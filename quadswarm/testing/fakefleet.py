@@ -1,14 +1,32 @@
-"""A stand-in fleet of MAVLink vehicles for testing and benchmarking the ground station.
+"""`FakeFleet`: a stand-in fleet of MAVLink vehicles, for testing a ground station fast and by the hundred.
 
-Not a simulator of the thesis's quadrotor (that is `quadswarm agent`): each vehicle is a
-point mass whose acceleration tracks the GUIDED setpoint (position + velocity and
-acceleration feed-forward) as a critically damped second-order loop. It speaks the subset of the
-ArduCopter personality the GCS uses, over real UDP sockets (vehicle K on base_port+K-1,
-answering whoever sends it a datagram), so the GCS runs exactly the code path it runs
-against real agents. One process hosts N vehicles (vectorised), cheap enough for a
-100-vehicle benchmark on two cores.
+    from quadswarm.testing import FakeFleet
 
-    python -m quadswarm.gcs.fakefleet --count 100 --base-port 15560 [--speedup S] [--start FILE]
+    with FakeFleet(count=4, base_port=free_port_block(4), speedup=10).start() as fleet:
+        ...                     # the ground station under test talks MAVLink to 127.0.0.1:base_port + K - 1
+        fleet.pos[k], fleet.mode[k], fleet.armed[k]     # ground truth of vehicle sysid0 + k (swarm NED, m)
+        fleet.silent.add(k)     # vehicle k neither answers nor streams (a lost link) until discarded
+
+One process (or thread) hosts every vehicle, vectorised, over real UDP sockets: vehicle K listens on
+base_port + K - 1 and answers whoever sends it a datagram, so the ground station runs the code path it
+runs against real vehicles, at a fraction of their cost (100 vehicles on two cores).
+
+What it simulates: each vehicle is a point mass whose acceleration tracks the GUIDED setpoint (position,
+velocity and acceleration feed-forward of SET_POSITION_TARGET_LOCAL_NED, its type_mask honoured) as a
+critically damped second-order loop (`wn` 1/s), standing on its ground until it takes off; the
+subset of the ArduCopter personality a formation service uses: COMMAND_LONG DO_SET_MODE, ARM_DISARM,
+NAV_TAKEOFF (GUIDED and armed) and SET_MESSAGE_INTERVAL, each acknowledged (anything else UNSUPPORTED);
+HEARTBEAT (ArduPilot, or PX4 with `autopilot=12`), GPS_GLOBAL_ORIGIN, SYS_STATUS, VFR_HUD, SYSTEM_TIME,
+ATTITUDE and LOCAL_POSITION_NED at the agent's default rates, each vehicle at its own phase,
+GLOBAL_POSITION_INT on request (its origin plus its local position, in its autopilot's geodesy), all on
+sim time (`speedup` sim s per wall s, time_boot_ms from 0).
+
+What it does not: the quadrotor's dynamics, attitude, battery or failsafes (that is `quadswarm agent`,
+`Swarm`); flight modes other than GUIDED are accepted and reported but not flown (a vehicle put in LAND
+or RTL holds its last setpoint; one disarmed in the air stays there); no PARAM, mission, COMMAND_INT,
+TIMESYNC or signing; no Zenoh states, neighbours or on-board avoidance; no lockstep.
+
+    python -m quadswarm.testing.fakefleet --count 100 --base-port 15560 [--speedup S] [--grid M] [--duration S]
 """
 from __future__ import annotations
 
@@ -17,20 +35,27 @@ import math
 import select
 import socket
 import sys
+import threading
 import time
 
 import numpy as np
 
 from quadswarm.dialect import mavlink
 from quadswarm.geodesy import DEFAULT_ORIGIN, for_autopilot
+from quadswarm.ports import STAND_IN_BASE_PORT
 
 
 class FakeFleet:
     """`count` point-mass vehicles, sysid sysid0.. on base_port + sysid - 1; `autopilot` is the HEARTBEAT
     autopilot they announce (3 ArduPilot, 12 PX4), and their GLOBAL_POSITION_INT is their origin plus
-    their local position in that autopilot's geodesy (quadswarm.geodesy.for_autopilot)."""
+    their local position in that autopilot's geodesy (quadswarm.geodesy.for_autopilot).
 
-    def __init__(self, count, base_port=15560, speedup=1.0, starts=None, origins=None, wn=2.0,
+    starts: (count, 3) NED start positions (each one's ground height is its D); origins: each vehicle's
+    GPS_GLOBAL_ORIGIN (default: one shared origin). Row k of pos, vel, mode, armed, flying is vehicle
+    sysid0 + k; a test may read them, or change them (a vehicle rebooted on the ground), between passes.
+    `run` flies in the calling thread; `start` in a thread of its own, until `close` (or the with block)."""
+
+    def __init__(self, count, base_port=STAND_IN_BASE_PORT, speedup=1.0, starts=None, origins=None, wn=2.0,
                  host="127.0.0.1", sysid0=1, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA):
         self.n = count
         self.speedup = float(speedup)
@@ -74,7 +99,8 @@ class FakeFleet:
         self.next_due = [dict() for _ in range(count)]
         self.t_sim = 0.0
         self.setpoints = 0
-        self.stop = False
+        self.stop = False        # set: run returns at its next step, for good
+        self._thread = None
         self.silent = set()      # vehicle indices that neither answer nor stream (a lost link)
 
     def _send(self, k, msg):
@@ -176,10 +202,29 @@ class FakeFleet:
         self.pos[ground, 2] = self.ground[ground]
         self.t_sim += dt
 
+    def start(self, duration=None) -> "FakeFleet":
+        """Fly in a daemon thread for `duration` sim s (None: until `close`)."""
+        self._thread = threading.Thread(target=self.run, kwargs={"duration": duration}, name="fakefleet", daemon=True)
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        """Stop flying and close every vehicle's socket."""
+        self.stop = True
+        if self._thread is not None:
+            self._thread.join(5)
+        for sock in self.socks:
+            sock.close()
+
+    def __enter__(self) -> "FakeFleet":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
     def run(self, duration=None):
         dt = 0.01
         wall0 = time.monotonic()
-        self.stop = False
         while (duration is None or self.t_sim < duration) and not self.stop:
             target_wall = wall0 + (self.t_sim + dt) / self.speedup
             while True:
@@ -207,9 +252,9 @@ class FakeFleet:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="quadswarm.gcs.fakefleet")
+    ap = argparse.ArgumentParser(prog="quadswarm.testing.fakefleet")
     ap.add_argument("--count", type=int, default=4)
-    ap.add_argument("--base-port", type=int, default=15560)
+    ap.add_argument("--base-port", type=int, default=STAND_IN_BASE_PORT)
     ap.add_argument("--sysid0", type=int, default=1)
     ap.add_argument("--speedup", type=float, default=1.0)
     ap.add_argument("--duration", type=float, default=None, help="sim seconds, default forever")

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from quadswarm.geodesy import ARDUPILOT, Geodetic
 
-from ..autopilot.mission import AMSL_FRAMES, RELATIVE_ALT_FRAMES
+from ..autopilot.mission_items import AMSL_FRAMES, RELATIVE_ALT_FRAMES
 
 
 def global_to_local(st, lat: float, lon: float, alt: float, frame: int):

@@ -8,7 +8,7 @@ downloads answer count 0 and their non-empty uploads are refused (MAV_MISSION_UN
 
 As ground stations upload them: a float field may be NaN and MISSION_ITEM_INT's x/y INT32_MAX to
 mean "optional, use the default" (NaN yaw: keep the heading; NaN or INT32_MAX position: here), and
-fields a command leaves empty carry anything; `autopilot/mission.py: COMMAND_FIELDS` says which is
+fields a command leaves empty carry anything; `autopilot/mission_items.py: COMMAND_FIELDS` says which is
 which per command. An upload with an item the autopilot can not fly (command or frame unsupported,
 a required field NaN, a value infinite or out of range) is refused as a whole: the MISSION_ACK names
 the field (MAV_MISSION_INVALID_PARAM1..7) and a STATUSTEXT says "Mission refused: item N <field>
@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 from quadswarm.dialect import mavlink as M
 
 from ..autopilot import AUTO, Outcome, Severity
-from ..autopilot.mission import ItemProblem, MissionItem, Progress, check_mission_item
+from ..autopilot.mission_items import ItemProblem, MissionItem, Progress, check_mission_item
 from . import telemetry as T
 from .command import Command
-from .service import Service
+from .link_service import LinkService
 
 MAX_ITEMS = 720
 RETRY_S = 0.5
@@ -67,7 +67,7 @@ class Upload:
     tries: int = 0
 
 
-class MissionService(Service):
+class MissionService(LinkService):
     def __init__(self, host):
         super().__init__(host)
         self._up: Upload | None = None

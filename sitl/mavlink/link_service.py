@@ -1,4 +1,4 @@
-"""The base every MAVLink micro-service derives from (`template.py` starts a new one).
+"""`LinkService`: the base every MAVLink micro-service of the agent derives from (`template.py` starts a new one).
 
 A service is built with the Host (host.py: the snapshot, the autopilot's requests, the encoder),
 registers its message and command handlers with the Registry (registry.py), and may do work:
@@ -11,7 +11,7 @@ The agent calls only the hooks a service overrides.
 from __future__ import annotations
 
 
-class Service:
+class LinkService:
     def __init__(self, host):
         self.host = host
 
@@ -25,5 +25,5 @@ class Service:
         pass
 
 
-def overrides(service: Service, hook: str) -> bool:
-    return getattr(type(service), hook) is not getattr(Service, hook)
+def overrides(service: LinkService, hook: str) -> bool:
+    return getattr(type(service), hook) is not getattr(LinkService, hook)
