@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import importlib
 
-SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_zenoh",
+SUITES = ("tests.bench_core", "tests.bench_formation", "tests.bench_agent", "tests.bench_gcs", "tests.bench_plane",
           "tests.bench_fuzz", "tests.bench_peer", "tests.bench_clock", "tests.bench_testing", "tests.bench_signing",
           "tests.bench_view", "tests.bench_soak")
 
