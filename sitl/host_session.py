@@ -131,11 +131,13 @@ class HostSession:
             self.next_pub[sysid - self.board.first] = self.last_pub[sysid - self.board.first] = -1.0
 
     def _publish(self, live: np.ndarray) -> None:
-        """Every live vehicle due at its ZN_RATE: its observer state (when someone listens: Zenoh would
-        drop it unsent anyway) and its record in its cell's batch."""
+        """Every live vehicle due at its ZN_RATE (of sim time; flat out, where sim time has no rate, every
+        vehicle that moved on at each tick): its observer state (when someone listens: Zenoh would drop it
+        unsent anyway) and its record in its cell's batch."""
         s, nxt = self.board.slots, self.next_pub
         t = s["t"].copy()
-        due = np.flatnonzero(live & (t >= nxt - 1e-9) & (t > self.last_pub))
+        on_time = t >= nxt - 1e-9 if math.isfinite(self.s.speedup) else True
+        due = np.flatnonzero(live & on_time & (t > self.last_pub))
         if not due.size:
             return
         rate = s["rate"][due]
@@ -175,10 +177,12 @@ class HostSession:
 
     def period(self) -> float:
         """Wall s between ticks: half the shortest wake-up or publish period of the live agents, so none is
-        missed; 5 ms flat out."""
-        if not math.isfinite(self.s.speedup):
-            return 0.005
+        missed; flat out, the fastest ZN_RATE of wall time (20 Hz of sim time would be thousands of samples a
+        wall second per vehicle, for no observer that can take them)."""
         s = self.board.slots
+        if not math.isfinite(self.s.speedup):
+            rate = s["rate"][self.board.live(STALL_S)]
+            return 1.0 / float(rate.max()) if rate.size and rate.max() > 0 else 1.0 / DEFAULT_RATE_HZ
         live = self.board.live(STALL_S)
         sim = DEFAULT_RATE_HZ ** -1
         if live.any():

@@ -30,6 +30,7 @@ agents' sockets before they step, so each setpoint acts at the same sim instant 
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -38,6 +39,8 @@ from quadswarm.board import COLUMN, RUNNING, STALL_S, START_GRACE_S, SlotWriter
 from .jit import jit
 
 WAIT_S = 0.02          # wall s a waiting agent sleeps at most before it looks at its socket again
+SPIN_S = 0.0005        # wall s it polls first, while no more agents are behind it than there are cores
+CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 _WALL, _T, _STATE, _PID = COLUMN["wall"], COLUMN["t"], COLUMN["state"], COLUMN["pid"]
 
 
@@ -81,14 +84,23 @@ class SwarmEpoch:
 @jit
 def _others_min(words, ints, n_local, me, now, stall_s):
     """`Board.live` and the least t over it, leaving out row me, compiled: it runs several times a wake-up."""
+    return _others(words, ints, n_local, me, now, stall_s, math.inf)[0]
+
+
+@jit
+def _others(words, ints, n_local, me, now, stall_s, t):
+    """(The least t of the other live agents, how many of them are behind t)."""
     least = math.inf
+    behind = 0
     for row in range(n_local):
         if row == me or ints[row, _STATE] != RUNNING:
             continue
         age = now - words[row, _WALL]
         if age < stall_s or (ints[row, _PID] == 0 and age < START_GRACE_S):
             least = min(least, words[row, _T])
-    return least
+            if words[row, _T] < t - 1e-9:
+                behind += 1
+    return least, behind
 
 
 class Lockstep:
@@ -128,6 +140,13 @@ class Lockstep:
             return
         self.waits += 1
         b = self.board
+        if _others(b.words, b.ints, b.count, self.me, time.monotonic(), self.stall_s, t)[1] < CPUS:
+            # as few behind as there are cores: they run now, and finish within a wake-up; a sleep would
+            # cost the wake-up of a halted core (tens of µs in a VM) once per wake-up of the whole swarm
+            until = time.monotonic() + SPIN_S
+            while time.monotonic() < until:
+                if self.ready(t):
+                    return
         while True:
             self.writer.touch()
             seen = b.round()
