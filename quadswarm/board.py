@@ -8,7 +8,8 @@ tools read it (numpy only, no simulator code).
 Layout, one mapping:
 
     header   magic, version, the local sysid range (first, count), the lockstep barrier's round
-             (a futex word: see `Board.wait_round`), the host session's counters
+             (a futex word: see `Board.wait_round`), the host session's state (connected; listened: someone
+             subscribes to what it publishes) and its counters
     slots    one per local vehicle, sysids first..first+count-1 (`slots[sysid - first]`)
     service  one slot: the formation service's, for lockstep (`quadswarm gcs --lockstep FILE`)
     remote   one per sysid 1..250 (`remote[sysid - 1]`): vehicles of other hosts, written by this
@@ -34,6 +35,7 @@ Slot fields (local and remote alike; units s, m, m/s, rad; NED in the swarm fram
   heard_t     remote: the host's sim time when it was heard (the newest local agent's t)
   source      remote: the publishing Zenoh session, hashed to 63 bits (who owns the sysid)
   impostors   local: samples that named this sysid from another publisher (refused by the host session)
+  nbr_age     local: wall s since the oldest neighbour's slot was written, when this agent last read them
 
 The service slot's `t` is the sim time up to which the agents may run: a service that steps on the
 swarm clock writes it, and the agents wait for it as for a slower agent (`sitl.swarm_clock.Lockstep`).
@@ -51,16 +53,18 @@ from . import futex as _futex
 
 MAX_SYSID = 250
 MAGIC = 0x32445241424D5351          # b"QSMBARD2" little-endian
-VERSION = 2
+VERSION = 3
 SLOT = np.dtype([("wall", "<f8"), ("t", "<f8"), ("pos_ned", "<f8", 3), ("vel_ned", "<f8", 3), ("yaw", "<f8"),
                  ("armed", "<f8"), ("mode", "<f8"), ("state", "<i8"), ("pid", "<i8"), ("step", "<f8"),
                  ("pos_hist", "<f8", (2, 3)), ("vel_hist", "<f8", (2, 3)), ("rate", "<f8"), ("range", "<f8"),
-                 ("stale", "<f8"), ("heard_t", "<f8"), ("source", "<i8"), ("impostors", "<i8")], align=True)
+                 ("stale", "<f8"), ("heard_t", "<f8"), ("source", "<i8"), ("impostors", "<i8"), ("nbr_age", "<f8")],
+                align=True)
 # why a neighbour datum was refused: the host session counts each in header["dropped_by"][index]
 REASONS = ("size", "version", "count", "duplicate", "sysid", "cell", "value", "impostor", "source", "json",
            "type", "board")
 HEADER = np.dtype([("magic", "<i8"), ("version", "<i8"), ("first", "<i8"), ("count", "<i8"), ("round", "<i8"),
-                   ("session_pid", "<i8"), ("session_wall", "<f8"), ("connected", "<i8"), ("heard", "<i8"),
+                   ("session_pid", "<i8"), ("session_wall", "<f8"), ("connected", "<i8"), ("listened", "<i8"),
+                   ("heard", "<i8"),
                    ("dropped", "<i8"), ("published", "<i8"), ("dropped_by", "<i8", len(REASONS))], align=True)
 EMPTY, RUNNING, STOPPED, REMOTE = 0, 1, 2, 3
 START_GRACE_S = 10.0     # wall s an expected agent may take to write its slot the first time

@@ -162,15 +162,22 @@ class Agent:
 
     def next_dt(self) -> float:
         """Sim seconds the next wake-up integrates: --wake-ms, or while idle up to IDLE_WAKE_S but never
-        longer than the fastest enabled telemetry stream's or, with Zenoh, the plane's interval (rates hold
-        on the ground too)."""
+        longer than the fastest enabled telemetry stream's or, while anyone reads its state, the plane's
+        interval (rates hold on the ground too)."""
         if not self.idle() or self.lockstep is not None:    # lockstep: every agent on one grid
             return self.dt
         fastest = self.streams.fastest_interval()
-        if self.cfg.zenoh_connect:              # the plane publishes on the ground too (a board with no host
-            fastest = min(fastest, 1.0 / self.params["ZN_RATE"])    # session has no one to publish for)
+        if self._published():                   # the plane publishes on the ground too
+            fastest = min(fastest, 1.0 / self.params["ZN_RATE"])
         n = int(min(IDLE_WAKE_S, fastest) / self.dt + 1e-9)
         return self.dt * max(1, n)
+
+    def _published(self) -> bool:
+        """Someone may read this agent's state at ZN_RATE: its own Zenoh session's observers, or those of
+        its host session while anyone subscribes to what it publishes (no Zenoh at all: no one)."""
+        if isinstance(self.neighbour_link, BoardLink):
+            return bool(self.cfg.zenoh_connect) and self.neighbour_link.listened
+        return self.neighbour_link is not None
 
     def wake(self, dt: float | None = None, look: bool = True) -> None:
         if look and self.transport.wait_readable(0):

@@ -41,10 +41,11 @@ _STATE, _PID, _HPOS, _HVEL, _HEARD = COLUMN["state"], COLUMN["pid"], COLUMN["pos
 def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, now_wall, stall_s, lockstep, k, step,
            out_ids, out_pos, out_vel, out_r):
     """Fill the out_ arrays with the neighbours within radius, nearest first (ties by sysid); returns (how
-    many, slots refused). Sysids are visited in order, local ones on their rows, the others on their
+    many, slots refused, wall s since the oldest local neighbour's slot was written). Sysids are visited in order, local ones on their rows, the others on their
     remote rows (the host session never writes a local sysid's remote row), then sorted stably by range."""
     n = 0
     bad = 0
+    oldest = 0.0
     t_k = k * step
     b = k % 2
     r2max = radius * radius
@@ -81,6 +82,8 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
         d2 = dx * dx + dy * dy + dz * dz
         if d2 > r2max:
             continue
+        if local:
+            oldest = max(oldest, now_wall - words[row, _WALL])
         out_ids[n], out_r[n] = sysid, math.sqrt(d2)
         out_pos[n, 0], out_pos[n, 1], out_pos[n, 2] = x, y, z
         out_vel[n, 0], out_vel[n, 1], out_vel[n, 2] = vx, vy, vz
@@ -91,19 +94,19 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
         out_r[:n] = out_r[:n][order]
         out_pos[:n] = out_pos[:n][order]
         out_vel[:n] = out_vel[:n][order]
-    return n, bad
+    return n, bad, oldest
 
 
 def query(board: Board, me: int, pos_ned, t: float, radius: float, stale_s: float, out: Neighbours,
-          lockstep: bool = False, k: int = 0, step: float = 0.0, stall_s: float = STALL_S) -> int:
+          lockstep: bool = False, k: int = 0, step: float = 0.0, stall_s: float = STALL_S) -> tuple[int, float]:
     """Fill `out` with the neighbours of local sysid `me` (0: none) standing at pos_ned at sim time t:
     within radius (m), heard within stale_s (sim s); in lockstep as of wake-up k (of `step` sim s).
-    Returns the slots refused as bad input."""
-    n, bad = _query(board.words, board.ints, board.count, board.first, me - board.first if me else -1,
+    Returns (the slots refused as bad input, wall s since the oldest local neighbour's slot was written)."""
+    n, bad, oldest = _query(board.words, board.ints, board.count, board.first, me - board.first if me else -1,
                     float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]), float(t), float(radius), float(stale_s),
                     time.monotonic(), stall_s, lockstep, k, step, out.sysid, out.pos_ned, out.vel_ned, out.r)
     out.n = n
-    return bad
+    return bad, oldest
 
 
 class BoardLink:
@@ -121,6 +124,11 @@ class BoardLink:
         self._impostors_told = 0
         self._told_t = -math.inf
 
+    @property
+    def listened(self) -> bool:
+        """Someone subscribes to what the host session publishes (its observer keys, its cells)."""
+        return bool(self.board.header["listened"][0])
+
     def tick(self) -> None:
         st, p, w = self.state, self.params, self.writer
         settings = (p["ZN_RATE"], p["ZN_RANGE"], p["ZN_STALE"])
@@ -128,8 +136,10 @@ class BoardLink:
             w.settings(*settings)
             self._settings = settings
         k = round(st.t / w.step) - 1 if w.step > 0 else 0     # the wake-up just integrated began at k * step
-        self.refused += query(self.board, st.sysid, st.pos_ned, st.t, settings[1], settings[2], self.nbrs,
-                              self.lockstep, k, w.step)
+        refused, oldest = query(self.board, st.sysid, st.pos_ned, st.t, settings[1], settings[2], self.nbrs,
+                                self.lockstep, k, w.step)
+        self.refused += refused
+        w.slot["nbr_age"] = oldest
         self.set_neighbours(st.sysid, self.nbrs)
         h = self.board.header[0]
         st.zn_connected = bool(h["connected"]) and time.monotonic() - h["session_wall"] < 2.0

@@ -19,7 +19,11 @@ lease. It cannot open without a router: it retries every RETRY_WALL_S, and once 
 reconnects by itself when the router comes back (tokens and subscriptions are declared again). It
 says once on stderr when the plane goes down (no router answers: other hosts and observers see
 nothing, the agents still keep clear of each other on the board) and when it is back; the header's
-`connected` says the same to the agents (STAT_ZN_* and the agent's `zn_connected`).
+`connected` says the same to the agents (STAT_ZN_* and the agent's `zn_connected`), and `listened`
+whether anyone subscribes to the observer keys: while no one does, an idle agent on the ground need not
+write its slot at ZN_RATE, and wakes as seldom as one with no plane. Its publishers send to other
+sessions only (`Locality.REMOTE`): its own subscriptions, to its cells and to its vehicles' keys for
+impostors, must not count as listeners.
 """
 from __future__ import annotations
 
@@ -82,8 +86,9 @@ class HostSession:
         self._sn = 0
         self._up = None                                           # the plane's last announced state
         self._next_check = 0.0
+        self._unheard = 0                                         # checks in a row that found no subscriber
         h = board.header[0:1]
-        h["session_pid"], h["connected"] = os.getpid(), 0
+        h["session_pid"], h["connected"], h["listened"] = os.getpid(), 0, 1
 
     # ---- the session -----------------------------------------------------------------
     def _open(self) -> bool:
@@ -111,16 +116,24 @@ class HostSession:
         self._up = up
 
     def _check_link(self, wall: float) -> None:
+        """Once every CHECK_WALL_S: is a router there, and does anyone subscribe to the observer keys? (Other
+        hosts hear the cells; a vehicle idle on the ground is fresh to them at less than ZN_RATE.)"""
         if wall < self._next_check:
             return
         self._next_check = wall + CHECK_WALL_S
         self._say_plane(bool(list(self.session.info.routers_zid())))
+        heard = any(v.publisher.matching_status.matching for v in self.vehicles.values())
+        # taken as listened from the start, and as not only after two checks in a row: a subscriber's
+        # interest reaches a new publisher a moment after it is declared, and its first samples count
+        self._unheard = 0 if heard else self._unheard + 1
+        self.board.header["listened"] = 1 if heard or self._unheard < 2 else 0
 
     # ---- the board's vehicles --------------------------------------------------------
     def _declare(self, sysid: int) -> _Vehicle:
         sw, ses = self.s.swarm, self.session
         return _Vehicle(ses.liveliness().declare_token(nb.token_key(sw, sysid)),
-                        ses.declare_publisher(nb.state_key(sw, sysid), congestion_control=zenoh.CongestionControl.BLOCK))
+                        ses.declare_publisher(nb.state_key(sw, sysid), congestion_control=zenoh.CongestionControl.BLOCK,
+                                              allowed_destination=zenoh.Locality.REMOTE))
 
     def _follow_vehicles(self, live: np.ndarray) -> None:
         up = set((np.flatnonzero(live) + self.board.first).tolist())
@@ -161,7 +174,8 @@ class HostSession:
             pub = self.cell_pubs.get(cell)
             if pub is None:
                 pub = self.cell_pubs[cell] = self.session.declare_publisher(
-                    nb.cell_key(self.s.swarm, cell, self.zid), congestion_control=zenoh.CongestionControl.BLOCK)
+                    nb.cell_key(self.s.swarm, cell, self.zid), congestion_control=zenoh.CongestionControl.BLOCK,
+                    allowed_destination=zenoh.Locality.REMOTE)
             self._sn += 1
             pub.put(nb.pack_batch(states), source_info=zenoh.SourceInfo(pub.id, self._sn))
             self.board.header["published"] += len(states)

@@ -1,6 +1,7 @@
 """The neighbour plane at the machine's limit (issue 19): `python -m tests.bench_plane [--quick] [--counts 100,200,250]`.
 
-Every figure is measured side by side in one run, on this machine, against the same flight without the plane:
+Every figure is measured side by side in one run, on this machine, against the same flight without the plane,
+each flight --repeat times (2), interleaved, the worst pass/fail figure and the median CPU reported:
 
 1. Formation at real time, default settings: `quadswarm spawn --count N --speedup 1 --layout grid` (plane and
    on-board avoidance on, the host session and its router forked by spawn), then `quadswarm gcs --count N
@@ -18,8 +19,9 @@ Every figure is measured side by side in one run, on this machine, against the s
    spacing 1.5 m and at 5 m (ZN_RANGE 15 m: ~120 and ~28 neighbours in range) cost the agents the same
    within 10 %.
 3. USS per agent under spawn with the plane on: <= 8 MB.
-4. Neighbour age. On a host: the age of every live slot (now - the slot's last write) at random instants,
-   which is what an agent reading its neighbours at its own wake-up sees: p99 <= one wake-up (40 ms) + 5 ms.
+4. Neighbour age. On a host: what each agent saw when it read its neighbours, the wall time since its oldest
+   neighbour's slot was written (the slot field `nbr_age`, sampled at random instants while every vehicle
+   flies: on the ground an idle agent nobody observes wakes every 100 ms): p99 <= one wake-up (40 ms) + 5 ms.
    Across two hosts (network namespaces, `--hosts`, root only): 25 agents per host, each host a spawn with
    its own router, routers linked; a probe in host A publishes a batch every 20 ms whose record's t is
    CLOCK_MONOTONIC at the put (one clock for every namespace of a machine); host B's session writes it into
@@ -57,7 +59,8 @@ def pct(values, q):
 
 
 class BoardWatch(threading.Thread):
-    """Samples the board every 50 ms wall: the closest airborne pair, and slot ages at those instants."""
+    """Samples the board every 30-70 ms wall: the closest airborne pair, and the neighbour age each agent
+    saw at its latest read (`nbr_age`: wall s since its oldest neighbour's slot was written)."""
 
     def __init__(self, board: Board):
         super().__init__(daemon=True)
@@ -69,8 +72,9 @@ class BoardWatch(threading.Thread):
         s = self.board.slots
         while not self.stop_event.wait(random.uniform(0.03, 0.07)):
             live = self.board.live(2.0) & (s["pid"] != 0)
-            now = time.monotonic()
-            self.ages.extend((now - s["wall"][live]).tolist())
+            if (-s["pos_ned"][live, 2] > AIRBORNE_M).all():     # every agent flying: all on 40 ms wake-ups
+                age = s["nbr_age"][live]
+                self.ages.extend(age[age > 0].tolist())
             pos = s["pos_ned"][live]
             up = -pos[:, 2] > AIRBORNE_M
             if up.sum() >= 2:
@@ -266,20 +270,34 @@ def describe(r: dict) -> str:
     return (f"{r['tag']}: exit {r['code']}, {r['wall']:.0f} s wall; link losses {r['losses']}, backlog warnings "
             f"{r['backlog']}; RTF min {r['rtf_min']:.4f} median {r['rtf_median']:.4f}; closest airborne "
             f"{r['closest']:.2f} m {r['pair']}; CPU/agent {r['cpu_agent']:.2f} % (all agents {r['cpu_agents_total']:.0f} %"
-            + (f"; {h}" if h else "") + f"); USS/agent {r['uss']:.1f} MB; slot age p50 {1e3 * r['age_p50']:.1f} ms "
-            f"p99 {1e3 * r['age_p99']:.1f} ms")
+            + (f"; {h}" if h else "") + f"); USS/agent {r['uss']:.1f} MB; neighbour age p50 {1e3 * r['age_p50']:.1f} ms "
+            f"p99 {1e3 * r['age_p99']:.1f} ms (oldest neighbour at each read)")
 
 
 def per_agent_total(r: dict) -> float:
     return (r["cpu_agents_total"] + sum(r["helpers"].values())) / r["count"]
 
 
+def merged(runs: list[dict]) -> dict:
+    """Repeated runs of one configuration as one: the worst of each pass/fail figure, the median CPU and
+    memory, the ages of every run."""
+    r = dict(runs[0])
+    r.update(losses=sum(x["losses"] for x in runs), backlog=sum(x["backlog"] for x in runs),
+             rtf_min=min(x["rtf_min"] for x in runs), closest=min(x["closest"] for x in runs),
+             cpu_agent=statistics.median(x["cpu_agent"] for x in runs),
+             cpu_total=statistics.median(per_agent_total(x) for x in runs), uss=statistics.median(x["uss"] for x in runs),
+             age_p50=statistics.median(x["age_p50"] for x in runs), age_p99=max(x["age_p99"] for x in runs),
+             runs=len(runs))
+    return r
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m tests.bench_plane")
-    ap.add_argument("--quick", action="store_true", help="N=50 on and off, spacing 1.5 vs 5 at N=50, no hosts")
+    ap.add_argument("--quick", action="store_true", help="N=50 on and off, spacing 1.5 vs 5 at N=50, no hosts, once")
     ap.add_argument("--counts", default=None, help="swarm sizes flown with the plane on and off (default 100,200)")
     ap.add_argument("--report", default=None, help="sizes flown with the plane on only (default 250)")
     ap.add_argument("--spacing-count", type=int, default=None, help="N of the 1.5 m vs 5 m comparison (default 100)")
+    ap.add_argument("--repeat", type=int, default=None, help="every flight this many times, interleaved (default 2)")
     ap.add_argument("--hosts", action="store_true", help="also the two-namespace latency (root only)")
     ap.add_argument("--probe", nargs=3, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -288,25 +306,27 @@ def main(argv=None) -> int:
     counts = [int(c) for c in (a.counts or ("50" if a.quick else "100,200")).split(",") if c]
     report = [int(c) for c in (a.report if a.report is not None else ("" if a.quick else "250")).split(",") if c]
     spacing_n = a.spacing_count or (50 if a.quick else 100)
+    repeat = a.repeat or (1 if a.quick else 2)
     print(f"quadswarm neighbour-plane bench on {os.cpu_count()} cores; load average "
           f"{', '.join(f'{x:.1f}' for x in os.getloadavg())} before", flush=True)
     print(f"board query: {board_query_us():.2f} us per agent wake-up over 200 slots (ZN_RANGE 15 m)", flush=True)
-    rows, results = [], {}
+    rows, runs = [], {}
+    jobs = [(n, p, 2.0) for n in counts for p in (True, False)] + [(n, True, 2.0) for n in report]
+    jobs += [(spacing_n, True, 1.5), (spacing_n, True, 5.0)]
     with tempfile.TemporaryDirectory(prefix="qs-bench-plane-") as d:
-        jobs = [(n, p, 2.0) for n in counts for p in (True, False)] + [(n, True, 2.0) for n in report]
-        jobs += [(spacing_n, True, 1.5), (spacing_n, True, 5.0)]
-        for n, plane, spacing in jobs:
-            if (n, plane, spacing) in results:
-                continue
-            try:
-                r = fly(n, plane, spacing, d)
-            except Exception as e:        # noqa: BLE001 - a run that cannot be measured is reported, the others go on
-                print(f"N={n} plane {'on' if plane else 'off'} spacing {spacing:g}: not measured: {e}", flush=True)
-                continue
-            results[(n, plane, spacing)] = r
-            print(describe(r), flush=True)
-            if r["code"] != 0:
-                print("  service's last lines: " + " | ".join(r["tail"]), flush=True)
+        for _ in range(repeat):
+            for job in dict.fromkeys(jobs):
+                n, plane, spacing = job
+                try:
+                    r = fly(n, plane, spacing, d)
+                except Exception as e:    # noqa: BLE001 - a run that cannot be measured is reported, the others go on
+                    print(f"N={n} plane {'on' if plane else 'off'} spacing {spacing:g}: not measured: {e}", flush=True)
+                    continue
+                runs.setdefault(job, []).append(r)
+                print(describe(r), flush=True)
+                if r["code"] != 0:
+                    print("  service's last lines: " + " | ".join(r["tail"]), flush=True)
+    results = {job: merged(rs) for job, rs in runs.items()}
     for (n, plane, spacing), r in sorted(results.items()):
         if not plane or spacing != 2.0:
             continue
@@ -316,13 +336,13 @@ def main(argv=None) -> int:
                      "met" if ok else "missed"))
         off = results.get((n, False, spacing))
         if off:
-            added = per_agent_total(r) - per_agent_total(off)
-            rows.append((f"CPU the plane adds per agent, N={n} ({per_agent_total(r):.3f} on vs "
-                         f"{per_agent_total(off):.3f} % off, host session and router included)",
+            added = r["cpu_total"] - off["cpu_total"]
+            rows.append((f"CPU the plane adds per agent, N={n} (median of {r['runs']}: {r['cpu_total']:.3f} on vs "
+                         f"{off['cpu_total']:.3f} % off, host session and router included)",
                          f"{added:+.3f} % of a core", "<= 0.1 %", f"{0.1 / added:.2f}x" if added > 0 else "within noise"))
         rows.append((f"USS per agent with the plane, N={n}", f"{r['uss']:.2f} MB" + (f" (off {off['uss']:.2f})" if off else ""),
                      "<= 8 MB", f"{8.0 / r['uss']:.2f}x"))
-        rows.append((f"neighbour age on a host, N={n} (slot ages at random instants)",
+        rows.append((f"neighbour age on a host, N={n} (the oldest neighbour at each agent's read)",
                      f"p50 {1e3 * r['age_p50']:.1f} ms, p99 {1e3 * r['age_p99']:.1f} ms", "p99 <= 45 ms",
                      f"{0.045 / r['age_p99']:.2f}x"))
     dense, sparse = results.get((spacing_n, True, 1.5)), results.get((spacing_n, True, 5.0))
