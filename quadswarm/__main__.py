@@ -21,7 +21,7 @@ COMMANDS = {
     "plot": ("quadswarm.gcs.plot:main", "draw the thesis's figures from a --record CSV"),
     "figures": ("quadswarm.sitl.figures:main", "reproduce the chapter 3 and 4 figures of the flight core"),
     "router": ("quadswarm.sitl.router:main", "a Zenoh router for multi-host swarms"),
-    "clock": ("quadswarm.sitl.clock_zenoh:main", "serve a swarm clock that agents join with --clock zenoh"),
+    "clock": ("quadswarm.sitl.clock_server:main", "serve a swarm clock that agents join with --clock zenoh"),
 }
 
 

@@ -38,7 +38,7 @@ Slot fields (local and remote alike; units s, m, m/s, rad; NED in the swarm fram
   nbr_age     local: wall s since the oldest neighbour's slot was written, when this agent last read them
 
 The service slot's `t` is the sim time up to which the agents may run: a service that steps on the
-swarm clock writes it, and the agents wait for it as for a slower agent (`sitl.swarm_clock.Lockstep`).
+swarm clock writes it, and the agents wait for it as for a slower agent (`sitl.barrier.Lockstep`).
 """
 from __future__ import annotations
 

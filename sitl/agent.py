@@ -6,7 +6,7 @@ The process wires three pieces that meet at the state snapshot (`sitl/state.py`)
                  \\-> VehicleState snapshot ->  MAVLink services (sitl/mavlink/), the neighbour link
     services  -> typed requests ->  autopilot
 
-and runs them in one loop paced on SIM time (`clock.Pacer`): each wake-up integrates ``--wake-ms``
+and runs them in one loop paced on SIM time (`pacer.Pacer`): each wake-up integrates ``--wake-ms``
 of sim time (20 physics steps of 2 ms by default; while disarmed on the ground up to 100 ms), then
 sleeps until wall time catches up with sim time / speedup (``--speedup max`` never sleeps),
 answering datagrams as they come meanwhile. Every timestamp (time_boot_ms, SYSTEM_TIME) and every
@@ -38,7 +38,7 @@ from quadswarm.board import SlotWriter
 
 from .avoidance import compile_now
 from .board_link import BoardLink
-from .clock import Pacer
+from .pacer import Pacer
 from .config import AgentConfig, build_parser, config_from_args
 from .mavlink import build_services
 from .mavlink.host import Host
@@ -48,7 +48,7 @@ from .mavlink.signing import SigningService, startup_key, streams_file
 from .mavlink.streams import StreamService
 from .mavlink.udp import UdpTransport, parse_endpoint
 from .state import VehicleState
-from .swarm_clock import Lockstep
+from .barrier import Lockstep
 from .warmup import warm_up
 from .zenoh_plane import NeighbourLink, PlaneSettings, ZenohPlane
 
@@ -255,7 +255,7 @@ def run_config(cfg: AgentConfig, install_signals: bool = True, board=None) -> in
     swarm's shared board, see `Agent`)."""
     try:
         if cfg.clock == "zenoh" and cfg.epoch is None:
-            from .clock_zenoh import fetch
+            from .clock_server import fetch
             cfg.epoch = fetch(cfg.swarm, cfg.zenoh_connect, cfg.zenoh_config)
             warm_up()              # the kernel's first compile would otherwise put it a debt behind the epoch
             if cfg.epoch.speedup != cfg.speedup:

@@ -18,7 +18,7 @@ from quadswarm.signing import key_from_flags
 from .autopilot.control import POS_LIMIT_M
 from .mavlink.udp import parse_endpoint
 from .neighbours import check_swarm_name
-from .swarm_clock import SwarmEpoch
+from .epoch import SwarmEpoch
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 DEFAULT_WAKE_MS = 40.0

@@ -3,7 +3,7 @@
 `SpawnClock` takes the epoch just before the first fork, maps the board (`quadswarm.board`) every child
 inherits, marks each slot expected before its agent starts (so a lockstep barrier waits for late
 forks instead of racing ahead), and frees a dead agent's slot. With `--clock zenoh` it first asks
-the swarm's clock (`clock_zenoh.py`) for the epoch, so a second host's spawn runs on the first's,
+the swarm's clock (`clock_server.py`) for the epoch, so a second host's spawn runs on the first's,
 and takes its own only if none answers within JOIN_TIMEOUT_S; then it forks a child that serves the
 epoch in force to standalone agents and later hosts.
 """
@@ -19,7 +19,7 @@ from quadswarm.board import Board
 
 from .config import AgentConfig
 from .forking import fork_child
-from .swarm_clock import SwarmEpoch
+from .epoch import SwarmEpoch
 
 JOIN_TIMEOUT_S = 3.0     # wall s a spawn asks the swarm clock before it takes an epoch of its own
 
@@ -75,7 +75,7 @@ class SpawnClock:
     def serve_over_zenoh(self, swarm: str, connect, zenoh_config: str | None, announce) -> int:
         """Fork the child that answers quadswarm/<swarm>/clock with this epoch; returns its pid."""
         def body():
-            from .clock_zenoh import serve
+            from .clock_server import serve
             stop = threading.Event()
             signal.signal(signal.SIGTERM, lambda *_: stop.set())
             return serve(self.epoch, swarm, connect, zenoh_config, stop, announce)
@@ -91,7 +91,7 @@ def _fetch_in_child(swarm: str, connect, zenoh_config) -> SwarmEpoch | None:
     r, w = os.pipe()
 
     def body():
-        from .clock_zenoh import fetch
+        from .clock_server import fetch
         os.close(r)
         try:
             doc = json.dumps(fetch(swarm, connect, zenoh_config, JOIN_TIMEOUT_S).to_json())

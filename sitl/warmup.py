@@ -16,7 +16,7 @@ def warm_up() -> None:
     from .autopilot import Autopilot
     from .avoidance import Neighbours, compile_now
     from .board_link import query
-    from .swarm_clock import Lockstep
+    from .barrier import Lockstep
     from .vehicle import Vehicle
     v = Vehicle(pos_ned=(0.0, 0.0, 0.0))
     ap = Autopilot(v)

@@ -13,7 +13,7 @@ import time
 
 import pytest
 
-from quadswarm.sitl.swarm_clock import SwarmEpoch
+from quadswarm.sitl.epoch import SwarmEpoch
 from tests.agentproc import REPO, Gcs, agent_cmd, free_port_block, router, stop_process
 from tests.swarmboard import spawned
 

@@ -96,7 +96,7 @@ class Server:
         from quadswarm.sitl.agent import run_config
         from quadswarm.board import Board
         from quadswarm.sitl.config import AgentConfig
-        from quadswarm.sitl.swarm_clock import SwarmEpoch
+        from quadswarm.sitl.epoch import SwarmEpoch
         cfgs = [(AgentConfig(**{**a["cfg"], "epoch": SwarmEpoch(**a["cfg"]["epoch"])}), a["log"]) for a in req["agents"]]
         path = req["board"]
         return {"pids": [self.fork(log, lambda cfg=cfg: run_config(cfg, board=Board.open(path))) for cfg, log in cfgs]}

@@ -41,7 +41,7 @@ from quadswarm.ports import free_port_block
 from quadswarm.signing import write_key_file
 from quadswarm.board import Board
 from quadswarm.sitl.neighbours import state_key
-from quadswarm.sitl.swarm_clock import SwarmEpoch
+from quadswarm.sitl.epoch import SwarmEpoch
 
 from . import launcher as _launcher
 from .forkserver import STOP_GRACE_S

@@ -17,7 +17,7 @@ import time
 from quadswarm.cli import Parser, parse_args_with_config, parse_speedup, usage_error
 
 from .neighbours import check_swarm_name
-from .swarm_clock import SwarmEpoch
+from .epoch import SwarmEpoch
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint, session_config
 
 PROG = "quadswarm clock"

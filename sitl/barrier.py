@@ -1,38 +1,28 @@
-"""One clock for a swarm: a shared epoch, and lockstep on demand.
+"""Lockstep (`spawn --lockstep`): one agent's side of the barrier on its host's board.
 
-Shared epoch (`SwarmEpoch`). Without it each agent counts sim time from its own boot, and a spawn's
-forks start over about a second of wall time: at --speedup 20 their clocks sat ~18 s of sim time
-apart. With it, sim time is swarm time: an agent started at any moment begins at the sim time the
-epoch says (rounded up to the wake grid, so every agent wakes at the same sim instants), and its
-time_boot_ms, SYSTEM_TIME and Zenoh `t` agree with every other agent's. `spawn` takes the epoch
-just before it forks; a standalone agent gets one with `--clock zenoh` from the swarm's clock
-(`quadswarm clock`, or a spawn with `--clock zenoh`). CLOCK_MONOTONIC is per host, so the epoch
-travels as Unix time (microseconds) and each host turns it into its own monotonic time.
+Paced agents run at whatever rate the scheduler gives them: overloaded, they drift apart. In lockstep an
+agent does not start a wake-up until every live agent of the board has reached its sim time: no agent
+advances past the slowest, whatever the speedup (`max` included, then the swarm runs as fast as its
+slowest member). It is the barrier of ArduPilot's shared-memory lockstep proposal, without a
+coordinator: each agent reads every slot of the shared board (`quadswarm.board`). An agent that stops
+writing (killed, frozen by SIGSTOP, stuck) is out of the barrier after `stall_s` wall seconds, so one
+agent can never freeze the swarm; one that comes back is waited for again. While waiting the agent
+keeps answering MAVLink.
 
-Lockstep (`Lockstep`, `spawn --lockstep`). Paced agents still run at whatever rate the scheduler
-gives them: overloaded, they drift apart. In lockstep an agent does not start a wake-up until every
-live agent of the board has reached its sim time: no agent advances past the slowest, whatever the
-speedup (`max` included, then the swarm runs as fast as its slowest member). It is the barrier of
-ArduPilot's shared-memory lockstep proposal, without a coordinator: each agent reads every slot of
-the shared board (`quadswarm.board`). An agent that stops writing (killed, frozen by SIGSTOP, stuck) is
-out of the barrier after `stall_s` wall seconds, so one agent can never freeze the swarm; one that
-comes back is waited for again. While waiting the agent keeps answering MAVLink.
+Paced or in lockstep, an agent's neighbours come from the same board (`board_link`); in lockstep it
+reads each other agent's state at the wake-up it just integrated, exact, so a run is the same every
+time (the host's Zenoh session carries the states to other hosts and observers either way).
 
-Paced or in lockstep, an agent's neighbours come from the same board (`board_link`); in lockstep
-it reads each other agent's state at the wake-up it just integrated, exact, so a run is the same
-every time (the host's Zenoh session carries the states to other hosts and observers either way).
-
-A formation service can take part (`quadswarm gcs --lockstep FILE`, gcs/lockstep.py): it writes to
-the board's service slot the sim time up to which the agents may run, and moves it on one wake-up
-after it has read their telemetry and sent its setpoints. Every datagram it sent is then on the
-agents' sockets before they step, so each setpoint acts at the same sim instant in every run.
+A formation service can take part (`quadswarm gcs --lockstep FILE`, gcs/lockstep.py): it writes to the
+board's service slot the sim time up to which the agents may run, and moves it on one wake-up after it
+has read their telemetry and sent its setpoints. Every datagram it sent is then on the agents' sockets
+before they step, so each setpoint acts at the same sim instant in every run.
 """
 from __future__ import annotations
 
 import math
 import os
 import time
-from dataclasses import dataclass
 
 from quadswarm.board import COLUMN, RUNNING, STALL_S, START_GRACE_S, SlotWriter
 
@@ -42,43 +32,6 @@ WAIT_S = 0.02          # wall s a waiting agent sleeps at most before it looks a
 SPIN_S = 0.0005        # wall s it polls first, while no more agents are behind it than there are cores
 CPUS = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 _WALL, _T, _STATE, _PID = COLUMN["wall"], COLUMN["t"], COLUMN["state"], COLUMN["pid"]
-
-
-@dataclass(frozen=True)
-class SwarmEpoch:
-    """The instant sim time 0 of the swarm: unix_us (Unix time, microseconds) and speedup."""
-
-    unix_us: int
-    speedup: float
-
-    @classmethod
-    def now(cls, speedup: float) -> "SwarmEpoch":
-        return cls(int(time.time() * 1e6), speedup)
-
-    def monotonic(self) -> float:
-        """The epoch on this host's time.monotonic() scale."""
-        return self.unix_us / 1e6 - (time.time() - time.monotonic())
-
-    def sim_now(self) -> float:
-        """Swarm sim time now, s (paced: (now - epoch) x speedup; flat out there is no wall relation: 0)."""
-        if not math.isfinite(self.speedup):
-            return 0.0
-        return max(0.0, (time.monotonic() - self.monotonic()) * self.speedup)
-
-    def first_step(self, wake_s: float, step_s: float) -> int:
-        """The physics step an agent starting now begins at: the next point of the wake grid."""
-        return int(math.ceil(self.sim_now() / wake_s - 1e-9)) * round(wake_s / step_s)
-
-    def to_json(self) -> dict:
-        return {"epoch_unix_us": self.unix_us, "speedup": "max" if math.isinf(self.speedup) else self.speedup}
-
-    @classmethod
-    def from_json(cls, d: dict) -> "SwarmEpoch":
-        us, sp = d["epoch_unix_us"], d["speedup"]
-        speedup = math.inf if sp == "max" else float(sp)
-        if not (isinstance(us, int) and us > 0 and speedup > 0):
-            raise ValueError("bad swarm clock")
-        return cls(us, speedup)
 
 
 @jit

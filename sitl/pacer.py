@@ -1,7 +1,7 @@
 """Sim time against wall time: when the next wake-up is due, and how busy the agent is.
 
 Sim time is the vehicle's own (`Vehicle.t`: counted from boot, or from the swarm's epoch, see
-`swarm_clock.py`); the agent integrates it in wake-ups and `Pacer` says how long to wait before
+`epoch.py`); the agent integrates it in wake-ups and `Pacer` says how long to wait before
 the next one so that sim time runs at `speedup` x wall time from (wall0, sim0) (inf: never wait).
 Falling more than a second behind drops the debt rather than bursting to catch up: an overloaded
 agent then lags the swarm's epoch for good, which is what lockstep prevents.
