@@ -250,9 +250,16 @@ class Agent:
         self.transport.close()
 
 
-def run_config(cfg: AgentConfig, install_signals: bool = True, board=None) -> int:
-    """Build and run one agent; returns an exit code. Used by `main` and by forked children (board: the
-    swarm's shared board, see `Agent`)."""
+EXIT_SETTING, EXIT_PORT = 2, 3     # spawn's children: a setting refused, a port it cannot listen on (never flew)
+
+
+def run_config(cfg: AgentConfig, install_signals: bool = True, board=None, prog: str = "quadswarm agent",
+               port_exit: int = 1) -> int:
+    """Build and run one agent until SIGTERM (and SIGINT, with install_signals); returns an exit code:
+    EXIT_SETTING for a setting it refuses, port_exit for a port it cannot listen on (`quadswarm agent`
+    exits 1; spawn's children EXIT_PORT, so spawn knows a restart would fail alike). Used by `main`, by
+    spawn's children and by the test fork server (board: the host's shared board, see `Agent`); prog
+    prefixes what it says on stderr."""
     try:
         if cfg.clock == "zenoh" and cfg.epoch is None:
             from .clock_server import fetch
@@ -263,19 +270,19 @@ def run_config(cfg: AgentConfig, install_signals: bool = True, board=None) -> in
                                  f"{cfg.speedup:g}: give --speedup {cfg.epoch.speedup:g}")
         agent = Agent(cfg, board=board)
     except ValueError as e:
-        print(f"quadswarm agent: error: {e}", file=sys.stderr)
-        return 2
+        print(f"{prog}: error: {'' if prog.endswith('agent') else f'agent sysid {cfg.sysid}: '}{e}", file=sys.stderr)
+        return EXIT_SETTING
     except OSError as e:
-        print(f"quadswarm agent: error: sysid {cfg.sysid}: cannot listen on {cfg.bind}:{cfg.port}: "
-              f"{e.strerror or e}", file=sys.stderr)
-        return 1
+        print(f"{prog}: error: {'' if prog.endswith('agent') else 'agent '}sysid {cfg.sysid}: cannot listen on "
+              f"{cfg.bind}:{cfg.port}: {e.strerror or e}", file=sys.stderr)
+        return port_exit
     for prob in agent.param_problems:
-        print(f"quadswarm agent: warning: {prob}", file=sys.stderr)
+        print(f"{prog}: warning: {prob}", file=sys.stderr)
 
     def stop(signum, frame):
         agent.running = False
+    signal.signal(signal.SIGTERM, stop)
     if install_signals:
-        signal.signal(signal.SIGTERM, stop)
         signal.signal(signal.SIGINT, stop)
     try:
         agent.run()

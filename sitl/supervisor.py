@@ -20,20 +20,18 @@ child: SIGTERM, STOP_GRACE_S, then SIGKILL.
 from __future__ import annotations
 
 import os
-import signal
 import socket
 import sys
 import time
 
 from . import forking
+from .agent import EXIT_PORT, EXIT_SETTING
 from .config import AgentConfig
 from .restart import RESTART_WINDOW_S, RestartPolicy
 
 PROG = "quadswarm spawn"
 POLL_S = 0.1
 WATCH_S = 1.0             # how often a joined router is checked
-# an agent's exit codes for a setting it refused (2) or a port it cannot listen on (3): it never flew
-START_ERRORS = (2, 3)
 
 
 def say(text: str) -> None:
@@ -54,24 +52,8 @@ def listening(endpoint: str) -> bool:
 
 def _agent_body(cfg: AgentConfig, board):
     def body():
-        from .agent import Agent
-        try:
-            agent = Agent(cfg, board=board)
-        except OSError as e:
-            say(f"error: agent sysid {cfg.sysid}: cannot listen on {cfg.bind}:{cfg.port}: {e.strerror or e}")
-            return 3
-        except ValueError as e:
-            say(f"error: agent sysid {cfg.sysid}: {e}")
-            return 2
-
-        def stop(signum, frame):
-            agent.running = False
-        signal.signal(signal.SIGTERM, stop)
-        try:
-            agent.run()
-        finally:
-            agent.close()
-        return 0
+        from .agent import run_config
+        return run_config(cfg, install_signals=False, board=board, prog=PROG, port_exit=EXIT_PORT)
     return body
 
 
@@ -187,7 +169,7 @@ class Supervisor:
         if self.exit_on_death:
             say(what + "; stopping every agent (--exit-on-death)")
             return False
-        if os.WIFEXITED(status) and os.waitstatus_to_exitcode(status) in START_ERRORS:
+        if os.WIFEXITED(status) and os.waitstatus_to_exitcode(status) in (EXIT_SETTING, EXIT_PORT):
             say(what + " (it could not start: a restart would fail alike); stopping every agent")
             return False
         if not self.restart:
