@@ -35,7 +35,8 @@ Slot fields (local and remote alike; units s, m, m/s, rad; NED in the swarm fram
   heard_t     remote: the host's sim time when it was heard (the newest local agent's t)
   source      remote: the publishing Zenoh session, hashed to 63 bits (who owns the sysid)
   impostors   local: samples that named this sysid from another publisher (refused by the host session)
-  nbr_age     local: wall s since the oldest neighbour's slot was written, when this agent last read them
+  nbr_age     local: wall s since a neighbour's slot was written, when this agent last read it (one
+              neighbour per read, each in turn: a sample of the plane's publish-to-read age)
 
 The service slot's `t` is the sim time up to which the agents may run: a service that steps on the
 swarm clock writes it, and the agents wait for it as for a slower agent (`sitl.barrier.Lockstep`).

@@ -53,11 +53,11 @@ class AvoidSettings:
 
 class Neighbours:
     """The neighbours to keep clear of, nearest first: the first `n` rows of `sysid` (int), `pos_ned`
-    (m, swarm frame, shape (capacity, 3)), `vel_ned` (m/s, same shape) and `r` (range, m). Filled in
-    place by whoever reads the neighbours (the board query, a neighbour table), so a wake-up allocates
-    nothing."""
+    (m, swarm frame, shape (capacity, 3)), `vel_ned` (m/s, same shape), `r` (range, m) and `age` (wall s
+    since the datum was written; 0 where unknown). Filled in place by whoever reads the neighbours (the
+    board query, a neighbour table), so a wake-up allocates nothing."""
 
-    __slots__ = ("n", "sysid", "pos_ned", "vel_ned", "r")
+    __slots__ = ("n", "sysid", "pos_ned", "vel_ned", "r", "age")
 
     def __init__(self, capacity: int = MAX_NEIGHBOURS):
         self.n = 0
@@ -65,6 +65,7 @@ class Neighbours:
         self.pos_ned = np.zeros((capacity, 3))
         self.vel_ned = np.zeros((capacity, 3))
         self.r = np.zeros(capacity)
+        self.age = np.zeros(capacity)
 
     @classmethod
     def of(cls, items) -> "Neighbours":

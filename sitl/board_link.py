@@ -39,13 +39,13 @@ _STATE, _PID, _HPOS, _HVEL, _HEARD = COLUMN["state"], COLUMN["pid"], COLUMN["pos
 
 @jit
 def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, now_wall, stall_s, lockstep, k, step,
-           out_ids, out_pos, out_vel, out_r):
+           out_ids, out_pos, out_vel, out_r, out_age):
     """Fill the out_ arrays with the neighbours within radius, nearest first (ties by sysid); returns (how
-    many, slots refused, wall s since the oldest local neighbour's slot was written). Sysids are visited in order, local ones on their rows, the others on their
+    many, slots refused); out_age: wall s since each one's slot was written (by its agent, or by the host
+    session as it heard it). Sysids are visited in order, local ones on their rows, the others on their
     remote rows (the host session never writes a local sysid's remote row), then sorted stably by range."""
     n = 0
     bad = 0
-    oldest = 0.0
     t_k = k * step
     b = k % 2
     r2max = radius * radius
@@ -82,9 +82,7 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
         d2 = dx * dx + dy * dy + dz * dz
         if d2 > r2max:
             continue
-        if local:
-            oldest = max(oldest, now_wall - words[row, _WALL])
-        out_ids[n], out_r[n] = sysid, math.sqrt(d2)
+        out_ids[n], out_r[n], out_age[n] = sysid, math.sqrt(d2), now_wall - words[row, _WALL]
         out_pos[n, 0], out_pos[n, 1], out_pos[n, 2] = x, y, z
         out_vel[n, 0], out_vel[n, 1], out_vel[n, 2] = vx, vy, vz
         n += 1
@@ -92,21 +90,23 @@ def _query(words, ints, n_local, first, me, px, py, pz, t_now, radius, stale, no
         order = np.argsort(out_r[:n], kind="mergesort")
         out_ids[:n] = out_ids[:n][order]
         out_r[:n] = out_r[:n][order]
+        out_age[:n] = out_age[:n][order]
         out_pos[:n] = out_pos[:n][order]
         out_vel[:n] = out_vel[:n][order]
-    return n, bad, oldest
+    return n, bad
 
 
 def query(board: Board, me: int, pos_ned, t: float, radius: float, stale_s: float, out: Neighbours,
-          lockstep: bool = False, k: int = 0, step: float = 0.0, stall_s: float = STALL_S) -> tuple[int, float]:
+          lockstep: bool = False, k: int = 0, step: float = 0.0, stall_s: float = STALL_S) -> int:
     """Fill `out` with the neighbours of local sysid `me` (0: none) standing at pos_ned at sim time t:
     within radius (m), heard within stale_s (sim s); in lockstep as of wake-up k (of `step` sim s).
-    Returns (the slots refused as bad input, wall s since the oldest local neighbour's slot was written)."""
-    n, bad, oldest = _query(board.words, board.ints, board.count, board.first, me - board.first if me else -1,
+    Returns the slots refused as bad input."""
+    n, bad = _query(board.words, board.ints, board.count, board.first, me - board.first if me else -1,
                     float(pos_ned[0]), float(pos_ned[1]), float(pos_ned[2]), float(t), float(radius), float(stale_s),
-                    time.monotonic(), stall_s, lockstep, k, step, out.sysid, out.pos_ned, out.vel_ned, out.r)
+                    time.monotonic(), stall_s, lockstep, k, step, out.sysid, out.pos_ned, out.vel_ned, out.r,
+                    out.age)
     out.n = n
-    return bad, oldest
+    return bad
 
 
 class BoardLink:
@@ -120,6 +120,7 @@ class BoardLink:
         self.set_neighbours, self.lockstep, self.say = set_neighbours, lockstep, say
         self.nbrs = Neighbours()
         self.refused = 0
+        self._sample = 0
         self._settings = None
         self._impostors_told = 0
         self._told_t = -math.inf
@@ -136,10 +137,11 @@ class BoardLink:
             w.settings(*settings)
             self._settings = settings
         k = round(st.t / w.step) - 1 if w.step > 0 else 0     # the wake-up just integrated began at k * step
-        refused, oldest = query(self.board, st.sysid, st.pos_ned, st.t, settings[1], settings[2], self.nbrs,
-                                self.lockstep, k, w.step)
-        self.refused += refused
-        w.slot["nbr_age"] = oldest
+        self.refused += query(self.board, st.sysid, st.pos_ned, st.t, settings[1], settings[2], self.nbrs,
+                              self.lockstep, k, w.step)
+        self._sample += 1
+        # one neighbour's age per read, each in turn: over many reads, a sample of publish-to-read ages
+        w.slot["nbr_age"] = self.nbrs.age[self._sample % self.nbrs.n] if self.nbrs.n else 0.0
         self.set_neighbours(st.sysid, self.nbrs)
         h = self.board.header[0]
         st.zn_connected = bool(h["connected"]) and time.monotonic() - h["session_wall"] < 2.0

@@ -43,11 +43,12 @@ def test_lockstep_neighbours_are_one_wake_up_back_whatever_the_others_reached():
     k = 7
     board, writers = _board([(0.0, 0.0, -2.0), (1.0, 0.0, -2.0), (0.0, 3.0, -2.0), (40.0, 0.0, -2.0)])
     out = Neighbours()
-    assert query(board, 1, (0.0, 0.0, -2.0), (k + 1) * STEP, 5.0, 0.5, out, lockstep=True, k=k, step=STEP)[0] == 0
+    assert query(board, 1, (0.0, 0.0, -2.0), (k + 1) * STEP, 5.0, 0.5, out, lockstep=True, k=k, step=STEP) == 0
     first = out.as_list()
     # nearest first, itself and the one beyond the range left out, brought forward one wake-up at 0.5 m/s
     assert [n[0] for n in first] == [2, 3]
     assert first[0][1] == pytest.approx((1.0 + 0.5 * STEP, 0.0, -2.0)) and first[0][3] == pytest.approx(1.0 + 0.5 * STEP)
+    assert 1.0 > out.age[0] >= out.age[1] >= 0.0         # wall s since each slot was written: 2 before 3
     writers[2].write((k + 1) * STEP, (9.0, 9.0, -9.0), (0.0, 0.0, 0.0))      # vehicle 2 stepped on meanwhile
     query(board, 1, (0.0, 0.0, -2.0), (k + 1) * STEP, 5.0, 0.5, out, lockstep=True, k=k, step=STEP)
     assert out.as_list() == first
@@ -93,7 +94,7 @@ def test_a_slot_that_is_not_finite_or_out_of_range_is_skipped_and_counted(field,
     board.slots["pos_hist" if field == "pos_ned" else "vel_hist"][1, :, 0] = value
     out = Neighbours()
     for lockstep in (False, True):
-        assert query(board, 1, (0.0, 0.0, -2.0), 8 * STEP, 5.0, 0.5, out, lockstep, 7, STEP)[0] == 1
+        assert query(board, 1, (0.0, 0.0, -2.0), 8 * STEP, 5.0, 0.5, out, lockstep, 7, STEP) == 1
         assert _ids(out) == [3]
     board.close()
 
