@@ -7,10 +7,9 @@ Skew: max minus min of the live agents' sim times on the board at one instant (`
 copies), sampled for --seconds of wall time once every agent runs; printed as max, p99 and median, against
 the target of two wake-ups (80 ms) for --skew-count agents paced at --skew-speedup with the plane on, as
 spawn runs by default. Throughput: total sim seconds per wall second of --count agents at --speedup max,
-lockstep against unsynchronised, in one run, both with the plane on (so both wake every 40 ms on the
-ground: the host session publishes their states at 20 Hz) and both with it off (then an idle free agent
-wakes every 100 ms, a lockstep one stays on the 40 ms grid); target >= 50 %. Numbers are this machine's,
-under whatever else runs on it.
+lockstep against unsynchronised, in one run, with the plane on and with it off (an idle unsynchronised
+agent nobody observes wakes every 100 ms, a lockstep one stays on the 40 ms grid); target >= 50 %. Numbers
+are this machine's, under whatever else runs on it.
 """
 from __future__ import annotations
 
