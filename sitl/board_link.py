@@ -127,7 +127,7 @@ class BoardLink:
 
     @property
     def listened(self) -> bool:
-        """Someone subscribes to what the host session publishes (its observer keys, its cells)."""
+        """Someone subscribes to the observer keys the host session publishes."""
         return bool(self.board.header["listened"][0])
 
     def tick(self) -> None:
