@@ -1,10 +1,10 @@
 """The import rules of design.md as tests: the import-linter contracts in pyproject.toml, and no cycle
 between any two modules.
 
-lint-imports (and grimp under it) finds a package's modules in the package's folder, and the
-repository's folders are not the installed tree: quadswarm.sitl is sitl/, mapped by
-[tool.setuptools.package-dir]. So each test copies the folders into that tree in a temporary directory
-and lints the copy, from there (lint-imports puts its working directory first on sys.path).
+lint-imports (and grimp under it) finds a package's modules in the package's folder, so the repository's
+folders hold the installed tree: quadswarm/sitl, quadswarm/gcs and quadswarm/formation are links to the
+top-level sitl/, gcs/ and formation/ (which [tool.setuptools.package-dir] maps for the wheel). So
+`lint-imports` runs from the repository's root as it is; the planted-violation test lints a copy.
 
 acyclic_siblings finds a cycle between the children of a package, not one that passes through the
 package's own __init__ (gcs/__init__ -> gcs.service -> gcs.hub -> gcs/__init__): `module_cycles` finds
@@ -17,7 +17,6 @@ import os
 import shutil
 import subprocess
 import sys
-import tomllib
 
 import pytest
 
@@ -27,12 +26,9 @@ LINT_IMPORTS = os.path.join(os.path.dirname(sys.executable), "lint-imports")
 
 
 def stage(root) -> str:
-    """The installed tree of quadswarm, copied under root; returns root."""
-    with open(PYPROJECT, "rb") as f:
-        folders = tomllib.load(f)["tool"]["setuptools"]["package-dir"]
-    for name, folder in sorted(folders.items()):          # "quadswarm" before its sub-packages
-        shutil.copytree(os.path.join(REPO, folder), os.path.join(root, *name.split(".")),
-                        ignore=shutil.ignore_patterns("__pycache__"))
+    """The installed tree of quadswarm, copied under root (its links followed); returns root."""
+    shutil.copytree(os.path.join(REPO, "quadswarm"), os.path.join(root, "quadswarm"),
+                    ignore=shutil.ignore_patterns("__pycache__"))
     return str(root)
 
 
@@ -82,19 +78,14 @@ def cycles_in(tree: str) -> list[list[str]]:
     return json.loads(p.stdout)
 
 
-@pytest.fixture(scope="module")
-def tree(tmp_path_factory):
-    return stage(tmp_path_factory.mktemp("installed"))
-
-
-def test_every_import_contract_in_pyproject_is_kept(tree):
-    p = lint(tree)
+def test_every_import_contract_in_pyproject_is_kept():
+    p = lint(REPO)
     assert p.returncode == 0, p.stdout + p.stderr
     assert "0 broken" in p.stdout
 
 
-def test_no_cycle_between_modules(tree):
-    cycles = cycles_in(tree)
+def test_no_cycle_between_modules():
+    cycles = cycles_in(REPO)
     assert cycles == [], "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
 
 
