@@ -12,13 +12,11 @@ never on a timer, and every assertion is on sim time. Runs at --speedup 5 (at 10
 pace: 3 of 6 runs failed, the leg's R_i 1.31-1.77 m, first-dwell hold offsets 8.5 mm).
 """
 import math
-import os
 import subprocess
 import threading
 import time
 
 import numpy as np
-import pytest
 
 from quadswarm.dialect import mavlink
 from quadswarm.gcs import flags

@@ -6,7 +6,6 @@ Every wait is on a condition with a deadline; assertions are on sim time, counts
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 import signal

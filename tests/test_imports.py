@@ -18,7 +18,6 @@ import shutil
 import subprocess
 import sys
 
-import pytest
 
 REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 PYPROJECT = os.path.join(REPO, "pyproject.toml")
