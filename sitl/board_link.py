@@ -26,11 +26,10 @@ import numpy as np
 
 from quadswarm.board import COLUMN, MAX_SYSID, REMOTE, RUNNING, STALL_S, Board, SlotWriter
 from .avoidance import Neighbours
+from .neighbours import POS_LIMIT_M, VEL_LIMIT_MS
 from .jit import jit
 
 IMPOSTOR_NOTE_S = 10.0    # sim s between two STATUSTEXTs about another publisher of this sysid
-POS_LIMIT_M = 100_000.0
-VEL_LIMIT_MS = 200.0
 
 _WALL, _T, _POS, _VEL = COLUMN["wall"], COLUMN["t"], COLUMN["pos_ned"], COLUMN["vel_ned"]
 _STATE, _PID, _HPOS, _HVEL, _HEARD = COLUMN["state"], COLUMN["pid"], COLUMN["pos_hist"], COLUMN["vel_hist"], \

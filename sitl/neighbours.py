@@ -46,6 +46,8 @@ import re
 import struct
 from dataclasses import dataclass
 
+from quadswarm.board import MAX_SYSID
+
 BATCH_HEADER = struct.Struct("<BBH")
 RECORD = struct.Struct("<HBxd3d3ff")
 BATCH_VERSION = 2
@@ -53,7 +55,6 @@ STATE_VERSION = 1
 CELL_M = 7.5
 POS_LIMIT_M = 100_000.0
 VEL_LIMIT_MS = 200.0
-MAX_SYSID = 250
 MAX_STATE_BYTES = 1024     # a JSON state is about 200 bytes; anything much larger is refused unread
 _SWARM_NAME = re.compile(r"^[A-Za-z0-9_.-]{1,64}$")
 

@@ -27,6 +27,7 @@ import signal
 import sys
 from dataclasses import replace
 
+from quadswarm.board import MAX_SYSID
 from quadswarm.cli import Parser, add_config_flag, parse_args_with_config, parse_speedup, parse_triple, usage_error
 
 from .agent import single_threaded_numerics
@@ -40,7 +41,6 @@ from .supervisor import PROG, Supervisor, say
 from .warmup import warm_up
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
-MAX_SYSID = 250
 
 
 def build_parser() -> Parser:
