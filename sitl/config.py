@@ -105,8 +105,8 @@ def add_zenoh_flags(g) -> None:
     g.add_argument("--swarm", default="local", metavar="NAME",
                    help="the swarm's name: its Zenoh keys are quadswarm/NAME/...")
     g.add_argument("--zenoh-connect", action="append", metavar="ENDPOINT",
-                   help=f"Zenoh router to connect to, repeatable; 'none' for no neighbour plane "
-                        f"(default: {DEFAULT_ENDPOINT})")
+                   help=f"Zenoh router to connect to, repeatable; 'none' for no Zenoh (a spawn's agents still meet "
+                        f"at its board) (default: {DEFAULT_ENDPOINT})")
     g.add_argument("--zenoh-config", metavar="FILE",
                    help="JSON5 file of Zenoh settings (TLS, mTLS, ...); flags above fill what it leaves unset")
 
