@@ -345,3 +345,25 @@ def test_a_host_session_that_dies_is_started_again(tmp_path):
         if obs is not None:
             obs.close()
         stop_process(proc)
+
+
+def test_a_stalled_agent_loses_its_token_within_a_second_and_gets_it_back_when_it_writes_again():
+    """SIGSTOP: the process lives, its slot stops moving; the host session withdraws its token once the slot
+    is STALL_S (1 s of wall time) old, and declares it again when the agent runs."""
+    with Swarm(2, speedup=SPEED) as swarm:
+        obs = client(swarm.router)
+        tokens = {}
+        obs.liveliness().declare_subscriber(nb.all_tokens(swarm.name), lambda s: tokens.__setitem__(
+            nb.sysid_of(str(s.key_expr)), (s.kind, time.monotonic())), history=True)
+        try:
+            _wait(lambda: {1, 2} <= set(tokens) and all(k == zenoh.SampleKind.PUT for k, _ in tokens.values()), 30,
+                  "both tokens")
+            wall = time.monotonic()
+            swarm.pause(2)
+            _wait(lambda: tokens[2][0] == zenoh.SampleKind.DELETE, 10, "token 2 withdrawn")
+            assert tokens[2][1] - wall >= 0.9, tokens[2][1] - wall  # not before STALL_S (a loaded machine: later)
+            assert tokens[1][0] == zenoh.SampleKind.PUT
+            swarm.resume(2)
+            _wait(lambda: tokens[2][0] == zenoh.SampleKind.PUT, 10, "token 2 back")
+        finally:
+            obs.close()
