@@ -102,19 +102,22 @@ def test_only_pairs_sent_head_on_are_guarded():
 
 
 def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
-    """At speedup 3: the service's guard acts once per setpoint pass (20 Hz of sim time), and faster
-    than that a loaded two-core machine spaces its passes up to a second of sim time apart."""
+    """The service steps with the agents (lockstep): its guard acts once per setpoint pass, 20 Hz of sim
+    time, whatever loads the machine. Paced, a loaded two-core machine spaced the passes up to a second
+    of sim time apart at speedup 3, and the pair's swing past each other once came within 0.48 m of the
+    leader."""
     speed = 3
     off = tmp_path / "slots.txt"
     off.write_text(SLOTS_BODY)
     starts = [(0, 0, 0), (-2, -1.5, 0), (-2, 1.5, 0)]
-    with Swarm(3, speedup=speed, layout=starts, params={"AVD_ENABLE": 0}, workdir=tmp_path / "quadswarm") as swarm:
+    with Swarm(3, speedup=speed, layout=starts, params={"AVD_ENABLE": 0}, workdir=tmp_path / "quadswarm",
+               lockstep=True, service_lockstep=True) as swarm:
         cfg = Config(links=LinkConfig(count=3, base_port=swarm.base_port, speedup_hint=speed),
                      bringup=BringupConfig(takeoff_alt=ALT, start_timeout=60),
                      shape=ShapeConfig(offsets_file=str(off), fixed_slots=SWAP),
                      law=LawConfig("geometric", avoid=AvoidConfig(d_safe=D_SAFE)),
                      plan=PlanConfig(waypoints=np.array([[0, 0, -ALT]], float), dwell=[15.0]),
-                     run=RunConfig(quiet=True, max_wall=120))
+                     run=RunConfig(quiet=True, max_wall=120, lockstep=swarm.board.path))
         svc = FormationService(cfg)
         res = svc.run()
         onboard = []

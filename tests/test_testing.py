@@ -196,6 +196,8 @@ def test_bad_arguments_are_clear_errors_and_leave_nothing():
         Swarm(count=0)
     with pytest.raises(ValueError, match="speedup"):
         Swarm(speedup=-1)
+    with pytest.raises(ValueError, match="service_lockstep=True. needs lockstep=True"):
+        Swarm(service_lockstep=True)
     with pytest.raises(ValueError, match="NO_SUCH_PARAM"):
         Swarm(count=1, params={"NO_SUCH_PARAM": 1}).start()
     with pytest.raises(ValueError, match="out: .*udp:HOST:PORT"):

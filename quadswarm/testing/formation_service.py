@@ -4,9 +4,9 @@
     assert svc.wait(timeout=120) == 0          # it ends by itself at the path's end (or --duration)
     cols = svc.record()                        # the run's --record CSV, column name -> numpy array
 
-It is given the swarm's ports (``--count N --base-port P``), ``--speedup-hint`` and a ``--record``
-CSV in the swarm's workdir; its stdout and stderr go to files there too (a pipe nobody reads
-would stall it). `stop` sends SIGINT, as Ctrl-C: the service prints its tables and exits.
+It is given the swarm's ports (``--count N --base-port P``), ``--speedup-hint``, ``--lockstep BOARD``
+for a Swarm(service_lockstep=True), and a ``--record`` CSV in the swarm's workdir; its stdout and
+stderr go to files there too (a pipe nobody reads would stall it). `stop` sends SIGINT, as Ctrl-C: the service prints its tables and exits.
 """
 from __future__ import annotations
 
@@ -29,7 +29,8 @@ class FormationService:
         self.cmd = [sys.executable, "-m", "quadswarm", "gcs", "--count", str(len(swarm)), "--base-port",
                     str(swarm.base_port), "--speedup-hint", hint,
                     *(["--record", self.record_path] if record else []),
-                    *(["--signing-key", swarm.signing_key_file] if swarm.signing_key_file else []), *map(str, flags)]
+                    *(["--signing-key", swarm.signing_key_file] if swarm.signing_key_file else []),
+                    *(["--lockstep", swarm.board.path] if getattr(swarm, "service_lockstep", False) else []), *map(str, flags)]
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
 

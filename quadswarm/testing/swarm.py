@@ -109,8 +109,12 @@ class Swarm:
     the starts themselves, one (N, E[, D]) per vehicle in sysid order (swarm NED, m).
     params: {NAME: value} loaded by every agent at boot (checked first: a bad one is a ValueError).
     lockstep: no agent advances past the slowest (`spawn --lockstep`'s shared-memory barrier); either way
-    the swarm's agents share one epoch, so their sim times agree. out: extra --out targets ('udp:127.0.0.1:P') every agent streams to, for a
-    ground station that listens (udpin) rather than sends first. workdir: where logs, parameter files
+    the swarm's agents share one epoch, so their sim times agree. service_lockstep (with lockstep): the
+    agents stand at sim 0 until a formation service steps with them on `board.path` (`quadswarm gcs
+    --lockstep`, or `RunConfig(lockstep=...)`; `formation_service` passes it on), up to 60 wall s, so a
+    run's sim-time course does not depend on how loaded the machine is. out: extra --out targets
+    ('udp:127.0.0.1:P') every agent streams to, for a ground station that listens (udpin) rather than
+    sends first. workdir: where logs, parameter files
     and truth.csv go (default: a temporary directory, removed on a clean exit, kept after an error,
     which gets a note saying where).
     start_timeout: wall s to wait for every vehicle's first heartbeat and Zenoh state.
@@ -120,7 +124,8 @@ class Swarm:
 
     def __init__(self, count: int = 4, speedup: float | str = 10, layout: str = "line", params: dict | None = None,
                  lockstep: bool = False, *, spacing: float = 2.0, out=(), workdir: str | os.PathLike | None = None,
-                 start_timeout: float = 30.0, wake_ms: float = DEFAULT_WAKE_MS, signing_key: bytes | None = None):
+                 start_timeout: float = 30.0, wake_ms: float = DEFAULT_WAKE_MS, signing_key: bytes | None = None,
+                 service_lockstep: bool = False):
         if not isinstance(count, int) or not 1 <= count <= 250:
             raise ValueError(f"Swarm(count=...) must be 1..250, got {count!r}")
         self.count = count
@@ -143,6 +148,9 @@ class Swarm:
         self.signing_key = signing_key
         self.signing_key_file: str | None = None    # in the workdir, 0600, given to every agent (and the service)
         self.lockstep = bool(lockstep)
+        if service_lockstep and not self.lockstep:
+            raise ValueError("Swarm(service_lockstep=True) needs lockstep=True (the service joins the agents' barrier)")
+        self.service_lockstep = bool(service_lockstep)
         self.board: Board | None = None     # the agents' shared board (sim time, truth, liveness)
         self._epoch = None
         self.out = list(out)
@@ -201,13 +209,15 @@ class Swarm:
         rate = float(self.params.get("ZN_RATE", ZN_RATE_DEFAULT))
         self.truth = Truth(self.router, self.name, self.speedup, self.path("truth.csv"), 1.0 / rate)
         self.board = Board(self.count, self.path("swarm.board"))
+        if self.service_lockstep:
+            self.board.expect_service()
         self._host_pid = launch.request("host", board=self.board.path, swarm=self.name, connect=[self.router],
                                         speedup=self.speedup, log=self.path("host.log"))["pid"]
         self._epoch = SwarmEpoch.now(self.speedup)
         for v in self.vehicles:
             self.board.expect(v.sysid)
         self._fork(self.vehicles)
-        self._wait_up(self.vehicles, {v.sysid: 0 for v in self.vehicles}, self.start_timeout)
+        self._wait_up(self.vehicles, {v.sysid: 0 for v in self.vehicles}, self.start_timeout, self.service_lockstep)
 
     def _wait_router(self, port: int) -> None:
         deadline = time.monotonic() + self.start_timeout
@@ -247,12 +257,16 @@ class Swarm:
             write_key_file(self.signing_key_file, self.signing_key)
         return self.signing_key_file
 
-    def _wait_up(self, vehicles: list[Vehicle], heartbeats_before: dict[int, int], timeout: float) -> None:
-        """Until each vehicle has sent a heartbeat and a Zenoh state since it was (re)started."""
+    def _wait_up(self, vehicles: list[Vehicle], heartbeats_before: dict[int, int], timeout: float,
+                 at_sim_0: bool = False) -> None:
+        """Until each vehicle has sent a heartbeat and a Zenoh state since it was (re)started; `at_sim_0`
+        (waiting for a lockstep service, before which nothing is sent): until each has written its slot."""
         samples_before = {v.sysid: self.truth.samples.get(v.sysid, 0) for v in vehicles}
         deadline = time.monotonic() + timeout
 
         def missing():
+            if at_sim_0:
+                return [v for v in vehicles if self.board.slot(v.sysid)["pid"][0] == 0]
             return [v for v in vehicles if self.monitor.heartbeats(v.sysid) <= heartbeats_before[v.sysid]
                     or self.truth.samples.get(v.sysid, 0) <= samples_before[v.sysid]]
         while (late := missing()):
