@@ -20,6 +20,11 @@
      while its slot lies beyond the other, nearly straight behind it (farther than it, less than
      d_safe / 2 off the line, and the other not on it): both step to their own right and pass (the
      on-board avoidance's rule, sitl.avoidance) instead of stalling face to face.
+   - third vehicles: what the guard moves a target by never takes it nearer than d_safe to any other
+     vehicle, and a vehicle of the pair closing on another too fast to stop in the room left brakes
+     towards it as the pair does: swinging round each other, one of them swings towards whatever
+     stands beside their line (measured: a swap 2 m from the leader came within 0.80 m of it; 1.28 m
+     with this rule).
    `lag` covers the telemetry and setpoint transit and the autopilot's turn from speeding up to
    braking: at ArduCopter's defaults (WPNAV_ACCEL 2 m/s^2, PSC_JERK_XY 5 m/s^3) its acceleration
    takes 0.8 s to go from +2 to -2 m/s^2.
@@ -101,6 +106,8 @@ class AvoidLaw:
         the vehicles the service does not steer."""
         c = self.cfg
         meas, meas_vel, slots = inp.pos_ned, inp.vel_ned, inp.slots_ned
+        third = np.vstack([np.delete(meas, [a, b], axis=0), others])
+        unguarded = tgt[[a, b]].copy()
         diff = meas[a] - meas[b]
         r = float(np.linalg.norm(diff))
         # coincident: no direction, so split them along north (first row north)
@@ -136,6 +143,34 @@ class AvoidLaw:
                 # i approaches along -ui; the right of that in the north-east plane is (ui_e, -ui_n)
                 step = side * min(c.sidestep * withheld, MAX_SIDESTEP * c.d_safe)
                 tgt[i] += step * np.array([ui[1], -ui[0], 0.0]) / h
+        for i, before in zip((a, b), unguarded):
+            self._kept_out(i, before, third, meas, meas_vel, tgt, vel, acc)
+
+    def _kept_out(self, i, before, third, meas, meas_vel, tgt, vel, acc) -> None:
+        """Row i's target, moved by the guard from `before` (3,) m, pushed back out to d_safe (or to where
+        `before` stood, if nearer) from each of `third` (m, 3) m that it would come nearer, and braked as
+        the pair brakes (nothing fed forward towards it, the target no nearer it than the vehicle) when the
+        vehicle's speed towards it would not stop within the room left (module docstring, third vehicles);
+        in place, like `_guard`."""
+        c = self.cfg
+        for o in third:
+            keep = min(c.d_safe, float(np.linalg.norm(before - o)))
+            d = tgt[i] - o
+            r = float(np.linalg.norm(d))
+            if r < keep:
+                tgt[i] = o + (d / r if r > _EPS else (before - o) / max(keep, _EPS)) * keep
+            away = meas[i] - o
+            room = float(np.linalg.norm(away))
+            if room < _EPS:
+                continue
+            away /= room
+            closing = max(0.0, -float(np.dot(meas_vel[i], away)), -float(np.dot(vel[i], away)))
+            if closing * c.lag + closing ** 2 / (2.0 * c.brake_accel) >= room - keep:
+                tgt[i] += max(0.0, -float(np.dot(tgt[i] - meas[i], away))) * away
+                for ff in (vel, acc):
+                    toward = float(np.dot(ff[i], away))
+                    if toward < 0:
+                        ff[i] -= toward * away
 
 
 def _free_side(a, b, u, pos_ned, others, step: float) -> int:

@@ -105,7 +105,7 @@ def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
     """The service steps with the agents (lockstep): its guard acts once per setpoint pass, 20 Hz of sim
     time, whatever loads the machine. Paced, a loaded two-core machine spaced the passes up to a second
     of sim time apart at speedup 3, and the pair's swing past each other once came within 0.48 m of the
-    leader."""
+    leader (0.80 m in lockstep before the guard kept clear of third vehicles)."""
     speed = 3
     off = tmp_path / "slots.txt"
     off.write_text(SLOTS_BODY)
@@ -129,12 +129,16 @@ def test_agents_swapping_slots_keep_d_safe_with_onboard_avoidance_off(tmp_path):
     rec = res.record
     d23 = rec.pair_series(2, 3)
     assert np.nanmin(d23) >= 0.9 * D_SAFE, np.nanmin(d23)
-    assert_separated(res)          # and from the leader, which only repels (thesis eqs 6.5-6.8)
+    # and from the leader, which only repels (thesis eqs 6.5-6.8): the pair swings round each other, one
+    # of them towards it, and the guard keeps what it adds out of the leader's d_safe
+    leader = min(np.nanmin(rec.series("R", s)) for s in (2, 3))
+    assert leader >= 0.9 * D_SAFE, leader
+    assert_separated(res)
     # they did swap: each ends on the other's side, the shape exact within the table's band
     row = res.rows[-1]
     assert np.allclose(row["R"], math.hypot(2, 1.5), atol=0.01), row["R"]
     last = rec.ticks[-1]
     assert last.pos[last.sysids.index(2)][1] > 1.4 and last.pos[last.sysids.index(3)][1] < -1.4, last.pos
     print(f"head-on swap on agents: closest {np.nanmin(d23):.3f} m (d_safe {D_SAFE} m), closest to the leader "
-          f"{min(np.nanmin(res.record.series('R', s)) for s in (2, 3)):.3f} m, "
+          f"{leader:.3f} m, "
           f"shape back within 1 cm {max(res.settle_shape.values()):.1f} s after the start")
