@@ -153,24 +153,27 @@ class AvoidLaw:
         vehicle's speed towards it would not stop within the room left (module docstring, third vehicles);
         in place, like `_guard`."""
         c = self.cfg
-        for o in third:
-            keep = min(c.d_safe, float(np.linalg.norm(before - o)))
-            d = tgt[i] - o
+        if not len(third):
+            return
+        keep = np.minimum(c.d_safe, np.linalg.norm(before - third, axis=1))
+        # Python loops only over the few third vehicles beside the pair; the tests over all are vectorised
+        for k in np.flatnonzero(np.linalg.norm(tgt[i] - third, axis=1) < keep):
+            d = tgt[i] - third[k]
             r = float(np.linalg.norm(d))
-            if r < keep:
-                tgt[i] = o + (d / r if r > _EPS else (before - o) / max(keep, _EPS)) * keep
-            away = meas[i] - o
-            room = float(np.linalg.norm(away))
-            if room < _EPS:
-                continue
-            away /= room
-            closing = max(0.0, -float(np.dot(meas_vel[i], away)), -float(np.dot(vel[i], away)))
-            if closing * c.lag + closing ** 2 / (2.0 * c.brake_accel) >= room - keep:
-                tgt[i] += max(0.0, -float(np.dot(tgt[i] - meas[i], away))) * away
-                for ff in (vel, acc):
-                    toward = float(np.dot(ff[i], away))
-                    if toward < 0:
-                        ff[i] -= toward * away
+            if r < keep[k]:
+                tgt[i] = third[k] + (d / r if r > _EPS else (before - third[k]) / max(keep[k], _EPS)) * keep[k]
+        away = meas[i] - third
+        room = np.linalg.norm(away, axis=1)
+        away = away / np.maximum(room, _EPS)[:, None]
+        closing = np.maximum(0.0, np.maximum(-(away @ meas_vel[i]), -(away @ vel[i])))
+        braking = (closing * c.lag + closing ** 2 / (2.0 * c.brake_accel) >= room - keep) & (room > _EPS)
+        for k in np.flatnonzero(braking):
+            u = away[k]
+            tgt[i] += max(0.0, -float(np.dot(tgt[i] - meas[i], u))) * u
+            for ff in (vel, acc):
+                toward = float(np.dot(ff[i], u))
+                if toward < 0:
+                    ff[i] -= toward * u
 
 
 def _free_side(a, b, u, pos_ned, others, step: float) -> int:
