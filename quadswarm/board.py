@@ -103,7 +103,10 @@ class Board:
         elif path is None:
             self.mem = mmap.mmap(-1, size)
         else:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o600)
+            # made under a temporary name and renamed into place once its header is written (below): a
+            # reader that finds the path (gcs --lockstep, started with spawn) never maps half a board
+            building = f"{path}.{os.getpid()}.new"
+            fd = os.open(building, os.O_RDWR | os.O_CREAT | os.O_TRUNC, 0o600)
             try:
                 os.ftruncate(fd, size)
                 self.mem = mmap.mmap(fd, size)
@@ -120,6 +123,8 @@ class Board:
         if _mem is None:
             h = self.header
             h["magic"], h["version"], h["first"], h["count"] = MAGIC, VERSION, first, count
+            if path is not None:
+                os.replace(building, path)
 
     @classmethod
     def open(cls, path: str) -> "Board":

@@ -3,6 +3,7 @@ one process; the board is shared memory, written here as agents and the host ses
 from __future__ import annotations
 
 import math
+import os
 import time
 
 import pytest
@@ -102,6 +103,8 @@ def test_a_slot_that_is_not_finite_or_out_of_range_is_skipped_and_counted(field,
 def test_a_board_file_is_opened_by_its_layout_and_anything_else_is_refused(tmp_path):
     path = str(tmp_path / "b.board")
     board = Board(3, path, first=7)
+    # made under another name and renamed into place whole: nothing else is left in the folder
+    assert os.listdir(tmp_path) == ["b.board"]
     SlotWriter(board, 8, STEP).write(0.04, (1.0, 2.0, -3.0), (0, 0, 0))
     seen = Board.open(path)
     assert (seen.first, seen.count, list(seen.sysids)) == (7, 3, [7, 8, 9])
