@@ -52,14 +52,20 @@ def test_a_frozen_agent_leaves_the_barrier_and_is_waited_for_again(tmp_path):
             assert board.slots["t"][2] == frozen
         finally:
             os.kill(pid, signal.SIGCONT)
-        # back: it is the slowest, runs free until it has caught up, and the barrier holds again
-        lead = float(board.slots["t"][:2].max())
-        _advance(board, (3,), lead)
-        deadline = time.monotonic() + 10
+        # back: it is the slowest and runs free until it has caught up (the others, which count it stalled
+        # until its first write, may have gone on a little past where they stood when it was thawed) ...
+        _advance(board, (3,), float(board.slots["t"][:2].max()))
+        deadline = time.monotonic() + 30
+        while board.live(1.0).sum() < 3 or board.skew() > WAKE_S + 1e-9:
+            assert time.monotonic() < deadline, f"the thawed agent did not catch up: {board.slots['t']}"
+            time.sleep(0.001)
+        # ... and the barrier holds again, over 2 s of sim time
+        t0 = float(board.slots["t"].min())
         skews = []
-        while time.monotonic() < deadline and len(skews) < 200:
+        while float(board.slots["t"].min()) < t0 + 2.0:
+            assert time.monotonic() < deadline, f"the swarm did not fly on: {board.slots['t']}"
             skews.append(board.skew())
-        assert max(skews[-50:]) <= WAKE_S + 1e-9, skews[-50:]
+        assert len(skews) > 100 and max(skews) <= WAKE_S + 1e-9, (len(skews), max(skews))
 
 
 def test_paced_spawn_shares_one_epoch(tmp_path):
