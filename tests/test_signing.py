@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import math
 import os
 import pathlib
@@ -264,6 +265,15 @@ def test_a_replayed_signed_datagram_is_refused_and_counted(swarm):
         attacker.close()
 
 
+def _kept_stamp(streams: pathlib.Path, sysid: int) -> int:
+    """The newest timestamp the agent's streams file keeps for `sysid`'s streams (0: none, or no file yet)."""
+    try:
+        rows = json.loads(streams.read_bytes())["streams"]
+    except FileNotFoundError:
+        return 0
+    return max((stamp for _link, sid, _comp, stamp in rows if sid == sysid), default=0)
+
+
 @pytest.mark.parametrize("how", ["sigterm", "sigkill"])
 def test_a_frame_captured_before_a_restart_is_refused_after_it(tmp_path, how):
     """The spec lets a stream not seen before start a minute behind: an agent that forgot its streams
@@ -292,8 +302,10 @@ def test_a_frame_captured_before_a_restart_is_refused_after_it(tmp_path, how):
         owner.wait_until(lambda g: not g.armed(), 15, "disarmed")
         streams = tmp_path / "agent1.streams"
         deadline = time.monotonic() + 10
-        while b"253" not in (streams.read_bytes() if streams.exists() else b""):
-            assert time.monotonic() < deadline, "the agent never kept its streams"
+        # until the capture's own timestamp is kept: a first save may hold only the stream's first frame,
+        # and a SIGKILL loses what came after the last save (STREAMS_SAVE_S, the module's stated window)
+        while _kept_stamp(streams, 253) < now + 1000:
+            assert time.monotonic() < deadline, f"the agent never kept its streams: {_kept_stamp(streams, 253)}"
             time.sleep(0.05)
         assert os.stat(streams).st_mode & 0o777 == 0o600
         if how == "sigkill":
