@@ -48,7 +48,6 @@ def test_formation_service_signs_for_a_signed_swarm(swarm, formation_service):
     assert max(svc.record()["R_2"][-5:]) == pytest.approx(2.0, abs=0.05)
 
 
-
 @pytest.mark.swarm(count=2, speedup=10, lockstep=True, service_lockstep=True)
 def test_formation_service_steps_with_a_service_lockstep_swarm(swarm, formation_service):
     """The agents stand at sim 0 until the service joins their barrier (`--lockstep BOARD`, passed on by
@@ -59,6 +58,7 @@ def test_formation_service_steps_with_a_service_lockstep_swarm(swarm, formation_
     assert svc.wait(timeout=120) == 0, svc.stderr[-2000:]
     assert max(svc.record()["R_2"][-5:]) == pytest.approx(2.0, abs=0.05)
     assert "lockstep: stepping with the swarm from sim 0.00 s" in svc.stdout + svc.stderr
+
 
 INNER = '''
 import os

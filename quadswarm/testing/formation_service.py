@@ -6,7 +6,8 @@
 
 It is given the swarm's ports (``--count N --base-port P``), ``--speedup-hint``, ``--lockstep BOARD``
 for a Swarm(service_lockstep=True), and a ``--record`` CSV in the swarm's workdir; its stdout and
-stderr go to files there too (a pipe nobody reads would stall it). `stop` sends SIGINT, as Ctrl-C: the service prints its tables and exits.
+stderr go to files there too (a pipe nobody reads would stall it). `stop` sends SIGINT, as Ctrl-C:
+the service prints its tables and exits.
 """
 from __future__ import annotations
 
@@ -30,7 +31,8 @@ class FormationService:
                     str(swarm.base_port), "--speedup-hint", hint,
                     *(["--record", self.record_path] if record else []),
                     *(["--signing-key", swarm.signing_key_file] if swarm.signing_key_file else []),
-                    *(["--lockstep", swarm.board.path] if getattr(swarm, "service_lockstep", False) else []), *map(str, flags)]
+                    *(["--lockstep", swarm.board.path] if getattr(swarm, "service_lockstep", False) else []),
+                    *map(str, flags)]
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
 

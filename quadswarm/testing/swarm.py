@@ -114,9 +114,8 @@ class Swarm:
     --lockstep`, or `RunConfig(lockstep=...)`; `formation_service` passes it on), up to 60 wall s, so a
     run's sim-time course does not depend on how loaded the machine is. out: extra --out targets
     ('udp:127.0.0.1:P') every agent streams to, for a ground station that listens (udpin) rather than
-    sends first. workdir: where logs, parameter files
-    and truth.csv go (default: a temporary directory, removed on a clean exit, kept after an error,
-    which gets a note saying where).
+    sends first. workdir: where logs, parameter files and truth.csv go (default: a temporary directory,
+    removed on a clean exit, kept after an error, which gets a note saying where).
     start_timeout: wall s to wait for every vehicle's first heartbeat and Zenoh state.
     signing_key: 32 bytes: every agent signs with it and refuses what is not signed with it (MAVLink 2
     signing); `signing_key_file` (in the workdir, 0600) holds it, and `formation_service` passes it on.
