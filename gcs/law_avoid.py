@@ -138,7 +138,7 @@ class AvoidLaw:
             # (it could step into a third vehicle); only a slot nearly straight behind the other needs it
             square = np.linalg.norm(to_slot - np.dot(to_slot, ui) * ui) < ON_GOAL * c.d_safe
             if withheld > 0 and c.sidestep > 0 and h > _EPS and beyond and square:
-                side = self._side.get(pair) or self._side.setdefault(pair, _free_side(a, b, u, inp.pos_ned, others,
+                side = self._side.get(pair) or self._side.setdefault(pair, _free_side(meas[a], meas[b], u, third,
                                                                                        MAX_SIDESTEP * c.d_safe))
                 # i approaches along -ui; the right of that in the north-east plane is (ui_e, -ui_n)
                 step = side * min(c.sidestep * withheld, MAX_SIDESTEP * c.d_safe)
@@ -176,18 +176,17 @@ class AvoidLaw:
                     ff[i] -= toward * u
 
 
-def _free_side(a, b, u, pos_ned, others, step: float) -> int:
-    """+1 if both followers (rows a, b of pos_ned, m; u from b to a) stepping `step` m to their right leave
-    more room to the nearest third vehicle (the other followers and `others`) than stepping left, else -1:
-    the pair turns the same way either way, and the side, once chosen, is kept."""
+def _free_side(pos_a, pos_b, u, third, step: float) -> int:
+    """+1 if both followers (at pos_a, pos_b, m; u from b to a) stepping `step` m to their right leave more
+    room to the nearest of `third` (m, 3) m (the other followers and the unsteered vehicles) than stepping
+    left, else -1: the pair turns the same way either way, and the side, once chosen, is kept."""
     h = max(math.hypot(u[0], u[1]), _EPS)
     right_a = np.array([u[1], -u[0], 0.0]) / h             # a approaches along -u; b along +u, its right is -right_a
-    third = np.vstack([np.delete(pos_ned, [a, b], axis=0), others])
     if not len(third):
         return 1
 
     def room(side):
-        moved = np.array([pos_ned[a] + side * step * right_a, pos_ned[b] - side * step * right_a])
+        moved = np.array([pos_a + side * step * right_a, pos_b - side * step * right_a])
         return float(np.min(np.linalg.norm(moved[:, None] - third[None], axis=2)))
 
     return 1 if room(1) >= room(-1) else -1

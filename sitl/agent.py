@@ -260,6 +260,7 @@ def run_config(cfg: AgentConfig, install_signals: bool = True, board=None, prog:
     exits 1; spawn's children EXIT_PORT, so spawn knows a restart would fail alike). Used by `main`, by
     spawn's children and by the test fork server (board: the host's shared board, see `Agent`); prog
     prefixes what it says on stderr."""
+    child = prog != "quadswarm agent"       # a spawn says which of its agents it means
     try:
         if cfg.clock == "zenoh" and cfg.epoch is None:
             from .clock_server import fetch
@@ -270,10 +271,10 @@ def run_config(cfg: AgentConfig, install_signals: bool = True, board=None, prog:
                                  f"{cfg.speedup:g}: give --speedup {cfg.epoch.speedup:g}")
         agent = Agent(cfg, board=board)
     except ValueError as e:
-        print(f"{prog}: error: {'' if prog.endswith('agent') else f'agent sysid {cfg.sysid}: '}{e}", file=sys.stderr)
+        print(f"{prog}: error: {f'agent sysid {cfg.sysid}: ' if child else ''}{e}", file=sys.stderr)
         return EXIT_SETTING
     except OSError as e:
-        print(f"{prog}: error: {'' if prog.endswith('agent') else 'agent '}sysid {cfg.sysid}: cannot listen on "
+        print(f"{prog}: error: {'agent ' if child else ''}sysid {cfg.sysid}: cannot listen on "
               f"{cfg.bind}:{cfg.port}: {e.strerror or e}", file=sys.stderr)
         return port_exit
     for prob in agent.param_problems:

@@ -42,7 +42,6 @@ from .warmup import warm_up
 from .zenoh_session import DEFAULT_ENDPOINT, check_endpoint
 
 
-
 def build_parser() -> Parser:
     p = Parser(prog=PROG, description="Run N simulated vehicles (one process each) with a status table.")
     add_config_flag(p)

@@ -31,7 +31,7 @@ class FormationService:
                     str(swarm.base_port), "--speedup-hint", hint,
                     *(["--record", self.record_path] if record else []),
                     *(["--signing-key", swarm.signing_key_file] if swarm.signing_key_file else []),
-                    *(["--lockstep", swarm.board.path] if getattr(swarm, "service_lockstep", False) else []),
+                    *(["--lockstep", swarm.board.path] if swarm.service_lockstep else []),
                     *map(str, flags)]
         with open(self.stdout_path, "w") as out, open(self.stderr_path, "w") as err:
             self.proc = subprocess.Popen(self.cmd, stdin=subprocess.DEVNULL, stdout=out, stderr=err)
