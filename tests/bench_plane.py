@@ -21,8 +21,8 @@ each flight --repeat times (2), interleaved, the worst pass/fail figure and the 
 3. USS per agent under spawn with the plane on: <= 8 MB.
 4. Neighbour age. On a host: what the agents saw when they read their neighbours, the wall time since a
    neighbour's slot was written (the slot field `nbr_age`: one neighbour per read, each in turn, sampled at
-   random instants while every vehicle
-   flies: on the ground an idle agent nobody observes wakes every 100 ms): p99 <= one wake-up (40 ms) + 5 ms.
+   random instants while every vehicle flies: on the ground an idle agent nobody observes wakes every
+   100 ms): p99 <= one wake-up (40 ms) + 5 ms.
    Across two hosts (network namespaces, `--hosts`, root only): 25 agents per host, each host a spawn with
    its own router, routers linked; a probe in host A publishes a batch every 20 ms whose record's t is
    CLOCK_MONOTONIC at the put (one clock for every namespace of a machine); host B's session writes it into
